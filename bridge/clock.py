@@ -1,0 +1,62 @@
+"""Simulation clocks. Every time-dependent object takes one of these instead of reading time.
+
+Sim time is an integer count of microseconds since the simulation started, as in ArduPilot's
+SITL (`time_now_us`), so lock-step runs are exact and reproducible. Only `WallClock` reads
+the host's monotonic clock.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+US_PER_S = 1_000_000
+
+
+class Clock(Protocol):
+    """Source of simulated time in integer microseconds."""
+
+    def now_us(self) -> int:
+        """Current sim time, microseconds since start (>= 0, never decreasing)."""
+        ...
+
+
+class LockstepClock:
+    """Sim time that moves only when the scheduler advances it: deterministic runs."""
+
+    def __init__(self, start_us: int = 0) -> None:
+        if start_us < 0:
+            raise ValueError(f"LockstepClock: start_us must be >= 0, got {start_us}")
+        self._now_us = start_us
+
+    def now_us(self) -> int:
+        return self._now_us
+
+    def advance_us(self, delta_us: int) -> int:
+        """Move sim time forward by `delta_us` (>= 0) and return the new time."""
+        if delta_us < 0:
+            raise ValueError(f"LockstepClock: cannot go back in time by {delta_us} us")
+        self._now_us += delta_us
+        return self._now_us
+
+
+class WallClock:
+    """Sim time paced to the host's monotonic clock times a speedup factor.
+
+    `now_us()` = (monotonic - start) * speedup. With speedup 1 this is real time, as with
+    ArduPilot SITL's `-S 1`.
+    """
+
+    def __init__(self, speedup: float = 1.0, monotonic_s=time.monotonic) -> None:
+        if not speedup > 0:
+            raise ValueError(f"WallClock: speedup must be > 0, got {speedup}")
+        self.speedup = speedup
+        self._monotonic_s = monotonic_s
+        self._start_s = monotonic_s()
+
+    def now_us(self) -> int:
+        return int((self._monotonic_s() - self._start_s) * self.speedup * US_PER_S)
+
+    def wall_seconds_until(self, sim_us: int) -> float:
+        """Wall-clock seconds until sim time reaches `sim_us` (<= 0 if already past)."""
+        return (sim_us - self.now_us()) / (self.speedup * US_PER_S)

@@ -1,0 +1,47 @@
+"""Flat-earth conversion between a local north-east-down frame and latitude/longitude.
+
+Uses ArduPilot's `Location::offset` model (`LATLON_TO_M` per 1e-7 degree, longitude scaled by
+cos(latitude) at the frame's origin), so positions round-trip the way a Rover's do. Accurate
+to centimetres over the few kilometres a swarm covers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Metres per 1e-7 degree of latitude, as in ArduPilot's AP_Math/location.
+LATLON_TO_M = 0.011131884502145034
+
+
+@dataclass(frozen=True)
+class LocalTangentPlane:
+    """A NED frame anchored at (origin_lat_deg, origin_lon_deg, origin_alt_m MSL)."""
+
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not -90.0 < self.origin_lat_deg < 90.0:
+            raise ValueError(f"origin_lat_deg must be in (-90, 90), got {self.origin_lat_deg}")
+        if not -180.0 <= self.origin_lon_deg <= 180.0:
+            raise ValueError(f"origin_lon_deg must be in [-180, 180], got {self.origin_lon_deg}")
+
+    @property
+    def lon_scale(self) -> float:
+        return max(math.cos(math.radians(self.origin_lat_deg)), 0.01)
+
+    def ned_to_latlon_e7(self, north_m, east_m):
+        """Latitude and longitude in 1e-7 degrees (floats; round for the wire)."""
+        lat_e7 = self.origin_lat_deg * 1e7 + np.asarray(north_m) / LATLON_TO_M
+        lon_e7 = self.origin_lon_deg * 1e7 + np.asarray(east_m) / (LATLON_TO_M * self.lon_scale)
+        return lat_e7, lon_e7
+
+    def latlon_e7_to_ned(self, lat_e7, lon_e7):
+        """North and east metres of a position in 1e-7 degrees."""
+        north = (np.asarray(lat_e7, dtype=float) - self.origin_lat_deg * 1e7) * LATLON_TO_M
+        east = (np.asarray(lon_e7, dtype=float) - self.origin_lon_deg * 1e7) * LATLON_TO_M * self.lon_scale
+        return north, east

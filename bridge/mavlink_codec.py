@@ -1,0 +1,343 @@
+"""MAVLink 2 framing, encoding, decoding and signing, byte-identical to pymavlink.
+
+pymavlink (ardupilotmega dialect) stays the source of truth for message layouts: its generated
+classes give each message's wire order, struct format and CRC extra. This module adds what a
+simulator hosting hundreds of boats needs from a codec and pymavlink's parser lacks:
+
+- a frame splitter that survives hostile bytes: garbage, truncated frames, unknown ids and bad
+  CRCs are counted and skipped (the splitter resynchronises on the next start byte);
+- an encoder with per-class compiled field getters (no per-message reflection) and a decoder
+  that unpacks fixed-layout payloads directly, about 3x faster than `MAVLink.parse_buffer`;
+- MAVLink 2 signing and signature checks with replay protection, per (link id, sysid, compid)
+  stream, as in the mavlink.io signing guide and pymavlink's `check_signature`.
+
+Tests check every message class encodes to the same bytes as pymavlink's `pack` and decodes
+to the same fields as `parse_buffer`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import fastcrc
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+IFLAG_SIGNED = 0x01
+HEADER_LEN_V2 = 10
+HEADER_LEN_V1 = 6
+SIGNATURE_LEN = 13
+#: Signing timestamps count 10 us units since 2015-01-01T00:00:00Z.
+SIGNING_EPOCH_UNIX_S = 1420070400
+#: A new signing stream may start at most this far behind the receiver (60 s in 10 us units).
+SIGNING_NEW_STREAM_WINDOW = 6_000_000
+
+_crc16 = fastcrc.crc16.mcrf4xx
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_HEADER_V1 = struct.Struct("<BBBBBB")
+_CRC = struct.Struct("<H")
+_SIG_TS = struct.Struct("<BQ")
+
+MESSAGE_CLASSES: dict[int, type] = dict(mavlink.mavlink_map)
+
+
+def message_class(msgid: int) -> type | None:
+    return MESSAGE_CLASSES.get(msgid)
+
+
+def crc_extra(msgid: int) -> int | None:
+    cls = MESSAGE_CLASSES.get(msgid)
+    return None if cls is None else cls.crc_extra
+
+
+# ---------------------------------------------------------------------------------------
+# Per-class compiled payload getters and field decoders
+
+
+def _compile_getter(cls: type) -> Callable[[Any], tuple]:
+    """A function returning a message's struct values in wire order (arrays flattened)."""
+    types = dict(zip(cls.fieldnames, cls.fieldtypes))
+    parts = []
+    for wire_index, name in enumerate(cls.ordered_fieldnames):
+        if types[name] == "char":
+            parts.append(f"m._{name}_raw")
+        elif cls.array_lengths[wire_index] > 0:
+            parts.append(f"*m.{name}")
+        else:
+            parts.append(f"m.{name}")
+    src = f"lambda m: ({', '.join(parts)},)"
+    return eval(src, {})  # noqa: S307 - source built above from pymavlink's own field names
+
+
+_GETTERS: dict[int, Callable[[Any], tuple]] = {}
+# Classes with only scalar, non-char fields decode with one unpack and a reorder.
+_SIMPLE: dict[int, tuple[struct.Struct, tuple[int, ...], int]] = {}
+for _msgid, _cls in MESSAGE_CLASSES.items():
+    if sum(_cls.lengths) == len(_cls.lengths) and "char" not in _cls.fieldtypes:
+        _SIMPLE[_msgid] = (_cls.unpacker, tuple(_cls.orders), _cls.unpacker.size)
+
+
+def payload_of(msg: Any) -> bytes:
+    """The untruncated MAVLink payload of a pymavlink message object."""
+    msgid = msg.id
+    getter = _GETTERS.get(msgid)
+    if getter is None:
+        getter = _GETTERS[msgid] = _compile_getter(type(msg))
+    return msg.unpacker.pack(*getter(msg))
+
+
+# ---------------------------------------------------------------------------------------
+# Signing
+
+
+def signing_timestamp_from_unix(unix_s: float) -> int:
+    """Signing timestamp (10 us units since 2015-01-01 UTC) for a Unix time in seconds."""
+    return max(0, int((unix_s - SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+@dataclass
+class SigningKey:
+    """A 32-byte secret and the signer's outgoing state (link id, last timestamp)."""
+
+    secret: bytes
+    link_id: int = 0
+    timestamp: int = 0
+
+    def __post_init__(self) -> None:
+        if len(self.secret) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(self.secret)}")
+        if not 0 <= self.link_id <= 255:
+            raise ValueError(f"signing link_id must be 0..255, got {self.link_id}")
+
+
+def sign_frame(unsigned_with_flag: bytearray, key: SigningKey, timestamp: int) -> bytes:
+    """Append link id, timestamp and the 48-bit SHA-256 signature to a frame whose header
+    already carries `IFLAG_SIGNED` and whose CRC is computed."""
+    unsigned_with_flag += _SIG_TS.pack(key.link_id, timestamp)[:7]
+    sig = hashlib.sha256(key.secret + unsigned_with_flag).digest()[:6]
+    unsigned_with_flag += sig
+    return bytes(unsigned_with_flag)
+
+
+@dataclass
+class SignatureVerifier:
+    """Checks incoming signatures against one key, rejecting replays per stream.
+
+    A stream is (link id, sysid, compid). Its timestamps must strictly increase; a new stream
+    may start at most 60 s behind `timestamp`, the newest time this verifier has accepted or
+    been told (its local signing clock).
+    """
+
+    secret: bytes
+    timestamp: int = 0
+    streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
+
+    def check(self, frame: bytes, sysid: int, compid: int) -> str | None:
+        """None if the signature is good and fresh, else the reason it is refused."""
+        link_id = frame[-13]
+        ts = int.from_bytes(frame[-12:-6], "little")
+        key = (link_id, sysid, compid)
+        last = self.streams.get(key)
+        if last is not None and ts <= last:
+            return "replayed or old timestamp"
+        if last is None and ts + SIGNING_NEW_STREAM_WINDOW < self.timestamp:
+            return "new stream timestamp more than 60 s old"
+        if hashlib.sha256(self.secret + frame[:-6]).digest()[:6] != frame[-6:]:
+            return "signature mismatch"
+        self.streams[key] = ts
+        if ts > self.timestamp:
+            self.timestamp = ts
+        return None
+
+
+# ---------------------------------------------------------------------------------------
+# Encoding
+
+
+class MavlinkEncoder:
+    """Packs messages as one MAVLink 2 system/component with its own sequence counter.
+
+    With a `SigningKey`, every frame is signed; `timestamp_fn` supplies the signer's clock
+    (10 us units since 2015); timestamps strictly increase per frame regardless.
+    """
+
+    def __init__(self, sysid: int, compid: int, signing: SigningKey | None = None,
+                 timestamp_fn: Callable[[], int] | None = None) -> None:
+        if not 0 <= sysid <= 255 or not 0 <= compid <= 255:
+            raise ValueError(f"MAVLink ids must be 0..255, got sysid={sysid} compid={compid}")
+        self.sysid = sysid
+        self.compid = compid
+        self.seq = 0
+        self.signing = signing
+        self.timestamp_fn = timestamp_fn
+
+    def encode(self, msg: Any) -> bytes:
+        """The MAVLink 2 frame of pymavlink message `msg` (trailing zeros truncated)."""
+        return self.encode_payload(msg.id, msg.crc_extra, payload_of(msg))
+
+    def encode_payload(self, msgid: int, extra: int, payload: bytes) -> bytes:
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        signing = self.signing
+        flags = IFLAG_SIGNED if signing is not None else 0
+        buf = bytearray(_HEADER_V2.pack(MAGIC_V2, plen, flags, 0, self.seq, self.sysid,
+                                        self.compid, msgid & 0xFFFF, msgid >> 16))
+        buf += payload[:plen]
+        crc = _crc16(bytes(buf[1:]) + bytes((extra,)))
+        buf += _CRC.pack(crc)
+        self.seq = (self.seq + 1) & 0xFF
+        if signing is None:
+            return bytes(buf)
+        ts = signing.timestamp + 1
+        if self.timestamp_fn is not None:
+            ts = max(ts, self.timestamp_fn())
+        signing.timestamp = ts
+        return sign_frame(buf, signing, ts)
+
+
+# ---------------------------------------------------------------------------------------
+# Parsing
+
+
+@dataclass
+class ParserCounters:
+    """What a frame parser saw: good frames, and every kind of bad input, counted."""
+
+    frames: int = 0
+    bytes: int = 0
+    garbage_bytes: int = 0
+    crc_errors: int = 0
+    unknown_ids: int = 0
+    bad_flags: int = 0
+    decode_errors: int = 0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One checked MAVLink frame (CRC verified; signature, if any, not yet checked)."""
+
+    raw: bytes
+    msgid: int
+    sysid: int
+    compid: int
+    seq: int
+    signed: bool
+    version: int
+
+
+class FrameParser:
+    """Splits a byte stream into CRC-checked MAVLink 1/2 frames; never raises on input.
+
+    Bytes before a start marker are garbage; a frame whose id the dialect does not know
+    cannot be checked and is skipped whole; a frame with a bad CRC is dropped and the scan
+    resumes one byte after its start, so a corrupted length cannot swallow good frames.
+    """
+
+    def __init__(self) -> None:
+        self.counters = ParserCounters()
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[Frame]:
+        buf = self._buf
+        buf += data
+        self.counters.bytes += len(data)
+        frames: list[Frame] = []
+        pos = 0
+        n = len(buf)
+        counters = self.counters
+        while pos < n:
+            magic = buf[pos]
+            if magic != MAGIC_V2 and magic != MAGIC_V1:
+                nxt_v2 = buf.find(MAGIC_V2, pos)
+                nxt_v1 = buf.find(MAGIC_V1, pos)
+                candidates = [i for i in (nxt_v2, nxt_v1) if i >= 0]
+                nxt = min(candidates) if candidates else n
+                counters.garbage_bytes += nxt - pos
+                pos = nxt
+                continue
+            if magic == MAGIC_V2:
+                if n - pos < HEADER_LEN_V2:
+                    break
+                plen = buf[pos + 1]
+                flags = buf[pos + 2]
+                if flags & ~IFLAG_SIGNED:
+                    counters.bad_flags += 1
+                    counters.garbage_bytes += 1
+                    pos += 1
+                    continue
+                total = HEADER_LEN_V2 + plen + 2 + (SIGNATURE_LEN if flags & IFLAG_SIGNED else 0)
+                if n - pos < total:
+                    break
+                msgid = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
+                crc_end = pos + HEADER_LEN_V2 + plen
+                sysid, compid, seq = buf[pos + 5], buf[pos + 6], buf[pos + 4]
+                version = 2
+            else:
+                if n - pos < HEADER_LEN_V1:
+                    break
+                plen = buf[pos + 1]
+                flags = 0
+                total = HEADER_LEN_V1 + plen + 2
+                if n - pos < total:
+                    break
+                msgid = buf[pos + 5]
+                crc_end = pos + HEADER_LEN_V1 + plen
+                sysid, compid, seq = buf[pos + 3], buf[pos + 4], buf[pos + 2]
+                version = 1
+            cls = MESSAGE_CLASSES.get(msgid)
+            if cls is None:
+                counters.unknown_ids += 1
+                pos += total
+                continue
+            crc = _crc16(bytes(buf[pos + 1:crc_end]) + bytes((cls.crc_extra,)))
+            if crc != (buf[crc_end] | (buf[crc_end + 1] << 8)):
+                counters.crc_errors += 1
+                counters.garbage_bytes += 1
+                pos += 1
+                continue
+            frames.append(Frame(bytes(buf[pos:pos + total]), msgid, sysid, compid, seq,
+                                bool(flags & IFLAG_SIGNED), version))
+            counters.frames += 1
+            pos += total
+        del buf[:pos]
+        return frames
+
+
+_fallback = mavlink.MAVLink(None)
+_fallback.robust_parsing = False
+
+
+def decode(frame: Frame) -> Any:
+    """The pymavlink message object of a checked frame, as `parse_buffer` would build it."""
+    simple = _SIMPLE.get(frame.msgid)
+    if simple is None:
+        return _fallback.decode(bytearray(frame.raw))
+    unpacker, orders, size = simple
+    raw = frame.raw
+    header_len = HEADER_LEN_V2 if frame.version == 2 else HEADER_LEN_V1
+    plen = raw[1]
+    payload = raw[header_len:header_len + plen]
+    if plen < size:
+        payload = payload + bytes(size - plen)
+    elif plen > size:
+        payload = payload[:size]
+    values = unpacker.unpack(payload)
+    cls = MESSAGE_CLASSES[frame.msgid]
+    msg = cls(*[values[o] for o in orders])
+    sig_len = SIGNATURE_LEN if frame.signed else 0
+    msg._signed = frame.signed
+    if frame.signed:
+        msg._link_id = raw[-13]
+    msg._msgbuf = bytearray(raw)
+    msg._payload = raw[6:len(raw) - 2 - sig_len]
+    msg._crc = raw[len(raw) - 2 - sig_len] | (raw[len(raw) - 1 - sig_len] << 8)
+    flags = raw[2] if frame.version == 2 else 0
+    msg._header = mavlink.MAVLink_header(frame.msgid, flags, raw[3] if frame.version == 2 else 0,
+                                         plen, frame.seq, frame.sysid, frame.compid)
+    return msg

@@ -1,0 +1,92 @@
+"""A MAVLink link: one transport, a frame parser per peer, and the link's counters.
+
+Several clients can share one link (a planner and a ground station on one TCP port, or many
+ground stations on one UDP port): each peer gets its own parser, so a client vanishing
+mid-frame leaves nothing half-parsed for the others. Replies go to the peer that asked
+(`send(frame, peer)`), telemetry to all (`send(frame)`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from bridge.mavlink_codec import Frame, FrameParser, ParserCounters
+from bridge.transport import PeerId, Transport
+
+
+@dataclass
+class LinkCounters:
+    """Frames and bytes in and out, and every kind of rejected input, for one link."""
+
+    frames_in: int = 0
+    frames_out: int = 0
+    bytes_in: int = 0
+    bytes_out: int = 0
+    garbage_bytes: int = 0
+    crc_errors: int = 0
+    unknown_ids: int = 0
+    bad_flags: int = 0
+    signature_failures: int = 0
+    unsigned_rejected: int = 0
+    decode_errors: int = 0
+    peers_gone: int = 0
+
+
+class MavlinkLink:
+    """Frames over any `Transport`, parsed per peer, counted."""
+
+    def __init__(self, transport: Transport, name: str = "") -> None:
+        self.transport = transport
+        self.name = name
+        self.counters = LinkCounters()
+        self._parsers: dict[PeerId, FrameParser] = {}
+        self._retired = ParserCounters()
+
+    def send(self, frame: bytes, peer: PeerId | None = None) -> None:
+        self.transport.send(frame, peer)
+        self.counters.frames_out += 1
+        self.counters.bytes_out += len(frame)
+
+    def poll(self) -> list[tuple[PeerId, Frame]]:
+        out: list[tuple[PeerId, Frame]] = []
+        for peer, data in self.transport.poll():
+            if not data:
+                gone = self._parsers.pop(peer, None)
+                if gone is not None:
+                    self._retire(gone)
+                self.counters.peers_gone += 1
+                continue
+            parser = self._parsers.get(peer)
+            if parser is None:
+                parser = self._parsers[peer] = FrameParser()
+            self.counters.bytes_in += len(data)
+            frames = parser.feed(data)
+            self.counters.frames_in += len(frames)
+            out.extend((peer, f) for f in frames)
+        return out
+
+    def parser_counters(self) -> ParserCounters:
+        """Sum of the bad-input counts of every parser this link has had."""
+        total = ParserCounters(**vars(self._retired))
+        for p in self._parsers.values():
+            for k, v in vars(p.counters).items():
+                setattr(total, k, getattr(total, k) + v)
+        return total
+
+    def snapshot(self) -> LinkCounters:
+        """The link's counters with the parsers' bad-input counts folded in."""
+        pc = self.parser_counters()
+        c = LinkCounters(**vars(self.counters))
+        c.garbage_bytes, c.crc_errors = pc.garbage_bytes, pc.crc_errors
+        c.unknown_ids, c.bad_flags = pc.unknown_ids, pc.bad_flags
+        return c
+
+    def peers(self) -> tuple[PeerId, ...]:
+        return self.transport.peers()
+
+    def close(self) -> None:
+        self.transport.close()
+
+    def _retire(self, parser: FrameParser) -> None:
+        for k, v in vars(parser.counters).items():
+            setattr(self._retired, k, getattr(self._retired, k) + v)

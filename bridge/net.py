@@ -1,0 +1,319 @@
+"""Socket and serial transports (see `bridge.transport` for the contract).
+
+All sockets are non-blocking; `poll()` drains what the kernel holds. A TCP peer that goes
+away, or a UDP send refused by the peer's kernel, is counted and dropped, never raised, so a
+vanishing client cannot disturb other links.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import socket
+import termios
+import tty
+
+from bridge.endpoint import Endpoint, parse_endpoint
+from bridge.transport import PeerId, Transport, TransportCounters
+
+_RECV_BYTES = 65536
+_TCP_MAX_BACKLOG_BYTES = 4 * 1024 * 1024
+
+
+class UdpTransport:
+    """UDP datagrams. Listening: peers are learned from source addresses (like MAVProxy's
+    `udpin`). Sending: one fixed peer, replies accepted from it (like `udpout`)."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        if endpoint.kind not in ("udp_listen", "udp_out"):
+            raise ValueError(f"UdpTransport: not a UDP endpoint: {endpoint}")
+        self.counters = TransportCounters()
+        family = socket.AF_INET6 if ":" in endpoint.host else socket.AF_INET
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self._peers: dict[PeerId, None] = {}
+        if endpoint.kind == "udp_listen":
+            self._sock.bind((endpoint.host, endpoint.port))
+        else:
+            addr = socket.getaddrinfo(endpoint.host, endpoint.port, family, socket.SOCK_DGRAM)[0][4]
+            self._peers[addr[:2]] = None
+            self._sock.bind(("::" if family == socket.AF_INET6 else "0.0.0.0", 0))
+        self.local_address = self._sock.getsockname()[:2]
+
+    def send(self, data: bytes, peer: PeerId | None = None) -> None:
+        targets = self._peers if peer is None else (peer,)
+        for addr in targets:
+            try:
+                self._sock.sendto(data, addr)
+                self.counters.chunks_out += 1
+                self.counters.bytes_out += len(data)
+            except OSError:
+                self.counters.send_errors += 1
+
+    def poll(self) -> list[tuple[PeerId, bytes]]:
+        out = []
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP port unreachable surfaces here on Linux
+                self.counters.send_errors += 1
+                continue
+            peer = addr[:2]
+            self._peers.setdefault(peer, None)
+            self.counters.chunks_in += 1
+            self.counters.bytes_in += len(data)
+            out.append((peer, data))
+        return out
+
+    def peers(self) -> tuple[PeerId, ...]:
+        return tuple(self._peers)
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class _TcpConnection:
+    __slots__ = ("sock", "backlog")
+
+    def __init__(self, sock: socket.socket) -> None:
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = sock
+        self.backlog = bytearray()
+
+
+class _TcpBase:
+    """Connections keyed by number, with per-connection send backlog (never blocks)."""
+
+    def __init__(self) -> None:
+        self.counters = TransportCounters()
+        self._conns: dict[int, _TcpConnection] = {}
+        self._next_id = 1
+        self._gone: list[int] = []
+
+    def _add(self, sock: socket.socket) -> int:
+        cid = self._next_id
+        self._next_id += 1
+        self._conns[cid] = _TcpConnection(sock)
+        return cid
+
+    def _drop(self, cid: int) -> None:
+        conn = self._conns.pop(cid, None)
+        if conn is not None:
+            conn.sock.close()
+            self._gone.append(cid)
+
+    def _write(self, cid: int, conn: _TcpConnection, data: bytes) -> None:
+        if conn.backlog:
+            if len(conn.backlog) + len(data) > _TCP_MAX_BACKLOG_BYTES:
+                self.counters.bytes_dropped_out += len(data)
+                return
+            conn.backlog += data
+            self._flush(cid, conn)
+            return
+        try:
+            sent = conn.sock.send(data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError:
+            self.counters.send_errors += 1
+            self._drop(cid)
+            return
+        self.counters.chunks_out += 1
+        self.counters.bytes_out += sent
+        if sent < len(data):
+            conn.backlog += data[sent:]
+
+    def _flush(self, cid: int, conn: _TcpConnection) -> None:
+        try:
+            sent = conn.sock.send(conn.backlog)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self.counters.send_errors += 1
+            self._drop(cid)
+            return
+        self.counters.bytes_out += sent
+        del conn.backlog[:sent]
+
+    def send(self, data: bytes, peer: PeerId | None = None) -> None:
+        if peer is None:
+            for cid, conn in list(self._conns.items()):
+                self._write(cid, conn, data)
+        else:
+            conn = self._conns.get(peer)  # type: ignore[call-overload]
+            if conn is None:
+                self.counters.send_errors += 1
+                return
+            self._write(peer, conn, data)  # type: ignore[arg-type]
+
+    def _read_all(self) -> list[tuple[PeerId, bytes]]:
+        out: list[tuple[PeerId, bytes]] = []
+        for cid, conn in list(self._conns.items()):
+            if conn.backlog:
+                self._flush(cid, conn)
+                if cid not in self._conns:
+                    continue
+            while True:
+                try:
+                    data = conn.sock.recv(_RECV_BYTES)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    self._drop(cid)
+                    break
+                if not data:
+                    self._drop(cid)
+                    break
+                self.counters.chunks_in += 1
+                self.counters.bytes_in += len(data)
+                out.append((cid, data))
+        out.extend((cid, b"") for cid in self._gone)
+        self._gone.clear()
+        return out
+
+    def peers(self) -> tuple[PeerId, ...]:
+        return tuple(self._conns)
+
+    def close(self) -> None:
+        for cid in list(self._conns):
+            self._drop(cid)
+        self._gone.clear()
+
+
+class TcpServerTransport(_TcpBase):
+    """TCP listener serving any number of clients at once on one port."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__()
+        if endpoint.kind != "tcp_server":
+            raise ValueError(f"TcpServerTransport: not a TCP listen endpoint: {endpoint}")
+        family = socket.AF_INET6 if ":" in endpoint.host else socket.AF_INET
+        self._listener = socket.socket(family, socket.SOCK_STREAM)
+        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listener.bind((endpoint.host, endpoint.port))
+        self._listener.listen(16)
+        self._listener.setblocking(False)
+        self.local_address = self._listener.getsockname()[:2]
+
+    def poll(self) -> list[tuple[PeerId, bytes]]:
+        while True:
+            try:
+                sock, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ECONNABORTED):
+                    self.counters.send_errors += 1
+                    break
+                raise
+            self._add(sock)
+        return self._read_all()
+
+    def fileno(self) -> int:
+        return self._listener.fileno()
+
+    def close(self) -> None:
+        super().close()
+        self._listener.close()
+
+
+class TcpClientTransport(_TcpBase):
+    """TCP connection to a server (e.g. ArduPilot SITL on 5760); a single peer 1."""
+
+    def __init__(self, endpoint: Endpoint, timeout_s: float = 5.0) -> None:
+        super().__init__()
+        if endpoint.kind != "tcp_client":
+            raise ValueError(f"TcpClientTransport: not a TCP connect endpoint: {endpoint}")
+        try:
+            sock = socket.create_connection((endpoint.host, endpoint.port), timeout=timeout_s)
+        except OSError as exc:
+            raise ConnectionError(f"cannot connect to {endpoint.url()}: {exc}") from exc
+        self._add(sock)
+        self.local_address = sock.getsockname()[:2]
+
+    def poll(self) -> list[tuple[PeerId, bytes]]:
+        return self._read_all()
+
+
+_BAUD_CONSTANTS = {b: getattr(termios, f"B{b}") for b in (
+    9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000)
+    if hasattr(termios, f"B{b}")}
+
+
+class SerialTransport:
+    """A serial device (radio modem, USB autopilot) in raw mode; a single peer 0."""
+
+    PEER: PeerId = 0
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        if endpoint.kind != "serial":
+            raise ValueError(f"SerialTransport: not a serial endpoint: {endpoint}")
+        if endpoint.baud not in _BAUD_CONSTANTS:
+            raise ValueError(f"SerialTransport: unsupported baud {endpoint.baud}; "
+                             f"expected one of {sorted(_BAUD_CONSTANTS)}")
+        self.counters = TransportCounters()
+        self._fd = os.open(endpoint.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        if os.isatty(self._fd):
+            tty.setraw(self._fd)
+            attrs = termios.tcgetattr(self._fd)
+            attrs[4] = attrs[5] = _BAUD_CONSTANTS[endpoint.baud]
+            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+        self._closed = False
+
+    def send(self, data: bytes, peer: PeerId | None = None) -> None:
+        try:
+            written = os.write(self._fd, data)
+        except (BlockingIOError, InterruptedError):
+            written = 0
+        except OSError:
+            self.counters.send_errors += 1
+            return
+        self.counters.chunks_out += 1
+        self.counters.bytes_out += written
+        self.counters.bytes_dropped_out += len(data) - written
+
+    def poll(self) -> list[tuple[PeerId, bytes]]:
+        out: list[tuple[PeerId, bytes]] = []
+        while True:
+            try:
+                data = os.read(self._fd, _RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if not data:
+                break
+            self.counters.chunks_in += 1
+            self.counters.bytes_in += len(data)
+            out.append((self.PEER, data))
+        return out
+
+    def peers(self) -> tuple[PeerId, ...]:
+        return (self.PEER,)
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def close(self) -> None:
+        if not self._closed:
+            os.close(self._fd)
+            self._closed = True
+
+
+def open_transport(endpoint: Endpoint | str) -> Transport:
+    """Open the transport an endpoint (or endpoint string) describes."""
+    ep = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
+    if ep.kind in ("udp_listen", "udp_out"):
+        return UdpTransport(ep)
+    if ep.kind == "tcp_server":
+        return TcpServerTransport(ep)
+    if ep.kind == "tcp_client":
+        return TcpClientTransport(ep)
+    return SerialTransport(ep)

@@ -1,0 +1,91 @@
+"""The byte-transport contract every link implements, and the in-process pair.
+
+A transport moves opaque byte chunks to and from zero or more peers:
+
+- ``send(data, peer=None)`` queues `data` for one peer, or for every peer when `peer` is None;
+- ``poll()`` returns what arrived since the last poll as ``[(peer, data), ...]``; an empty
+  `data` means that peer has gone (its parser state can be dropped);
+- ``close()`` releases the OS resources.
+
+Peers are opaque hashable ids (a UDP source address, a TCP connection number, 0 for a
+point-to-point link). Nothing blocks: callers poll from their own loop, paced by a clock.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Hashable
+from dataclasses import dataclass
+from typing import Protocol
+
+PeerId = Hashable
+
+
+@dataclass
+class TransportCounters:
+    """Byte and chunk counts of one transport, for accounting and tests."""
+
+    chunks_in: int = 0
+    chunks_out: int = 0
+    bytes_in: int = 0
+    bytes_out: int = 0
+    send_errors: int = 0
+    bytes_dropped_out: int = 0
+
+
+class Transport(Protocol):
+    counters: TransportCounters
+
+    def send(self, data: bytes, peer: PeerId | None = None) -> None: ...
+
+    def poll(self) -> list[tuple[PeerId, bytes]]: ...
+
+    def peers(self) -> tuple[PeerId, ...]: ...
+
+    def close(self) -> None: ...
+
+
+class InProcessTransport:
+    """One end of an in-memory, lossless, ordered link (`InProcessTransport.pair()`).
+
+    Used by lock-step runs and benchmarks: real MAVLink bytes, no sockets.
+    """
+
+    PEER: PeerId = 0
+
+    def __init__(self) -> None:
+        self.counters = TransportCounters()
+        self._inbox: deque[bytes] = deque()
+        self._other: InProcessTransport | None = None
+        self._closed = False
+
+    @classmethod
+    def pair(cls) -> tuple[InProcessTransport, InProcessTransport]:
+        a, b = cls(), cls()
+        a._other, b._other = b, a
+        return a, b
+
+    def send(self, data: bytes, peer: PeerId | None = None) -> None:
+        other = self._other
+        if self._closed or other is None or other._closed:
+            self.counters.send_errors += 1
+            return
+        other._inbox.append(data)
+        self.counters.chunks_out += 1
+        self.counters.bytes_out += len(data)
+
+    def poll(self) -> list[tuple[PeerId, bytes]]:
+        inbox = self._inbox
+        if not inbox:
+            return []
+        out = [(self.PEER, chunk) for chunk in inbox]
+        self.counters.chunks_in += len(out)
+        self.counters.bytes_in += sum(len(c) for c in inbox)
+        inbox.clear()
+        return out
+
+    def peers(self) -> tuple[PeerId, ...]:
+        return (self.PEER,) if self._other is not None and not self._other._closed else ()
+
+    def close(self) -> None:
+        self._closed = True
