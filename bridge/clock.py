@@ -53,6 +53,8 @@ class WallClock:
         self.speedup = speedup
         self._monotonic_s = monotonic_s
         self._start_s = monotonic_s()
+        #: Unix time at sim time 0, for SYSTEM_TIME and signing timestamps.
+        self.unix_start_s = time.time()
 
     def now_us(self) -> int:
         return int((self._monotonic_s() - self._start_s) * self.speedup * US_PER_S)

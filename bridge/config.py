@@ -40,6 +40,11 @@ def bounds(*, gt: float | None = None, ge: float | None = None,
 
 def load_yaml(path: str | Path, cls: type[T]) -> T:
     """Load `path` (YAML) into dataclass `cls`; errors name the file and the field."""
+    return from_dict(cls, load_yaml_mapping(path), source=str(path))
+
+
+def load_yaml_mapping(path: str | Path) -> dict:
+    """Read a YAML file whose top level must be a mapping; errors name the file."""
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -49,7 +54,11 @@ def load_yaml(path: str | Path, cls: type[T]) -> T:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(source, "", f"not valid YAML: {exc}") from exc
-    return from_dict(cls, {} if data is None else data, source=source)
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(source, "", f"top level must be a mapping, got {type(data).__name__}")
+    return data
 
 
 def from_dict(cls: type[T], data: Any, source: str = "<config>", path: str = "") -> T:

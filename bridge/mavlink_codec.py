@@ -84,11 +84,11 @@ for _msgid, _cls in MESSAGE_CLASSES.items():
 
 def payload_of(msg: Any) -> bytes:
     """The untruncated MAVLink payload of a pymavlink message object."""
-    msgid = msg.id
-    getter = _GETTERS.get(msgid)
+    cls = type(msg)  # not `msg.id`: STATUSTEXT has a field named `id`
+    getter = _GETTERS.get(cls.id)
     if getter is None:
-        getter = _GETTERS[msgid] = _compile_getter(type(msg))
-    return msg.unpacker.pack(*getter(msg))
+        getter = _GETTERS[cls.id] = _compile_getter(cls)
+    return cls.unpacker.pack(*getter(msg))
 
 
 # ---------------------------------------------------------------------------------------
@@ -178,7 +178,8 @@ class MavlinkEncoder:
 
     def encode(self, msg: Any) -> bytes:
         """The MAVLink 2 frame of pymavlink message `msg` (trailing zeros truncated)."""
-        return self.encode_payload(msg.id, msg.crc_extra, payload_of(msg))
+        cls = type(msg)
+        return self.encode_payload(cls.id, cls.crc_extra, payload_of(msg))
 
     def encode_payload(self, msgid: int, extra: int, payload: bytes) -> bytes:
         plen = len(payload)

@@ -1,0 +1,833 @@
+"""One simulated ArduPilot Rover (boat frame) autopilot: modes, arming, GUIDED setpoints,
+AUTO missions, RTL, the GCS failsafe, parameters, telemetry streams and signing.
+
+Behaviour follows Rover's sources (`Rover/GCS_MAVLink_Rover.cpp`, `mode_guided.cpp`,
+`failsafe.cpp`, `GCS_Common.cpp`); `docs/autopilot.md` lists what is matched and what is not.
+The boat's physics live in the shared `Fleet` arrays at `index`; this class only decides the
+navigation target and talks MAVLink.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot_sim import telemetry
+from autopilot_sim.control import TargetKind
+from autopilot_sim.fleet import Fleet
+from autopilot_sim.hull import wrap_pi
+from autopilot_sim.mission import (
+    REQUEST_RETRIES,
+    REQUEST_RETRY_US,
+    Mission,
+    MissionItem,
+    Upload,
+    item_from_message,
+)
+from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
+from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
+from autopilot_sim.scenario import BoatConfig, FleetConfig
+from bridge.geodesy import LocalTangentPlane
+from bridge.mavlink_codec import (
+    Frame,
+    MavlinkEncoder,
+    SignatureVerifier,
+    SigningKey,
+    signing_timestamp_from_unix,
+)
+from bridge.mavlink_link import MavlinkLink
+from bridge.transport import PeerId
+
+AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
+FORCE_ARM_MAGIC = 21196
+POS_IGNORE = 0x007
+VEL_IGNORE = 0x038
+ACC_IGNORE = 0x1C0
+YAW_IGNORE = 0x400
+YAW_RATE_IGNORE = 0x800
+LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
+                          M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
+                           M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                           M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+#: Unsigned messages a signing boat still accepts (as ArduPilot does for RADIO_STATUS).
+UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
+FAILSAFE_GCS = 1 << 2
+
+
+@dataclass
+class BoatCounters:
+    """Inputs this boat refused, by reason."""
+
+    foreign_target: int = 0
+    bad_setpoints: int = 0
+    unsigned_rejected: int = 0
+    signature_failures: int = 0
+    setpoints_ignored: int = 0
+    commands: int = 0
+
+
+class Port:
+    """A boat's presence on one link: its encoder (sequence numbers, signing) and the
+    telemetry schedule of that channel (`SRn_*` rates plus per-message overrides)."""
+
+    def __init__(self, link: MavlinkLink, channel: int, encoder: MavlinkEncoder) -> None:
+        self.link = link
+        self.channel = channel
+        self.encoder = encoder
+        self.overrides_us: dict[int, int] = {}
+        self.schedule: list[tuple[int, int]] = []
+        self.next_due_us: dict[int, int] = {}
+        self.next_any_us = 0
+
+
+class RoverAutopilot:
+    """Boat `index` of `fleet`, system id `sysid`."""
+
+    def __init__(self, index: int, sysid: int, fleet: Fleet, plane: LocalTangentPlane,
+                 boat: BoatConfig, fleet_cfg: FleetConfig, source: str = "fleet") -> None:
+        self.index = index
+        self.sysid = sysid
+        self.fleet = fleet
+        self.plane = plane
+        self.epoch_unix_s = fleet_cfg.epoch_unix_s
+        hull = boat.hull_params()
+        self.params = ParamTable(
+            build_specs(sysid, {a: getattr(hull, a) for a in SIM_HULL_PARAMS.values()},
+                        fleet_cfg.gps.noise_sigma_m, fleet_cfg.gps.rate_hz),
+            fleet_cfg.param_spelling)
+        for name, value in boat.params.items():
+            if self.params.set(name, value) is None:
+                raise ValueError(f"{source}.params.{name}: unknown ArduPilot parameter")
+        self.sysid = int(self.params.get("SYSID_THISMAV"))
+        self.position_ready_us = int(boat.position_ready_s * 1e6)
+        self.origin_n_m = self.home_n_m = float(fleet.dyn.north_m[index])
+        self.origin_e_m = self.home_e_m = float(fleet.dyn.east_m[index])
+        self.home_alt_mm = int(round(plane.origin_alt_m * 1000))
+        self.mode = RoverMode.MANUAL
+        self.armed = False
+        self.mission = Mission()
+        self.counters = BoatCounters()
+        self.ports: list[Port] = []
+        self.signing: SigningKey | None = None
+        self.verifier: SignatureVerifier | None = None
+        if boat.signing_key_hex:
+            self._set_signing_key(bytes.fromhex(boat.signing_key_hex), 0)
+        # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
+        self.guided_attitude_target = False
+        self.guided_last_us = 0
+        self.gcs_last_seen_us: int | None = None
+        self.failsafe_bits = 0
+        self.failsafe_triggered = 0
+        self.failsafe_start_us = 0
+        self.nav_speed_mps: float | None = None
+        self._rtl_holding = False
+        self._auto_done = False
+        self.now_us = 0
+        self._apply_params()
+        self._set_target(TargetKind.MOTORS_OFF)
+
+    # ---------------------------------------------------------------- links and sending
+
+    def add_port(self, link: MavlinkLink, channel: int) -> Port:
+        """Serve MAVLink on `link` as stream channel `channel` (0..3, `SRn_*`)."""
+        enc = MavlinkEncoder(self.sysid, AUTOPILOT_COMPID, self.signing, self._signing_clock)
+        port = Port(link, channel, enc)
+        self.ports.append(port)
+        self._reschedule(port)
+        return port
+
+    def _signing_clock(self) -> int:
+        return signing_timestamp_from_unix(self.epoch_unix_s + self.now_us / 1e6)
+
+    def send(self, port: Port, msg, peer: PeerId | None = None) -> None:
+        port.link.send(port.encoder.encode(msg), peer)
+
+    def broadcast(self, msg) -> None:
+        for port in self.ports:
+            self.send(port, msg)
+
+    def send_text(self, severity: int, text: str) -> None:
+        """STATUSTEXT to every link, as ArduPilot's `GCS_SEND_TEXT`."""
+        self.broadcast(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    def ack(self, port: Port, peer: PeerId, msg, command: int, result: int) -> None:
+        self.send(port, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+                                                      msg.get_srcComponent()), peer)
+
+    # ---------------------------------------------------------------- state helpers
+
+    def position_ready(self, now_us: int | None = None) -> bool:
+        return (self.now_us if now_us is None else now_us) >= self.position_ready_us
+
+    def _set_target(self, kind: TargetKind, **values: float) -> None:
+        ctl, i = self.fleet.ctl, self.index
+        ctl.kind[i] = kind
+        for name, v in values.items():
+            getattr(ctl, name)[i] = v
+
+    def _est(self) -> tuple[float, float]:
+        return float(self.fleet.est_n_m[self.index]), float(self.fleet.est_e_m[self.index])
+
+    def _loiter_here(self) -> None:
+        """Boats stop by loitering at their stopping point (`Mode::stop_vehicle`)."""
+        f, i = self.fleet, self.index
+        n, e = self._est()
+        u = float(f.dyn.surge_mps[i])
+        accel = max(float(f.ctl.accel_max_mps2[i]), 0.1)
+        stop_m = u * abs(u) / (2 * accel)
+        yaw = float(f.dyn.yaw_rad[i])
+        self._set_target(TargetKind.LOITER, point_n_m=n + stop_m * math.cos(yaw),
+                         point_e_m=e + stop_m * math.sin(yaw))
+
+    def _speed_default(self) -> float:
+        wp = self.params.get("WP_SPEED")
+        return wp if wp > 0 else self.params.get("CRUISE_SPEED")
+
+    def _apply_params(self) -> None:
+        """Mirror parameters into the controllers and hull at once (a set takes effect now)."""
+        p, f, i = self.params, self.fleet, self.index
+        ctl, dyn = f.ctl, f.dyn
+        ctl.speed_max_mps[i] = self.nav_speed_mps or self._speed_default()
+        ctl.accel_max_mps2[i] = max(p.get("ATC_ACCEL_MAX"), 0.05)
+        ctl.heading_p[i] = p.get("ATC_STR_ANG_P")
+        ctl.turn_rate_max_rps[i] = math.radians(max(p.get("ATC_STR_RAT_MAX"), 1.0))
+        ctl.speed_p[i] = p.get("ATC_SPEED_P")
+        ctl.speed_i[i] = p.get("ATC_SPEED_I")
+        ctl.wp_radius_m[i] = max(p.get("WP_RADIUS"), 0.1)
+        ctl.loiter_radius_m[i] = max(p.get("LOIT_RADIUS"), 0.1)
+        dyn.max_speed_mps[i] = max(p.get("SIM_HULL_SPD_MAX"), 0.1)
+        dyn.accel_mps2[i] = max(p.get("SIM_HULL_ACCEL"), 0.01)
+        dyn.drag_k[i] = dyn.accel_mps2[i] / dyn.max_speed_mps[i] ** 2
+        dyn.thr_tau_s[i] = max(p.get("SIM_HULL_THR_TC"), 0.01)
+        dyn.reverse_ratio[i] = min(max(p.get("SIM_HULL_REV"), 0.0), 1.0)
+        dyn.max_rate_rps[i] = math.radians(max(p.get("SIM_HULL_TRN_MAX"), 1.0))
+        dyn.yaw_tau_s[i] = max(p.get("SIM_HULL_YAW_TC"), 0.01)
+        dyn.min_radius_m[i] = max(p.get("SIM_HULL_RADIUS"), 0.01)
+        dyn.wind_ratio[i] = min(max(p.get("SIM_WIND_DRIFT"), 0.0), 1.0)
+        f.set_gps(i, sigma_m=p.get("SIM_GPS_NOISE"), rate_hz=p.get("SIM_GPS_HZ"))
+        new_sysid = int(p.get("SYSID_THISMAV"))
+        if 1 <= new_sysid <= 255:
+            self.sysid = new_sysid
+            for port in self.ports:
+                port.encoder.sysid = new_sysid
+        for port in self.ports:
+            self._reschedule(port)
+
+    # ---------------------------------------------------------------- modes and arming
+
+    def set_mode(self, mode_number: int) -> bool:
+        """Change mode as Rover's `set_mode` does; False (with STATUSTEXT) if refused."""
+        try:
+            mode = RoverMode(mode_number)
+        except ValueError:
+            self.send_text(M.MAV_SEVERITY_WARNING, f"No such mode {mode_number}")
+            return False
+        if mode == self.mode:
+            return True
+        if mode not in SUPPORTED_MODES:
+            self.send_text(M.MAV_SEVERITY_WARNING, f"Mode {mode.name} not supported by this boat")
+            return False
+        if mode in POSITION_MODES and not self.position_ready():
+            self.send_text(M.MAV_SEVERITY_WARNING, "Flight mode change failed: requires position")
+            return False
+        if mode == RoverMode.AUTO and not self.mission.has_navigation():
+            self.send_text(M.MAV_SEVERITY_WARNING, "Flight mode change failed: no mission")
+            return False
+        self.mode = mode
+        self.guided_attitude_target = False
+        self.nav_speed_mps = None
+        self._apply_params()
+        if mode in (RoverMode.MANUAL, RoverMode.HOLD):
+            self._set_target(TargetKind.MOTORS_OFF)
+        elif mode in (RoverMode.LOITER, RoverMode.GUIDED):
+            self._loiter_here()
+        elif mode == RoverMode.RTL:
+            self._rtl_holding = False
+            speed = self.params.get("RTL_SPEED")
+            if speed > 0:
+                self.fleet.ctl.speed_max_mps[self.index] = speed
+            self._set_target(TargetKind.WAYPOINT, point_n_m=self.home_n_m, point_e_m=self.home_e_m)
+        elif mode == RoverMode.AUTO:
+            if self.mission.current_seq < 1 or self.mission.current_seq >= len(self.mission.items):
+                self.mission.current_seq = 1
+            self._auto_done = False
+            self._auto_start_item()
+        self.broadcast(telemetry.heartbeat(self))
+        return True
+
+    def arm(self, force: bool) -> tuple[bool, str]:
+        if self.armed:
+            return True, ""
+        if not force and self.params.get("ARMING_CHECK") != 0 and not self.position_ready():
+            return False, "PreArm: AHRS: waiting for home"
+        self.armed = True
+        self.fleet.armed[self.index] = True
+        return True, ""
+
+    def disarm(self) -> None:
+        self.armed = False
+        self.fleet.armed[self.index] = False
+
+    # ---------------------------------------------------------------- receiving
+
+    def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
+        """Handle one decoded message that arrived on `port` from `peer`."""
+        self.now_us = now_us
+        if self.verifier is not None and not self._signature_ok(port, frame):
+            return
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            self.counters.foreign_target += 1
+            return
+        tcomp = getattr(msg, "target_component", None)
+        if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
+            self.counters.foreign_target += 1
+            return
+        handler = _HANDLERS.get(msg.get_type())
+        if handler is not None:
+            handler(self, port, peer, msg)
+
+    def _signature_ok(self, port: Port, frame: Frame) -> bool:
+        verifier = self.verifier
+        assert verifier is not None
+        if not frame.signed:
+            if frame.msgid in UNSIGNED_ALLOWED:
+                return True
+            self.counters.unsigned_rejected += 1
+            port.link.counters.unsigned_rejected += 1
+            return False
+        verifier.timestamp = max(verifier.timestamp, self._signing_clock())
+        if verifier.check(frame.raw, frame.sysid, frame.compid) is not None:
+            self.counters.signature_failures += 1
+            port.link.counters.signature_failures += 1
+            return False
+        return True
+
+    def _set_signing_key(self, secret: bytes, initial_timestamp: int) -> None:
+        if secret == bytes(32):
+            self.signing = self.verifier = None
+        else:
+            ts = max(initial_timestamp, self._signing_clock() if hasattr(self, "now_us") else 0)
+            self.signing = SigningKey(secret, 0, ts)
+            self.verifier = SignatureVerifier(secret, ts)
+        for port in self.ports:
+            if self.signing is not None:
+                port.encoder.signing = SigningKey(self.signing.secret, port.channel,
+                                                  self.signing.timestamp)
+            else:
+                port.encoder.signing = None
+
+    # ---- handlers (one per message type)
+
+    def _on_heartbeat(self, port: Port, peer: PeerId, msg) -> None:
+        if msg.get_srcSystem() == int(self.params.get("SYSID_MYGCS")):
+            self.gcs_last_seen_us = self.now_us
+
+    def _on_set_mode(self, port: Port, peer: PeerId, msg) -> None:
+        result = self._set_mode_common(msg.base_mode, msg.custom_mode)
+        # ArduPilot acks SET_MODE with the message id as the "command" (Mission Planner expects it).
+        self.ack(port, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
+
+    def _set_mode_common(self, base_mode: float, custom_mode: float) -> int:
+        if int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return M.MAV_RESULT_ACCEPTED if self.set_mode(int(custom_mode)) else M.MAV_RESULT_FAILED
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def _on_command_long(self, port: Port, peer: PeerId, msg) -> None:
+        self.counters.commands += 1
+        self.ack(port, peer, msg, msg.command, self._command(port, peer, msg, False))
+
+    def _on_command_int(self, port: Port, peer: PeerId, msg) -> None:
+        self.counters.commands += 1
+        self.ack(port, peer, msg, msg.command, self._command(port, peer, msg, True))
+
+    def _command(self, port: Port, peer: PeerId, msg, is_int: bool) -> int:
+        c = msg.command
+        p = (msg.param1, msg.param2, msg.param3, msg.param4)
+        if not all(math.isfinite(v) for v in p):
+            return M.MAV_RESULT_DENIED
+        if c == M.MAV_CMD_DO_SET_MODE:
+            return self._set_mode_common(p[0], p[1])
+        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                ok, why = self.arm(force=int(p[1]) == FORCE_ARM_MAGIC)
+                if not ok:
+                    self.send_text(M.MAV_SEVERITY_CRITICAL, why)
+                return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
+            if p[0] == 0.0:
+                self.disarm()
+                return M.MAV_RESULT_ACCEPTED
+            return M.MAV_RESULT_UNSUPPORTED
+        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_message_interval(port, int(p[0]), p[1])
+        if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msgid = int(p[0])
+            if msgid not in telemetry.STREAM_OF and msgid != M.MAVLINK_MSG_ID_HEARTBEAT:
+                return M.MAV_RESULT_DENIED
+            self.send(port, M.MAVLink_message_interval_message(msgid, self._interval_us(port, msgid)), peer)
+            return M.MAV_RESULT_ACCEPTED
+        if c == M.MAV_CMD_REQUEST_MESSAGE:
+            return self._send_once(port, peer, int(p[0]))
+        if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._send_once(port, peer, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if c == M.MAV_CMD_GET_HOME_POSITION:
+            return self._send_once(port, peer, M.MAVLINK_MSG_ID_HOME_POSITION)
+        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return M.MAV_RESULT_ACCEPTED if self.set_mode(RoverMode.RTL) else M.MAV_RESULT_FAILED
+        if c == M.MAV_CMD_MISSION_START:
+            if p[0] != 0 or p[1] != 0:
+                return M.MAV_RESULT_DENIED
+            return M.MAV_RESULT_ACCEPTED if self.set_mode(RoverMode.AUTO) else M.MAV_RESULT_FAILED
+        if c == M.MAV_CMD_DO_CHANGE_SPEED:
+            if int(p[0]) not in (M.SPEED_TYPE_AIRSPEED, M.SPEED_TYPE_GROUNDSPEED) or p[1] <= 0:
+                return M.MAV_RESULT_DENIED
+            self.nav_speed_mps = min(p[1], float(self.fleet.dyn.max_speed_mps[self.index]))
+            self.fleet.ctl.speed_max_mps[self.index] = self.nav_speed_mps
+            return M.MAV_RESULT_ACCEPTED
+        if c == M.MAV_CMD_DO_SET_HOME:
+            return self._set_home(p[0] == 1.0, msg, is_int)
+        if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            return self._set_mission_current(int(p[0]))
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def _set_home(self, use_current: bool, msg, is_int: bool) -> int:
+        if use_current:
+            self.home_n_m, self.home_e_m = self._est()
+        else:
+            lat_e7 = msg.x if is_int else msg.param5 * 1e7
+            lon_e7 = msg.y if is_int else msg.param6 * 1e7
+            if not (math.isfinite(lat_e7) and math.isfinite(lon_e7)) or abs(lat_e7) > 9e8 or abs(lon_e7) > 1.8e9:
+                return M.MAV_RESULT_DENIED
+            n, e = self.plane.latlon_e7_to_ned(lat_e7, lon_e7)
+            self.home_n_m, self.home_e_m = float(n), float(e)
+        self.broadcast(telemetry.home_position(self, self.now_us))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _send_once(self, port: Port, peer: PeerId, msgid: int) -> int:
+        builder = telemetry.BUILDERS.get(msgid)
+        if builder is None:
+            return M.MAV_RESULT_DENIED
+        self.send(port, builder(self, self.now_us), peer)
+        return M.MAV_RESULT_ACCEPTED
+
+    # ---- GUIDED setpoints
+
+    def _on_set_position_target_local_ned(self, port: Port, peer: PeerId, msg) -> None:
+        if self.mode != RoverMode.GUIDED or not self.position_ready():
+            self.counters.setpoints_ignored += 1
+            return
+        if msg.coordinate_frame not in LOCAL_FRAMES:
+            self.counters.setpoints_ignored += 1
+            return
+        mask = msg.type_mask
+        body = msg.coordinate_frame in BODY_FRAMES
+        yaw = float(self.fleet.dyn.yaw_rad[self.index])
+        point = None
+        if not mask & POS_IGNORE:
+            x, y = msg.x, msg.y
+            if not self._finite(x, y):
+                return
+            n, e = self._est()
+            if body:
+                point = (n + x * math.cos(yaw) - y * math.sin(yaw), e + x * math.sin(yaw) + y * math.cos(yaw))
+            elif msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+                point = (n + x, e + y)
+            else:
+                point = (self.origin_n_m + x, self.origin_e_m + y)
+        self._guided_common(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, body, yaw,
+                            "SET_POSITION_TARGET_LOCAL_NED")
+
+    def _on_set_position_target_global_int(self, port: Port, peer: PeerId, msg) -> None:
+        if self.mode != RoverMode.GUIDED or not self.position_ready():
+            self.counters.setpoints_ignored += 1
+            return
+        if msg.coordinate_frame not in GLOBAL_FRAMES:
+            self.counters.setpoints_ignored += 1
+            return
+        point = None
+        if not msg.type_mask & POS_IGNORE:
+            if abs(msg.lat_int) > 900_000_000 or abs(msg.lon_int) > 1_800_000_000:
+                self.counters.bad_setpoints += 1
+                return
+            n, e = self.plane.latlon_e7_to_ned(msg.lat_int, msg.lon_int)
+            point = (float(n), float(e))
+        self._guided_common(msg.type_mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, False,
+                            float(self.fleet.dyn.yaw_rad[self.index]), "SET_POSITION_TARGET_GLOBAL_INT")
+
+    def _finite(self, *values: float) -> bool:
+        if all(math.isfinite(v) for v in values):
+            return True
+        self.counters.bad_setpoints += 1
+        self.send_text(M.MAV_SEVERITY_WARNING, "Ignoring setpoint with NaN/inf value")
+        return False
+
+    def _guided_common(self, mask: int, point, vx: float, vy: float, yaw_sp: float,
+                       yaw_rate_sp: float, body: bool, yaw_now: float, name: str) -> None:
+        """Rover's type_mask handling: a group is ignored if any of its bits is set."""
+        vel_ignore = bool(mask & VEL_IGNORE)
+        yaw_ignore = bool(mask & YAW_IGNORE)
+        rate_ignore = bool(mask & YAW_RATE_IGNORE)
+        used = [v for v, ign in ((vx, vel_ignore), (vy, vel_ignore), (yaw_sp, yaw_ignore),
+                                 (yaw_rate_sp, rate_ignore)) if not ign]
+        if not self._finite(*used):
+            return
+        if not mask & ACC_IGNORE:
+            self.send_text(M.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
+            return
+        speed_max = self._speed_default()
+        speed = heading = 0.0
+        if not vel_ignore:
+            speed = min(math.hypot(vx, vy), speed_max)
+            heading = math.atan2(vy, vx) + (yaw_now if body else 0.0)
+        if not yaw_ignore:
+            heading = yaw_sp + (yaw_now if body else 0.0)
+        if not vel_ignore and (not yaw_ignore or not rate_ignore) and vx < 0:
+            speed = -speed
+        heading = float(wrap_pi(heading))
+        if point is not None:
+            self.guided_attitude_target = False
+            self._set_target(TargetKind.WAYPOINT, point_n_m=point[0], point_e_m=point[1])
+            return
+        if not vel_ignore and rate_ignore:
+            self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=speed)
+        elif not vel_ignore and yaw_ignore and not rate_ignore:
+            self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=speed)
+        elif vel_ignore and not yaw_ignore and rate_ignore:
+            self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=0.0)
+        elif vel_ignore and yaw_ignore and not rate_ignore:
+            self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=0.0)
+        else:
+            self.counters.setpoints_ignored += 1
+            return
+        self.guided_attitude_target = True
+        self.guided_last_us = self.now_us
+
+    # ---- parameters
+
+    def _param_value(self, spec, asked_name: str | None = None):
+        name = asked_name or self.params.listed_name(spec)
+        return M.MAVLink_param_value_message(name.encode(), self.params.get(spec.name), spec.mav_type,
+                                             len(self.params), self.params.index_of(spec))
+
+    def _on_param_request_list(self, port: Port, peer: PeerId, msg) -> None:
+        for spec in self.params.specs():
+            self.send(port, self._param_value(spec), peer)
+
+    def _on_param_request_read(self, port: Port, peer: PeerId, msg) -> None:
+        if msg.param_index >= 0:
+            spec = self.params.at(msg.param_index)
+            asked = None
+        else:
+            asked = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            spec = self.params.spec(asked)
+        if spec is not None:
+            self.send(port, self._param_value(spec, asked), peer)
+
+    def _on_param_set(self, port: Port, peer: PeerId, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        if not math.isfinite(msg.param_value):
+            self.send_text(M.MAV_SEVERITY_WARNING, f"Param {name}: value must be finite")
+            return
+        spec = self.params.set(name, msg.param_value)
+        if spec is None:
+            self.send_text(M.MAV_SEVERITY_WARNING, f"Param {name}: unknown parameter")
+            return
+        if spec.name in ("SYSID_THISMAV",) and not 1 <= self.params.get(spec.name) <= 255:
+            self.params.set(spec.name, self.sysid)
+        self._apply_params()
+        # ArduPilot announces a changed value on every link.
+        self.broadcast(self._param_value(spec, name))
+
+    # ---- telemetry rates
+
+    def _interval_us(self, port: Port, msgid: int) -> int:
+        """Current interval of `msgid` on `port` (-1 = off)."""
+        if msgid in port.overrides_us:
+            return port.overrides_us[msgid]
+        if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return telemetry.HEARTBEAT_INTERVAL_US
+        group = telemetry.STREAM_OF[msgid]
+        rate = self.params.get(f"SR{min(port.channel, 3)}_{group}")
+        return int(1e6 / rate) if rate > 0 else -1
+
+    def _reschedule(self, port: Port) -> None:
+        loop_us = 20_000
+        sched = []
+        for msgid in (M.MAVLINK_MSG_ID_HEARTBEAT, *telemetry.STREAM_OF):
+            interval = self._interval_us(port, msgid)
+            if interval > 0:
+                sched.append((msgid, max(interval, loop_us)))
+                port.next_due_us.setdefault(msgid, self.now_us)
+        port.schedule = sched
+        port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
+
+    def _set_message_interval(self, port: Port, msgid: int, interval_us: float) -> int:
+        if msgid not in telemetry.STREAM_OF and msgid != M.MAVLINK_MSG_ID_HEARTBEAT:
+            return M.MAV_RESULT_DENIED
+        if interval_us == 0:
+            port.overrides_us.pop(msgid, None)
+        elif interval_us < 0:
+            port.overrides_us[msgid] = -1
+        else:
+            port.overrides_us[msgid] = int(interval_us)
+            port.next_due_us[msgid] = self.now_us
+        self._reschedule(port)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _on_request_data_stream(self, port: Port, peer: PeerId, msg) -> None:
+        groups = telemetry.DATA_STREAM_GROUPS.get(msg.req_stream_id)
+        if groups is None:
+            return
+        rate = msg.req_message_rate if msg.start_stop else 0
+        for g in groups:
+            self.params.set(f"SR{min(port.channel, 3)}_{g}", rate)
+        for msgid, group in telemetry.STREAM_OF.items():
+            if group in groups:
+                port.overrides_us.pop(msgid, None)
+        self._reschedule(port)
+
+    def send_telemetry(self, now_us: int) -> None:
+        """Send every streamed message that is due on each port."""
+        self.now_us = now_us
+        for port in self.ports:
+            if now_us < port.next_any_us:
+                continue
+            due = port.next_due_us
+            nxt = 1 << 62
+            for msgid, interval in port.schedule:
+                t = due[msgid]
+                if now_us >= t:
+                    self.send(port, telemetry.BUILDERS[msgid](self, now_us))
+                    t += interval
+                    if t <= now_us:
+                        t = now_us + interval
+                    due[msgid] = t
+                if t < nxt:
+                    nxt = t
+            port.next_any_us = nxt
+
+    # ---- missions
+
+    def _on_mission_count(self, port: Port, peer: PeerId, msg) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype != M.MAV_MISSION_TYPE_MISSION:
+            self._mission_ack(port, peer, msg, M.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if msg.count == 0:
+            self.mission.items = []
+            self.mission.current_seq = 0
+            self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
+            return
+        if msg.count > 700:
+            self._mission_ack(port, peer, msg, M.MAV_MISSION_NO_SPACE)
+            return
+        self.mission.upload = Upload(port, peer, msg.get_srcSystem(), msg.get_srcComponent(),
+                                     msg.count, [], self.now_us + REQUEST_RETRY_US)
+        self._request_item(self.mission.upload)
+
+    def _request_item(self, up: Upload) -> None:
+        self.send(up.port, M.MAVLink_mission_request_int_message(up.sysid, up.compid, len(up.items),
+                                                                 M.MAV_MISSION_TYPE_MISSION), up.peer)
+        up.deadline_us = self.now_us + REQUEST_RETRY_US
+
+    def _mission_ack(self, port: Port, peer: PeerId, msg, result: int, mtype: int = 0) -> None:
+        self.send(port, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                      result, mtype), peer)
+
+    def _on_mission_item_int(self, port: Port, peer: PeerId, msg) -> None:
+        up = self.mission.upload
+        if up is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+            return
+        if msg.seq != len(up.items):
+            self._request_item(up)
+            return
+        if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4,
+                                              msg.x, msg.y, msg.z)):
+            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID)
+            self.mission.upload = None
+            return
+        up.items.append(item_from_message(msg))
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request_item(up)
+            return
+        self.mission.items = up.items
+        self.mission.upload = None
+        self.mission.current_seq = min(1, len(up.items) - 1) if len(up.items) > 1 else 0
+        self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
+
+    def _on_mission_request_list(self, port: Port, peer: PeerId, msg) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        count = len(self.mission.items) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
+        self.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                        count, mtype), peer)
+
+    def _on_mission_request_int(self, port: Port, peer: PeerId, msg) -> None:
+        items = self.mission.items
+        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
+            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE,
+                              getattr(msg, "mission_type", 0))
+            return
+        it = items[msg.seq]
+        if msg.seq == 0:
+            lat, lon = self.plane.ned_to_latlon_e7(self.home_n_m, self.home_e_m)
+            it = MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0,
+                             int(round(float(lat))), int(round(float(lon))), self.home_alt_mm / 1000)
+        self.send(port, M.MAVLink_mission_item_int_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command,
+            int(it.seq == self.mission.current_seq), it.autocontinue, it.param1, it.param2,
+            it.param3, it.param4, it.x, it.y, it.z, M.MAV_MISSION_TYPE_MISSION), peer)
+
+    def _on_mission_clear_all(self, port: Port, peer: PeerId, msg) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype == M.MAV_MISSION_TYPE_MISSION:
+            self.mission.items = []
+            self.mission.current_seq = 0
+        self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED, mtype)
+
+    def _on_mission_set_current(self, port: Port, peer: PeerId, msg) -> None:
+        self._set_mission_current(msg.seq)
+
+    def _set_mission_current(self, seq: int) -> int:
+        if not 0 <= seq < len(self.mission.items):
+            return M.MAV_RESULT_DENIED
+        self.mission.current_seq = max(seq, 1)
+        if self.mode == RoverMode.AUTO:
+            self._auto_done = False
+            self._auto_start_item()
+        self.broadcast(telemetry.mission_current(self, self.now_us))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _auto_start_item(self) -> None:
+        """Begin the current item, running non-navigation items at once."""
+        items = self.mission.items
+        while self.mission.current_seq < len(items):
+            it = items[self.mission.current_seq]
+            if it.command == M.MAV_CMD_NAV_WAYPOINT:
+                n, e = self.plane.latlon_e7_to_ned(it.x, it.y)
+                self._set_target(TargetKind.WAYPOINT, point_n_m=float(n), point_e_m=float(e))
+                return
+            if it.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                self._set_target(TargetKind.WAYPOINT, point_n_m=self.home_n_m, point_e_m=self.home_e_m)
+                return
+            if it.command == M.MAV_CMD_NAV_LOITER_UNLIM:
+                n, e = self.plane.latlon_e7_to_ned(it.x, it.y)
+                self._set_target(TargetKind.LOITER, point_n_m=float(n), point_e_m=float(e))
+                return
+            if it.command == M.MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
+                self.nav_speed_mps = it.param2
+                self.fleet.ctl.speed_max_mps[self.index] = it.param2
+            self.mission.current_seq += 1
+        self._mission_complete()
+
+    def _mission_complete(self) -> None:
+        self._auto_done = True
+        self.send_text(M.MAV_SEVERITY_INFO, "Mission Complete")
+        behave = int(self.params.get("MIS_DONE_BEHAVE"))
+        self.set_mode(RoverMode.LOITER if behave == 1 else
+                      RoverMode.MANUAL if behave == 3 else RoverMode.HOLD)
+
+    # ---------------------------------------------------------------- periodic logic
+
+    def update(self, now_us: int) -> None:
+        """Rover's slower loops (10 Hz here): guided timeout, arrivals, failsafe, uploads."""
+        self.now_us = now_us
+        ctl, i = self.fleet.ctl, self.index
+        if self.mode == RoverMode.GUIDED:
+            if self.guided_attitude_target:
+                timeout_s = self.params.get("GUID_TIMEOUT")
+                if now_us - self.guided_last_us > timeout_s * 1e6:
+                    self.guided_attitude_target = False
+                    self.send_text(M.MAV_SEVERITY_WARNING,
+                                   f"target not received last {timeout_s:g}secs, stopping")
+                    self._loiter_here()
+            elif ctl.kind[i] == TargetKind.WAYPOINT and ctl.arrived[i]:
+                self._loiter_here()
+        elif self.mode == RoverMode.RTL and ctl.kind[i] == TargetKind.WAYPOINT and ctl.arrived[i]:
+            self._set_target(TargetKind.LOITER, point_n_m=self.home_n_m, point_e_m=self.home_e_m)
+        elif self.mode == RoverMode.AUTO and not self._auto_done and ctl.arrived[i] \
+                and ctl.kind[i] == TargetKind.WAYPOINT:
+            seq = self.mission.current_seq
+            n, e = self._est()
+            dist = math.hypot(float(ctl.point_n_m[i]) - n, float(ctl.point_e_m[i]) - e)
+            self.broadcast(M.MAVLink_mission_item_reached_message(seq))
+            self.send_text(M.MAV_SEVERITY_INFO, f"Reached waypoint #{seq} dist {int(round(dist))}m")
+            self.mission.current_seq += 1
+            self._auto_start_item()
+            self.broadcast(telemetry.mission_current(self, now_us))
+        self._gcs_failsafe_check(now_us)
+        up = self.mission.upload
+        if up is not None and now_us >= up.deadline_us:
+            up.retries += 1
+            if up.retries > REQUEST_RETRIES:
+                self.send(up.port, M.MAVLink_mission_ack_message(
+                    up.sysid, up.compid, M.MAV_MISSION_OPERATION_CANCELLED, 0), up.peer)
+                self.mission.upload = None
+            else:
+                self._request_item(up)
+
+    def _gcs_failsafe_check(self, now_us: int) -> None:
+        """`Rover::gcs_failsafe_check` + `failsafe_trigger`: the GCS is lost after
+        FS_GCS_TIMEOUT without its heartbeat; the action runs once the loss has lasted
+        FS_TIMEOUT more, unless in RTL (or HOLD without FS_OPTIONS bit 0)."""
+        p = self.params
+        enabled = int(p.get("FS_GCS_ENABLE"))
+        if enabled == 0 or self.gcs_last_seen_us is None:
+            on = False
+        else:
+            on = now_us - self.gcs_last_seen_us >= p.get("FS_GCS_TIMEOUT") * 1e6
+        old_bits = self.failsafe_bits
+        self.failsafe_bits = (old_bits | FAILSAFE_GCS) if on else (old_bits & ~FAILSAFE_GCS)
+        if old_bits == 0 and self.failsafe_bits != 0:
+            self.failsafe_start_us = now_us
+        if self.failsafe_triggered and self.failsafe_bits == 0:
+            self.send_text(M.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")
+        self.failsafe_triggered &= self.failsafe_bits
+        active_in_hold = int(p.get("FS_OPTIONS")) & 1
+        if (self.failsafe_triggered == 0 and self.failsafe_bits != 0
+                and now_us - self.failsafe_start_us > p.get("FS_TIMEOUT") * 1e6
+                and self.mode != RoverMode.RTL
+                and (self.mode != RoverMode.HOLD or active_in_hold)):
+            self.failsafe_triggered = self.failsafe_bits
+            self.send_text(M.MAV_SEVERITY_WARNING, "GCS Failsafe")
+            if self.mode == RoverMode.AUTO and enabled == 2:
+                self.send_text(M.MAV_SEVERITY_WARNING, "Failsafe - Continuing Auto Mode")
+                return
+            action = int(p.get("FS_ACTION"))
+            if action in (1, 3):
+                if not self.set_mode(RoverMode.RTL):
+                    self.set_mode(RoverMode.HOLD)
+            elif action in (2, 4):
+                self.set_mode(RoverMode.HOLD)
+
+    def _on_setup_signing(self, port: Port, peer: PeerId, msg) -> None:
+        """Accepted unsigned only while signing is off; once on, only signed with the current
+        key (the signature check ran in `receive`). An all-zero key turns signing off."""
+        self._set_signing_key(bytes(msg.secret_key), msg.initial_timestamp)
+
+
+_HANDLERS = {
+    "HEARTBEAT": RoverAutopilot._on_heartbeat,
+    "SET_MODE": RoverAutopilot._on_set_mode,
+    "COMMAND_LONG": RoverAutopilot._on_command_long,
+    "COMMAND_INT": RoverAutopilot._on_command_int,
+    "SET_POSITION_TARGET_LOCAL_NED": RoverAutopilot._on_set_position_target_local_ned,
+    "SET_POSITION_TARGET_GLOBAL_INT": RoverAutopilot._on_set_position_target_global_int,
+    "PARAM_REQUEST_LIST": RoverAutopilot._on_param_request_list,
+    "PARAM_REQUEST_READ": RoverAutopilot._on_param_request_read,
+    "PARAM_SET": RoverAutopilot._on_param_set,
+    "REQUEST_DATA_STREAM": RoverAutopilot._on_request_data_stream,
+    "MISSION_COUNT": RoverAutopilot._on_mission_count,
+    "MISSION_ITEM_INT": RoverAutopilot._on_mission_item_int,
+    "MISSION_ITEM": RoverAutopilot._on_mission_item_int,
+    "MISSION_REQUEST_LIST": RoverAutopilot._on_mission_request_list,
+    "MISSION_REQUEST_INT": RoverAutopilot._on_mission_request_int,
+    "MISSION_REQUEST": RoverAutopilot._on_mission_request_int,
+    "MISSION_CLEAR_ALL": RoverAutopilot._on_mission_clear_all,
+    "MISSION_SET_CURRENT": RoverAutopilot._on_mission_set_current,
+    "SETUP_SIGNING": RoverAutopilot._on_setup_signing,
+}

@@ -1,0 +1,104 @@
+"""Rover navigation targets and the speed and steering controllers, for a whole fleet.
+
+Each boat holds one navigation target of a kind (`TargetKind`), written by its autopilot when
+a mode or a GUIDED setpoint says so, and turned here, on arrays, into throttle and yaw-rate
+commands for `FleetDynamics`:
+
+- speed: the target speed is slewed by `ATC_ACCEL_MAX` (m/s/s), then throttle =
+  feed-forward (u_t / u_max)^2 (signed) + `ATC_SPEED_P` * error + `ATC_SPEED_I` * integral;
+- steering: yaw-rate command = `ATC_STR_ANG_P` * heading error, limited to `ATC_STR_RAT_MAX`
+  (and by the hull's turning radius in `FleetDynamics`);
+- waypoints: heading to the point, speed limited so the boat can stop at it, arrival within
+  `WP_RADIUS`; loiter: return at a speed growing with distance when outside `LOIT_RADIUS`.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+import numpy as np
+
+from autopilot_sim.hull import FleetDynamics, wrap_pi
+
+
+class TargetKind(IntEnum):
+    MOTORS_OFF = 0      # disarmed, HOLD, MANUAL without sticks: no thrust, the boat drifts
+    STOP = 1            # actively brake to zero speed, heading held
+    HEADING_SPEED = 2   # GUIDED velocity / heading setpoints
+    TURN_RATE_SPEED = 3  # GUIDED velocity + yaw-rate setpoints
+    WAYPOINT = 4        # drive to a point (GUIDED position, AUTO, RTL)
+    LOITER = 5          # hold within LOIT_RADIUS of a point
+
+
+class FleetController:
+    """Per-boat navigation targets and controller state, as arrays of length N."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.kind = np.zeros(n, dtype=np.int8)
+        self.speed_mps = np.zeros(n)
+        self.heading_rad = np.zeros(n)
+        self.turn_rate_rps = np.zeros(n)
+        self.point_n_m = np.zeros(n)
+        self.point_e_m = np.zeros(n)
+        self.speed_max_mps = np.full(n, 5.0)
+        self.accel_max_mps2 = np.full(n, 1.5)
+        self.heading_p = np.full(n, 2.0)
+        self.turn_rate_max_rps = np.full(n, math.radians(120.0))
+        self.speed_p = np.full(n, 0.8)
+        self.speed_i = np.full(n, 0.3)
+        self.wp_radius_m = np.full(n, 2.0)
+        self.loiter_radius_m = np.full(n, 2.0)
+        self.speed_slewed_mps = np.zeros(n)
+        self.speed_integral = np.zeros(n)
+        self.arrived = np.zeros(n, dtype=bool)
+
+    def step(self, dyn: FleetDynamics, est_n_m, est_e_m, dt_s: float, armed=None) -> None:
+        """Write `dyn.throttle_cmd` and `dyn.yaw_rate_cmd_rps` for every boat; a disarmed
+        boat (`armed` False) gets no thrust whatever its target."""
+        kind = self.kind if armed is None else np.where(armed, self.kind, TargetKind.MOTORS_OFF)
+        dn = self.point_n_m - est_n_m
+        de = self.point_e_m - est_e_m
+        dist = np.hypot(dn, de)
+        bearing = np.arctan2(de, dn)
+        yaw = dyn.yaw_rad
+
+        to_point = (kind == TargetKind.WAYPOINT) | (kind == TargetKind.LOITER)
+        heading = np.where(to_point, bearing, self.heading_rad)
+        # Stop-at-the-point speed profile, and slowing for large heading errors.
+        stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
+        align = np.clip(np.cos(wrap_pi(bearing - yaw)), 0.1, 1.0)
+        wp_speed = np.minimum(self.speed_max_mps, stopping) * align
+        loiter_out = dist > self.loiter_radius_m
+        loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
+                                                       0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)
+        speed = np.select(
+            [kind == TargetKind.WAYPOINT, kind == TargetKind.LOITER,
+             (kind == TargetKind.HEADING_SPEED) | (kind == TargetKind.TURN_RATE_SPEED)],
+            [wp_speed, loiter_speed, np.clip(self.speed_mps, -self.speed_max_mps, self.speed_max_mps)],
+            0.0)
+        self.arrived = (kind == TargetKind.WAYPOINT) & (dist <= self.wp_radius_m)
+
+        step_max = self.accel_max_mps2 * dt_s
+        self.speed_slewed_mps += np.clip(speed - self.speed_slewed_mps, -step_max, step_max)
+        target = self.speed_slewed_mps
+        err = target - dyn.surge_mps
+        self.speed_integral = np.clip(self.speed_integral + err * dt_s, -2.0, 2.0)
+        ratio = target / dyn.max_speed_mps
+        ff = np.where(ratio >= 0, ratio * ratio, -ratio * ratio / np.maximum(dyn.reverse_ratio, 1e-3))
+        thr = ff + self.speed_p * err + self.speed_i * self.speed_integral
+
+        hold_heading = np.where(kind == TargetKind.STOP, yaw, heading)
+        rate = np.clip(self.heading_p * wrap_pi(hold_heading - yaw),
+                       -self.turn_rate_max_rps, self.turn_rate_max_rps)
+        rate = np.where(kind == TargetKind.TURN_RATE_SPEED,
+                        np.clip(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
+        loiter_in = (kind == TargetKind.LOITER) & ~loiter_out
+        rate = np.where(loiter_in, 0.0, rate)
+
+        off = kind == TargetKind.MOTORS_OFF
+        self.speed_integral[off] = 0.0
+        self.speed_slewed_mps[off] = dyn.surge_mps[off]
+        dyn.throttle_cmd = np.where(off, 0.0, np.clip(thr, -1.0, 1.0))
+        dyn.yaw_rate_cmd_rps = np.where(off, 0.0, rate)

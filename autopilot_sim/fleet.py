@@ -1,0 +1,76 @@
+"""The physical fleet: hull dynamics, controllers and position estimates on arrays.
+
+Truth (`dyn.north_m`, ...) stays inside the simulator for metrics; autopilots navigate on and
+report the estimate (`est_*`), a GPS-like fix refreshed at the GPS rate with a first-order
+Gauss-Markov error per boat (sigma `noise_sigma_m`, correlation time `correlation_s`), each boat
+drawing from its own named RNG stream so adding a boat leaves the others' noise unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot_sim.control import FleetController
+from autopilot_sim.hull import FleetDynamics, HullParams
+from autopilot_sim.scenario import EnvironmentConfig, GpsConfig
+from bridge.rng import RngStreams
+
+
+class Fleet:
+    """N boats stepped together; index i is boat i."""
+
+    def __init__(self, hulls: list[HullParams], north_m, east_m, yaw_rad, gps: GpsConfig,
+                 environment: EnvironmentConfig, rng: RngStreams) -> None:
+        n = len(hulls)
+        self.n = n
+        self.dyn = FleetDynamics(hulls, north_m, east_m, yaw_rad)
+        self.ctl = FleetController(n)
+        self.armed = np.zeros(n, dtype=bool)
+        self.gps_sigma_m = np.full(n, gps.noise_sigma_m)
+        self.gps_vel_sigma_mps = np.full(n, gps.velocity_sigma_mps)
+        self.gps_period_us = np.full(n, int(1e6 / gps.rate_hz), dtype=np.int64)
+        self.gps_tau_s = gps.correlation_s
+        self.current = (environment.current_north_mps, environment.current_east_mps)
+        self.wind = (environment.wind_north_mps, environment.wind_east_mps)
+        self._rngs = [rng.stream(f"boat/{i}/gps") for i in range(n)]
+        self._err_n = np.array([r.normal(0.0, 1.0) for r in self._rngs]) * self.gps_sigma_m
+        self._err_e = np.array([r.normal(0.0, 1.0) for r in self._rngs]) * self.gps_sigma_m
+        self._gps_due_us = np.zeros(n, dtype=np.int64)
+        self.est_n_m = self.dyn.north_m + self._err_n
+        self.est_e_m = self.dyn.east_m + self._err_e
+        self.est_vn_mps = np.zeros(n)
+        self.est_ve_mps = np.zeros(n)
+
+    def step(self, now_us: int, dt_s: float) -> None:
+        """Controllers on the estimate, then physics, then any GPS fixes that are due."""
+        ctl = self.ctl
+        ctl.step(self.dyn, self.est_n_m, self.est_e_m, dt_s, self.armed)
+        self.dyn.step(dt_s, self.current, self.wind)
+        due = np.flatnonzero(self._gps_due_us <= now_us)
+        if due.size:
+            self._fix(due, now_us)
+
+    def _fix(self, idx: np.ndarray, now_us: int) -> None:
+        dyn = self.dyn
+        for i in idx:
+            i = int(i)
+            period_s = self.gps_period_us[i] / 1e6
+            a = math.exp(-period_s / self.gps_tau_s)
+            s = self.gps_sigma_m[i] * math.sqrt(1.0 - a * a)
+            z = self._rngs[i].normal(0.0, 1.0, 4)
+            self._err_n[i] = a * self._err_n[i] + s * z[0]
+            self._err_e[i] = a * self._err_e[i] + s * z[1]
+            vs = self.gps_vel_sigma_mps[i]
+            self.est_vn_mps[i] = dyn.vn_mps[i] + vs * z[2]
+            self.est_ve_mps[i] = dyn.ve_mps[i] + vs * z[3]
+            self._gps_due_us[i] = now_us + self.gps_period_us[i]
+        self.est_n_m[idx] = dyn.north_m[idx] + self._err_n[idx]
+        self.est_e_m[idx] = dyn.east_m[idx] + self._err_e[idx]
+
+    def set_gps(self, i: int, sigma_m: float | None = None, rate_hz: float | None = None) -> None:
+        if sigma_m is not None:
+            self.gps_sigma_m[i] = max(0.0, sigma_m)
+        if rate_hz is not None and rate_hz > 0:
+            self.gps_period_us[i] = int(1e6 / min(rate_hz, 50.0))

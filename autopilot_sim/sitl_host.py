@@ -1,0 +1,157 @@
+"""Host N simulated boats in one process, each serving MAVLink like ArduPilot SITL.
+
+Boat i (0-based) has sysid i + 1 (like `--auto-sysid`) and listens on TCP
+`base_port + 10 * i` (like `--count`); base port 0 gives every boat an OS-chosen free port.
+An optional `out` endpoint (e.g. ``udpout:127.0.0.1:14550``) carries every boat's telemetry
+on one link and routes commands back by `target_system`.
+
+The host loop is lock-step: each tick polls every link, runs the autopilots, steps the fleet's
+physics by 1/loop_rate and sends the telemetry due. With a `LockstepClock` the host advances
+sim time itself (`step`, `run_until`); with a `WallClock`, `run` paces ticks to wall time
+times the speedup.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+from autopilot_sim.autopilot import Port, RoverAutopilot
+from autopilot_sim.fleet import Fleet
+from autopilot_sim.scenario import FleetConfig
+from bridge.clock import LockstepClock, WallClock
+from bridge.endpoint import Endpoint, parse_endpoint
+from bridge.geodesy import LocalTangentPlane
+from bridge.mavlink_codec import decode
+from bridge.mavlink_link import MavlinkLink
+from bridge.net import TcpServerTransport, open_transport
+from bridge.rng import RngStreams
+from bridge.transport import Transport
+
+UPDATE_INTERVAL_US = 100_000
+SERIAL0 = 0
+OUT_CHANNEL = 1
+
+
+class SitlHost:
+    """The boats of `cfg`, their links and the loop that drives them."""
+
+    def __init__(self, cfg: FleetConfig, seed: int, clock: LockstepClock | WallClock,
+                 base_port: int | None = 5760, bind_host: str = "127.0.0.1",
+                 out: str | Endpoint | None = None, source: str = "fleet") -> None:
+        boats = cfg.resolved_boats()
+        self.cfg = cfg
+        self.clock = clock
+        self.plane = LocalTangentPlane(cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m)
+        self.fleet = Fleet([b.hull_params() for b in boats], [b.north_m for b in boats],
+                           [b.east_m for b in boats], [math.radians(b.heading_deg) for b in boats],
+                           cfg.gps, cfg.environment, RngStreams(seed))
+        self.boats = [RoverAutopilot(i, i + 1, self.fleet, self.plane, b, cfg, f"{source}.boats[{i}]")
+                      for i, b in enumerate(boats)]
+        self.dt_us = 1_000_000 // cfg.loop_rate_hz
+        self.now_us = 0
+        self._next_update_us = 0
+        self._own_links: list[tuple[MavlinkLink, Port, RoverAutopilot]] = []
+        self._shared_links: list[tuple[MavlinkLink, dict[int, Port]]] = []
+        self.endpoints: list[tuple[int, str]] = []
+        if base_port is not None:
+            for i, boat in enumerate(self.boats):
+                port = 0 if base_port == 0 else base_port + 10 * i
+                transport = TcpServerTransport(Endpoint("tcp_server", bind_host, port))
+                self.attach(i, transport, SERIAL0)
+                self.endpoints.append((boat.sysid, f"tcp:{bind_host}:{transport.local_address[1]}"))
+        self.out_link: MavlinkLink | None = None
+        if out is not None:
+            ep = parse_endpoint(out) if isinstance(out, str) else out
+            self.out_link = self.attach_shared(open_transport(ep), OUT_CHANNEL)
+
+    # ---------------------------------------------------------------- links
+
+    def attach(self, index: int, transport: Transport, channel: int) -> MavlinkLink:
+        """Serve boat `index` on its own link (a TCP port, an in-process pair...)."""
+        link = MavlinkLink(transport, f"boat{index + 1}/ch{channel}")
+        boat = self.boats[index]
+        self._own_links.append((link, boat.add_port(link, channel), boat))
+        return link
+
+    def attach_shared(self, transport: Transport, channel: int) -> MavlinkLink:
+        """One link carrying every boat (a ground-station UDP link)."""
+        link = MavlinkLink(transport, f"shared/ch{channel}")
+        ports = {i: b.add_port(link, channel) for i, b in enumerate(self.boats)}
+        self._shared_links.append((link, ports))
+        return link
+
+    def links(self) -> list[MavlinkLink]:
+        return [lk for lk, _, _ in self._own_links] + [lk for lk, _ in self._shared_links]
+
+    # ---------------------------------------------------------------- the loop
+
+    def step(self) -> None:
+        """One loop tick at `now_us`, then advance sim time by one tick."""
+        now = self.now_us
+        for link, port, boat in self._own_links:
+            for peer, frame in link.poll():
+                msg = self._decode(link, frame)
+                if msg is not None:
+                    boat.receive(port, peer, frame, msg, now)
+        if self._shared_links:
+            by_sysid = {b.sysid: b for b in self.boats}
+            for link, ports in self._shared_links:
+                for peer, frame in link.poll():
+                    msg = self._decode(link, frame)
+                    if msg is None:
+                        continue
+                    target = getattr(msg, "target_system", 0)
+                    targets = self.boats if target == 0 else [by_sysid.get(target)]
+                    for boat in targets:
+                        if boat is not None:
+                            boat.receive(ports[boat.index], peer, frame, msg, now)
+        if now >= self._next_update_us:
+            for boat in self.boats:
+                boat.update(now)
+            self._next_update_us = now + UPDATE_INTERVAL_US
+        self.fleet.step(now, self.dt_us / 1e6)
+        self.now_us = now + self.dt_us
+        if isinstance(self.clock, LockstepClock):
+            self.clock.advance_us(self.dt_us)
+        for boat in self.boats:
+            boat.send_telemetry(self.now_us)
+
+    @staticmethod
+    def _decode(link: MavlinkLink, frame):
+        try:
+            return decode(frame)
+        except Exception:  # a checked frame pymavlink still cannot build: count, drop
+            link.counters.decode_errors += 1
+            return None
+
+    def run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Step until `done()` or `timeout_s` of sim time passed; True if done."""
+        end = self.now_us + int(timeout_s * 1e6)
+        while self.now_us < end:
+            if done():
+                return True
+            self.step()
+        return done()
+
+    def run_for(self, duration_s: float) -> None:
+        end = self.now_us + int(duration_s * 1e6)
+        while self.now_us < end:
+            self.step()
+
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Run paced to a `WallClock` until `should_stop()` (checked at least every 50 ms)."""
+        clock = self.clock
+        if not isinstance(clock, WallClock):
+            raise TypeError("SitlHost.run needs a WallClock; use step/run_until for lock-step")
+        while not should_stop():
+            wait_s = clock.wall_seconds_until(self.now_us)
+            if wait_s > 0:
+                time.sleep(min(wait_s, 0.05))
+                continue
+            self.step()
+
+    def close(self) -> None:
+        for link in self.links():
+            link.close()

@@ -1,0 +1,93 @@
+"""`usv-swarm` command line: the composition root that wires the packages into a run."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from bridge.config import ConfigError, from_dict, load_yaml_mapping
+from bridge.endpoint import EndpointError, parse_endpoint
+
+
+def _sitl(args: argparse.Namespace) -> int:
+    from autopilot_sim.scenario import FleetConfig
+    from autopilot_sim.sitl_host import SitlHost
+    from bridge.clock import WallClock
+
+    seed = args.seed
+    fleet_data: dict = {}
+    source = "fleet"
+    if args.scenario:
+        data = load_yaml_mapping(args.scenario)
+        source = f"{args.scenario}: fleet"
+        fleet_data = dict(data.get("fleet") or {})
+        if seed is None:
+            seed = data.get("seed", 1)
+    if args.count is not None:
+        fleet_data["count"] = args.count
+        fleet_data.pop("boats", None) if not fleet_data.get("boats") else None
+    try:
+        cfg = from_dict(FleetConfig, fleet_data, source=args.scenario or "<command line>", path="fleet")
+        if args.out:
+            parse_endpoint(args.out)
+        clock = WallClock(args.speedup)
+        cfg = _with_wall_epoch(cfg, clock)
+        host = SitlHost(cfg, seed if seed is not None else 1, clock, base_port=args.base_port,
+                        out=args.out, source=source)
+    except (ConfigError, EndpointError, ValueError, OSError) as exc:
+        print(f"usv-swarm sitl: {exc}", file=sys.stderr)
+        return 2
+    stop = {"flag": False}
+
+    def _stop(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    for sysid, url in host.endpoints:
+        print(f"boat sysid={sysid} mavlink={url}", flush=True)
+    if args.out:
+        print(f"all boats also on {args.out}", flush=True)
+    print(f"usv-swarm sitl: {len(host.boats)} boats, speedup {args.speedup:g}; Ctrl-C to stop",
+          flush=True)
+    try:
+        host.run(lambda: stop["flag"])
+    finally:
+        host.close()
+    print(f"usv-swarm sitl: stopped at sim time {host.now_us / 1e6:.1f} s", flush=True)
+    return 0
+
+
+def _with_wall_epoch(cfg, clock):
+    """Real-time runs stamp SYSTEM_TIME and signing with the wall clock's start."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, epoch_unix_s=clock.unix_start_s)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="usv-swarm", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sitl = sub.add_parser("sitl", help="host N simulated ArduPilot-Rover boats over MAVLink",
+                          description="Host N simulated boats; boat i has sysid i+1 and serves "
+                                      "MAVLink on TCP base_port + 10*i (base port 0: free ports).")
+    sitl.add_argument("--count", type=int, default=None, help="number of boats (default 1)")
+    sitl.add_argument("--base-port", type=int, default=5760, help="TCP port of boat 1 (default 5760)")
+    sitl.add_argument("--speedup", type=float, default=1.0, help="sim time per wall time (default 1)")
+    sitl.add_argument("--scenario", type=Path, default=None, help="scenario YAML (its fleet: section)")
+    sitl.add_argument("--seed", type=int, default=None, help="scenario seed (default: scenario's or 1)")
+    sitl.add_argument("--out", default=None, help="also send all boats' telemetry to this UDP "
+                                                  "endpoint, e.g. udp:127.0.0.1:14550")
+    sitl.set_defaults(func=_sitl)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
