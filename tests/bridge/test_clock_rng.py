@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+
+from bridge.clock import LockstepClock, WallClock
+from bridge.rng import RngStreams
+
+
+def test_lockstep_clock_moves_only_when_advanced():
+    c = LockstepClock()
+    assert c.now_us() == 0
+    assert c.advance_us(20_000) == 20_000
+    assert c.now_us() == 20_000
+    with pytest.raises(ValueError):
+        c.advance_us(-1)
+
+
+def test_wall_clock_scales_by_speedup():
+    t = [100.0]
+    c = WallClock(speedup=10.0, monotonic_s=lambda: t[0])
+    t[0] = 100.5
+    assert c.now_us() == 5_000_000
+    assert c.wall_seconds_until(6_000_000) == pytest.approx(0.1)
+    with pytest.raises(ValueError):
+        WallClock(speedup=0)
+
+
+def test_streams_are_reproducible_and_independent_by_name():
+    a, b = RngStreams(7), RngStreams(7)
+    x = a.stream("boat/1/gps").normal(size=5)
+    assert np.array_equal(x, b.stream("boat/1/gps").normal(size=5))
+    assert not np.array_equal(x, a.stream("boat/2/gps").normal(size=5))
+    assert not np.array_equal(x, RngStreams(8).stream("boat/1/gps").normal(size=5))
+
+
+def test_adding_streams_leaves_others_unchanged():
+    r = RngStreams(3)
+    before = r.stream("boat/0/gps").random(3)
+    for i in range(1, 50):
+        r.stream(f"boat/{i}/gps").random(100)
+    assert np.array_equal(before, RngStreams(3).stream("boat/0/gps").random(3))
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "1"])
+def test_bad_seed_is_rejected(bad):
+    with pytest.raises(ValueError, match="seed"):
+        RngStreams(bad)

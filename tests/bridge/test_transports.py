@@ -1,0 +1,153 @@
+"""One conformance suite for every transport: real sockets and a real pty on this host."""
+
+from __future__ import annotations
+
+import os
+import socket
+import tty
+
+import pytest
+
+from bridge.endpoint import parse_endpoint
+from bridge.net import SerialTransport, TcpClientTransport, TcpServerTransport, UdpTransport
+from bridge.transport import InProcessTransport
+
+
+def _inproc():
+    a, b = InProcessTransport.pair()
+    return a, b, lambda: None
+
+
+def _udp():
+    server = UdpTransport(parse_endpoint("udpin:127.0.0.1:0"))
+    client = UdpTransport(parse_endpoint(f"udpout:127.0.0.1:{server.local_address[1]}"))
+    return server, client, lambda: None
+
+
+def _tcp():
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    client = TcpClientTransport(parse_endpoint(f"tcp:127.0.0.1:{server.local_address[1]}"))
+    return server, client, lambda: None
+
+
+def _serial():
+    master, slave = os.openpty()
+    tty.setraw(master)
+    name = os.ttyname(slave)
+    a = SerialTransport(parse_endpoint(f"{name},115200"))
+
+    class Master:
+        """The other end of the pty, wrapped in the same contract for the suite."""
+
+        def __init__(self):
+            self.counters = a.counters.__class__()
+
+        def send(self, data, peer=None):
+            os.write(master, data)
+
+        def poll(self):
+            os.set_blocking(master, False)
+            out = []
+            while True:
+                try:
+                    d = os.read(master, 65536)
+                except BlockingIOError:
+                    break
+                if not d:
+                    break
+                out.append((0, d))
+            return out
+
+        def peers(self):
+            return (0,)
+
+        def close(self):
+            os.close(master)
+
+    return a, Master(), lambda: os.close(slave)
+
+
+def _collect(t, want: int, rounds: int = 2000) -> bytes:
+    got = b""
+    for _ in range(rounds):
+        got += b"".join(d for _, d in t.poll())
+        if len(got) >= want:
+            break
+    return got
+
+
+@pytest.fixture(params=["inproc", "udp", "tcp", "serial"])
+def pair(request):
+    a, b, cleanup = {"inproc": _inproc, "udp": _udp, "tcp": _tcp, "serial": _serial}[request.param]()
+    yield request.param, a, b
+    a.close()
+    b.close()
+    cleanup()
+
+
+def test_bytes_flow_both_ways(pair):
+    kind, server, client = pair
+    client.send(b"hello")
+    assert _collect(server, 5) == b"hello"
+    server.send(b"world")
+    assert _collect(client, 5) == b"world"
+
+
+def test_order_is_kept_over_many_chunks(pair):
+    kind, server, client = pair
+    chunks = [bytes([i]) * 40 for i in range(100)]
+    for c in chunks:
+        client.send(c)
+    assert _collect(server, 4000) == b"".join(chunks)
+
+
+def test_tcp_server_serves_several_clients_and_notices_one_leaving():
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    port = server.local_address[1]
+    c1 = socket.create_connection(("127.0.0.1", port))
+    c2 = socket.create_connection(("127.0.0.1", port))
+    c1.sendall(b"a")
+    c2.sendall(b"b")
+    seen = {}
+    for _ in range(1000):
+        for peer, data in server.poll():
+            seen[peer] = seen.get(peer, b"") + data
+        if len(seen) == 2:
+            break
+    assert sorted(seen.values()) == [b"a", b"b"]
+    peer_of_c1 = next(p for p, d in seen.items() if d == b"a")
+    server.send(b"only-c2", next(p for p, d in seen.items() if d == b"b"))
+    c2.settimeout(2)
+    assert c2.recv(100) == b"only-c2"
+    c1.close()
+    gone = []
+    for _ in range(1000):
+        gone += [p for p, d in server.poll() if d == b""]
+        if gone:
+            break
+    assert gone == [peer_of_c1]
+    assert server.peers() == (next(p for p, d in seen.items() if d == b"b"),)
+    c2.close()
+    server.close()
+
+
+def test_udp_send_to_closed_port_is_counted_not_raised():
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    t = UdpTransport(parse_endpoint(f"udpout:127.0.0.1:{port}"))
+    for _ in range(5):
+        t.send(b"x")
+        t.poll()
+    assert t.counters.chunks_out + t.counters.send_errors >= 5
+    t.close()
+
+
+def test_tcp_client_reports_refused_connection():
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    with pytest.raises(ConnectionError, match=f"127.0.0.1:{port}"):
+        TcpClientTransport(parse_endpoint(f"tcp:127.0.0.1:{port}"), timeout_s=1)
