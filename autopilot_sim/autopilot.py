@@ -127,6 +127,7 @@ class RoverAutopilot:
         self._rtl_holding = False
         self._auto_done = False
         self.now_us = 0
+        self._text_id = 0
         self._apply_params()
         self._set_target(TargetKind.MOTORS_OFF)
 
@@ -151,8 +152,16 @@ class RoverAutopilot:
             self.send(port, msg)
 
     def send_text(self, severity: int, text: str) -> None:
-        """STATUSTEXT to every link, as ArduPilot's `GCS_SEND_TEXT`."""
-        self.broadcast(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+        """STATUSTEXT to every link, as ArduPilot's `GCS_SEND_TEXT`. Texts longer than 50
+        bytes go as MAVLink 2 chunks (same non-zero `id`, `chunk_seq` 0, 1, ...)."""
+        raw = text.encode()
+        if len(raw) <= 50:
+            self.broadcast(M.MAVLink_statustext_message(severity, raw))
+            return
+        self._text_id = self._text_id % 65535 + 1
+        for seq, start in enumerate(range(0, len(raw), 50)):
+            self.broadcast(M.MAVLink_statustext_message(severity, raw[start:start + 50],
+                                                        self._text_id, seq))
 
     def ack(self, port: Port, peer: PeerId, msg, command: int, result: int) -> None:
         self.send(port, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
