@@ -569,8 +569,11 @@ class RoverAutopilot:
         for msgid in (M.MAVLINK_MSG_ID_HEARTBEAT, *telemetry.STREAM_OF):
             interval = self._interval_us(port, msgid)
             if interval > 0:
-                sched.append((msgid, max(interval, loop_us)))
-                port.next_due_us.setdefault(msgid, self.now_us)
+                interval = max(interval, loop_us)
+                sched.append((msgid, interval))
+                # A faster rate starts now, not after the slower rate's next send.
+                due = port.next_due_us.get(msgid, self.now_us)
+                port.next_due_us[msgid] = min(due, self.now_us + interval)
         port.schedule = sched
         port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
 

@@ -1,0 +1,164 @@
+"""Signing, hostile input and several clients and boats at once, over real sockets."""
+
+from __future__ import annotations
+
+import math
+import socket
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot_sim.scenario import BoatConfig, FleetConfig
+from bridge.mavlink_codec import signing_timestamp_from_unix
+from tests.autopilot_sim.conftest import Rig, make_host
+from tests.autopilot_sim.helpers import command, fly, guided_armed, last, set_mode, texts, velocity
+from tests.mavclient import MavClient, run_until
+
+KEY = bytes(range(1, 33))
+#: A client's signing clock near the simulated boats' (FleetConfig.epoch_unix_s).
+NOW_TS = signing_timestamp_from_unix(FleetConfig().epoch_unix_s)
+
+
+def _signed_client(port: int, key: bytes = KEY, timestamp: int = 1) -> MavClient:
+    c = MavClient.tcp(port)
+    c.mav.signing.secret_key = key
+    c.mav.signing.sign_outgoing = True
+    c.mav.signing.timestamp = timestamp
+    c.mav.signing.link_id = 1
+    return c
+
+
+def test_signing_accepts_signed_rejects_unsigned_wrong_key_and_replay():
+    host = make_host(boats=[BoatConfig(signing_key_hex=KEY.hex())])
+    port = int(host.endpoints[0][1].rsplit(":", 1)[1])
+    good = _signed_client(port, timestamp=NOW_TS)
+    good.mav.signing.secret_key = KEY
+    rig = Rig(host, good)
+    ack = set_mode(rig, 15)
+    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+    assert ack._signed  # the boat signs its replies, and the client verified them
+    boat = host.boats[0]
+    unsigned = MavClient.tcp(port)
+    unsigned.send(unsigned.mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))
+    wrong = _signed_client(port, key=bytes(32 * [9]), timestamp=NOW_TS)
+    wrong.send(wrong.mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))
+    host.run_for(0.2)
+    for c in (unsigned, wrong):
+        c.poll()
+        assert not c.of_type("COMMAND_ACK")
+    assert boat.counters.unsigned_rejected == 1 and boat.counters.signature_failures == 1
+    # Replay a captured signed frame: rejected.
+    frame = good.mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0).pack(good.mav)
+    good.send_raw(frame)
+    host.run_for(0.2)
+    good.send_raw(frame)
+    host.run_for(0.2)
+    good.poll()
+    assert len([a for a in good.of_type("COMMAND_ACK") if a.command == M.MAV_CMD_DO_SET_MODE]) == 2
+    assert boat.counters.signature_failures == 2
+    assert boat.mode == 4
+    for c in (good, unsigned, wrong):
+        c.close()
+    host.close()
+
+
+def test_setup_signing_enables_and_all_zero_key_disables(tcp_rig):
+    rig = tcp_rig
+    c = rig.client
+    c.send(c.mav.setup_signing_encode(1, 1, list(KEY), NOW_TS))
+    rig.host.run_for(0.2)
+    assert rig.host.boats[0].verifier is not None
+    assert command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15) is None  # unsigned now refused
+    signed = _signed_client(rig.port_of(0), timestamp=NOW_TS + 5)
+    signed.send(signed.mav.setup_signing_encode(1, 1, [0] * 32, 0))
+    rig.host.run_for(0.2)
+    assert rig.host.boats[0].verifier is None
+    assert command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15).result == M.MAV_RESULT_ACCEPTED
+    signed.close()
+
+
+def test_hostile_bytes_are_counted_and_boat_keeps_serving(tcp_rig):
+    rig = tcp_rig
+    c = rig.client
+    good = c.mav.heartbeat_encode(6, 8, 0, 0, 0).pack(c.mav)
+    corrupted = bytearray(good)
+    corrupted[11] ^= 0x55
+    unknown = bytes([0xFD, 2, 0, 0, 0, 255, 190, 0x21, 0x43, 0x65, 1, 2, 0, 0])
+    c.send_raw(b"\x00garbage\xff" * 10 + bytes(corrupted) + unknown + good[:5])
+    c.send_raw(good[5:])
+    rig.host.run_for(0.2)
+    for vx in (float("nan"), float("inf"), -float("inf")):
+        c.send(c.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 3527, 0, 0, 0, vx, 0, 0, 0, 0, 0, 0, 0))
+    c.send(c.mav.command_long_encode(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, float("nan"), 0, 0, 0, 0, 0))
+    c.send(c.mav.param_set_encode(1, 1, b"CRUISE_SPEED", float("nan"), 9))
+    c.send(c.mav.param_set_encode(1, 1, b"NOT_A_PARAM", 1, 9))
+    c.send(c.mav.command_long_encode(7, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0))  # other boat
+    run_until(rig.host, [c], lambda: False, 0.5)
+    snap = rig.host.links()[0].snapshot()
+    assert snap.garbage_bytes >= 100 and snap.crc_errors >= 1 and snap.unknown_ids == 1
+    boat = rig.host.boats[0]
+    assert boat.counters.foreign_target == 1 and boat.mode == 0
+    acks = c.of_type("COMMAND_ACK")
+    assert [a.result for a in acks if a.command == M.MAV_CMD_DO_CHANGE_SPEED] == [M.MAV_RESULT_DENIED]
+    assert "Param NOT_A_PARAM: unknown parameter" in texts(rig)
+    assert boat.params.get("CRUISE_SPEED") == 2.0
+    guided_armed(rig)  # still served
+    for vx in (float("nan"), float("inf")):
+        velocity(rig, vx, 0.0)
+    rig.host.run_for(1.0)
+    assert boat.counters.bad_setpoints >= 2 and math.isfinite(float(rig.host.fleet.dyn.north_m[0]))
+
+
+def test_client_vanishing_mid_frame_leaves_others_served(tcp_rig):
+    rig = tcp_rig
+    c2 = MavClient.tcp(rig.port_of(0))
+    half = c2.mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0).pack(c2.mav)
+    c2.send_raw(half[:9])
+    rig.host.run_for(0.1)
+    c2.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")
+    c2.close()
+    rig.host.run_for(0.1)
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED
+    assert rig.host.links()[0].counters.peers_gone == 1
+
+
+def test_two_clients_on_one_port_replies_to_asker_telemetry_to_all(tcp_rig):
+    rig = tcp_rig
+    gcs = MavClient.tcp(rig.port_of(0), sysid=254)
+    run_until(rig.host, [rig.client, gcs], lambda: False, 0.1)
+    ack = set_mode(rig, 15)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    run_until(rig.host, [rig.client, gcs], lambda: False, 1.5)
+    assert not gcs.of_type("COMMAND_ACK")
+    assert gcs.of_type("HEARTBEAT")[-1].custom_mode == 15
+    gcs.close()
+
+
+def test_out_link_carries_every_boat_and_routes_by_target_system():
+    gcs = MavClient.udp_listen()
+    host = make_host(count=3, out=f"udpout:127.0.0.1:{gcs.port}")
+    gcs.peer = ("127.0.0.1", host.out_link.transport.local_address[1])
+    rig = Rig(host, gcs)
+    run_until(host, [gcs], lambda: {m.get_srcSystem() for m in gcs.of_type("HEARTBEAT")} == {1, 2, 3}, 2.0)
+    ack = command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15, sysid=2)
+    assert ack.get_srcSystem() == 2 and ack.result == M.MAV_RESULT_ACCEPTED
+    assert [b.mode for b in host.boats] == [0, 15, 0]
+    command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=2)
+    fly(rig, 3.0, 1.0, 0.0, sysid=2)
+    assert host.fleet.dyn.surge_mps[1] > 0.5 and abs(host.fleet.dyn.surge_mps[0]) < 1e-9
+    assert [p for _, p in host.endpoints] and len({p for _, p in host.endpoints}) == 3
+    gcs.close()
+    host.close()
+
+
+def test_lockstep_runs_are_deterministic():
+    def run():
+        host = make_host(count=2, gps_sigma_m=0.5)
+        c = MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1]))
+        rig = Rig(host, c)
+        guided_armed(rig)
+        fly(rig, 5.0, 1.0, 1.0)
+        out = (host.fleet.dyn.north_m.tolist(), host.fleet.est_n_m.tolist(), last(rig, "GLOBAL_POSITION_INT").lat)
+        c.close()
+        host.close()
+        return out
+    assert run() == run()

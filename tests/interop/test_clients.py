@@ -1,0 +1,138 @@
+"""Third-party MAVLink clients from PyPI against `usv-swarm sitl`, each in its own process.
+
+MAVProxy is scripted through its stdin (no terminal); MAVSDK-Python (gRPC, with its bundled
+mavsdk_server) runs a small async script. A pymavlink observer on the same TCP port checks
+what the boat did: the simulator serves several clients per port.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.mavclient import MavClient
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture
+def sitl(tmp_path):
+    proc = subprocess.Popen([str(BIN / "usv-swarm"), "sitl", "--count", "2", "--base-port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    ports = []
+    deadline = time.monotonic() + 30
+    while len(ports) < 2 and time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        m = re.search(r"tcp:127\.0\.0\.1:(\d+)", line)
+        if m:
+            ports.append(int(m.group(1)))
+    assert len(ports) == 2, "sitl did not print its endpoints"
+    yield ports
+    proc.terminate()
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+    assert "stopped at sim time" in out
+
+
+def wait_for(observer: MavClient, done, timeout_s: float) -> bool:
+    """Block on the observer's socket until `done()` or the timeout (no fixed sleeps)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        observer.poll()
+        if done():
+            return True
+        select.select([observer.sock], [], [], 0.2)
+    return done()
+
+
+def read_until(proc, text: str, timeout_s: float) -> bool:
+    """Read the process's output until `text` appears (blocking reads, no fixed sleeps)."""
+    deadline = time.monotonic() + timeout_s
+    seen = ""
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.5)
+        if ready:
+            chunk = os.read(proc.stdout.fileno(), 4096).decode(errors="replace")
+            if not chunk:
+                return False
+            seen += chunk
+            if text in seen:
+                return True
+    return False
+
+
+def test_mavproxy_connects_sets_guided_and_arms(sitl, tmp_path):
+    observer = MavClient.tcp(sitl[0], sysid=250)
+    proc = subprocess.Popen(
+        [str(BIN / "mavproxy.py"), f"--master=tcp:127.0.0.1:{sitl[0]}", "--nowait",
+         "--streamrate=5", f"--state-basedir={tmp_path}"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        cwd=tmp_path, env={**os.environ, "MAVPROXY_NO_CONSOLE": "1"})
+    try:
+        hb = lambda: observer.of_type("HEARTBEAT")  # noqa: E731
+        assert wait_for(observer, hb, 10)
+        # MAVProxy announces the vehicle once it has seen its heartbeat.
+        assert read_until(proc, "online system 1", 20), "MAVProxy did not see the boat"
+        proc.stdin.write("mode GUIDED\n")
+        proc.stdin.flush()
+        assert wait_for(observer, lambda: hb()[-1].custom_mode == 15, 15), "MAVProxy did not set GUIDED"
+        proc.stdin.write("arm throttle\n")
+        proc.stdin.flush()
+        assert wait_for(observer, lambda: hb()[-1].base_mode & 128, 15), "MAVProxy did not arm"
+        proc.stdin.write("exit\n")
+        proc.stdin.flush()
+        out, _ = proc.communicate(timeout=30)
+        assert "ARMED" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        observer.close()
+
+
+MAVSDK_SCRIPT = r'''
+import asyncio, sys, warnings
+warnings.simplefilter("ignore")
+from mavsdk import System
+
+async def main(port):
+    drone = System()
+    await drone.connect(system_address=f"tcpout://127.0.0.1:{port}")
+    async for state in drone.core.connection_state():
+        if state.is_connected:
+            break
+    async for pos in drone.telemetry.position():
+        print(f"POSITION {pos.latitude_deg:.7f} {pos.longitude_deg:.7f}", flush=True)
+        break
+    await drone.action.arm()
+    async for armed in drone.telemetry.armed():
+        if armed:
+            print("ARMED", flush=True)
+            break
+
+asyncio.run(asyncio.wait_for(main(int(sys.argv[1])), 60))
+'''
+
+
+def test_mavsdk_reads_position_and_arms(sitl, tmp_path):
+    script = tmp_path / "mavsdk_client.py"
+    script.write_text(MAVSDK_SCRIPT)
+    observer = MavClient.tcp(sitl[1], sysid=250)
+    res = subprocess.run([sys.executable, str(script), str(sitl[1])], capture_output=True,
+                         text=True, timeout=120, cwd=tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    m = re.search(r"POSITION (\S+) (\S+)", res.stdout)
+    assert m, res.stdout
+    lat, lon = float(m.group(1)), float(m.group(2))
+    # Boat 2 starts 10 m east of the fleet origin (-35.363261, 149.165230).
+    assert abs(lat - -35.363261) < 1e-5 and abs(lon - 149.165340) < 2e-5
+    assert "ARMED" in res.stdout
+    assert wait_for(observer, lambda: observer.of_type("HEARTBEAT") and
+                    observer.of_type("HEARTBEAT")[-1].base_mode & 128, 5)
+    observer.close()
