@@ -1,6 +1,6 @@
 """Host N simulated boats in one process, each serving MAVLink like ArduPilot SITL.
 
-Boat i (0-based) has sysid i + 1 (like `--auto-sysid`) and listens on TCP
+Boat i (0-based) has sysid i + 1 (like `--auto-sysid`; ids repeat past 255) and listens on TCP
 `base_port + 10 * i` (like `--count`); base port 0 gives every boat an OS-chosen free port.
 An optional `out` endpoint (e.g. ``udpout:127.0.0.1:14550``) carries every boat's telemetry
 on one link and routes commands back by `target_system`.
@@ -30,6 +30,13 @@ from bridge.rng import RngStreams
 from bridge.transport import Transport
 
 UPDATE_INTERVAL_US = 100_000
+MAX_SYSID = 255
+
+
+def sysid_of(index: int) -> int:
+    """Boat `index` gets sysid index + 1 (`--auto-sysid`). MAVLink has 255 system ids, so in
+    fleets larger than that ids repeat; each boat then needs a link of its own."""
+    return index % MAX_SYSID + 1
 SERIAL0 = 0
 OUT_CHANNEL = 1
 
@@ -47,7 +54,7 @@ class SitlHost:
         self.fleet = Fleet([b.hull_params() for b in boats], [b.north_m for b in boats],
                            [b.east_m for b in boats], [math.radians(b.heading_deg) for b in boats],
                            cfg.gps, cfg.environment, RngStreams(seed))
-        self.boats = [RoverAutopilot(i, i + 1, self.fleet, self.plane, b, cfg, f"{source}.boats[{i}]")
+        self.boats = [RoverAutopilot(i, sysid_of(i), self.fleet, self.plane, b, cfg, f"{source}.boats[{i}]")
                       for i, b in enumerate(boats)]
         self.dt_us = 1_000_000 // cfg.loop_rate_hz
         self.now_us = 0
@@ -63,6 +70,9 @@ class SitlHost:
                 self.endpoints.append((boat.sysid, f"tcp:{bind_host}:{transport.local_address[1]}"))
         self.out_link: MavlinkLink | None = None
         if out is not None:
+            if len(self.boats) > MAX_SYSID:
+                raise ValueError(f"--out carries all boats on one link, which holds at most "
+                                 f"{MAX_SYSID} distinct sysids; got {len(self.boats)} boats")
             ep = parse_endpoint(out) if isinstance(out, str) else out
             self.out_link = self.attach_shared(open_transport(ep), OUT_CHANNEL)
 

@@ -6,8 +6,9 @@ simulator hosting hundreds of boats needs from a codec and pymavlink's parser la
 
 - a frame splitter that survives hostile bytes: garbage, truncated frames, unknown ids and bad
   CRCs are counted and skipped (the splitter resynchronises on the next start byte);
-- an encoder with per-class compiled field getters (no per-message reflection) and a decoder
-  that unpacks fixed-layout payloads directly, about 3x faster than `MAVLink.parse_buffer`;
+- an encoder with per-class compiled field getters (about 2x pymavlink's `pack`) and a
+  decoder that unpacks fixed-layout payloads directly (about 1.3-1.4x `parse_buffer`;
+  figures from `benchmarks/bench_codec.py`);
 - MAVLink 2 signing and signature checks with replay protection, per (link id, sysid, compid)
   stream, as in the mavlink.io signing guide and pymavlink's `check_signature`.
 

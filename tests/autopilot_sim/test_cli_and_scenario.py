@@ -1,0 +1,40 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autopilot_sim.scenario import FleetConfig
+from autopilot_sim.sitl_host import SitlHost, sysid_of
+from bridge.clock import LockstepClock
+from bridge.config import load_yaml_mapping, from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+CLI = Path(sys.executable).parent / "usv-swarm"
+
+
+def test_shipped_scenario_loads():
+    data = load_yaml_mapping(ROOT / "configs" / "sitl_fleet.yaml")
+    cfg = from_dict(FleetConfig, data["fleet"], source="sitl_fleet.yaml", path="fleet")
+    assert len(cfg.resolved_boats()) == 4 and cfg.boats[2].hull_params().max_speed_mps == 3.5
+
+
+def test_bad_scenario_error_names_file_field_and_expectation(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("fleet:\n  boats:\n    - {hull_preset: canoe}\n")
+    res = subprocess.run([str(CLI), "sitl", "--scenario", str(bad), "--base-port", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert f"{bad}: fleet.boats[0].hull_preset: must be one of ['motorboat', 'workboat', 'heavy_usv'], got 'canoe'" in res.stderr
+
+
+def test_unknown_boat_parameter_is_refused():
+    from autopilot_sim.scenario import BoatConfig
+    with pytest.raises(ValueError, match=r"boats\[0\]\.params\.NOPE: unknown ArduPilot parameter"):
+        SitlHost(FleetConfig(boats=(BoatConfig(params={"NOPE": 1}),)), 1, LockstepClock(), base_port=None)
+
+
+def test_sysids_wrap_past_255_and_out_link_refuses_large_fleets():
+    assert [sysid_of(i) for i in (0, 1, 254, 255, 256)] == [1, 2, 255, 1, 2]
+    with pytest.raises(ValueError, match="at most 255"):
+        SitlHost(FleetConfig(count=256), 1, LockstepClock(), base_port=None, out="udpout:127.0.0.1:9")
