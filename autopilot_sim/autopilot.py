@@ -114,6 +114,7 @@ class RoverAutopilot:
         self.ports: list[Port] = []
         self.signing: SigningKey | None = None
         self.verifier: SignatureVerifier | None = None
+        self.now_us = 0
         if boat.signing_key_hex:
             self._set_signing_key(bytes.fromhex(boat.signing_key_hex), 0)
         # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
@@ -126,7 +127,6 @@ class RoverAutopilot:
         self.nav_speed_mps: float | None = None
         self._rtl_holding = False
         self._auto_done = False
-        self.now_us = 0
         self._text_id = 0
         self._apply_params()
         self._set_target(TargetKind.MOTORS_OFF)
@@ -320,7 +320,7 @@ class RoverAutopilot:
         if secret == bytes(32):
             self.signing = self.verifier = None
         else:
-            ts = max(initial_timestamp, self._signing_clock() if hasattr(self, "now_us") else 0)
+            ts = max(initial_timestamp, self._signing_clock())
             self.signing = SigningKey(secret, 0, ts)
             self.verifier = SignatureVerifier(secret, ts)
         for port in self.ports:
@@ -425,12 +425,16 @@ class RoverAutopilot:
 
     # ---- GUIDED setpoints
 
+    def _accepts_setpoint(self, frame: int, frames: frozenset[int]) -> bool:
+        """Rover silently ignores setpoints outside GUIDED, without a position estimate (EKF
+        origin), or in an unsupported frame; counted here."""
+        if self.mode == RoverMode.GUIDED and self.position_ready() and frame in frames:
+            return True
+        self.counters.setpoints_ignored += 1
+        return False
+
     def _on_set_position_target_local_ned(self, port: Port, peer: PeerId, msg) -> None:
-        if self.mode != RoverMode.GUIDED or not self.position_ready():
-            self.counters.setpoints_ignored += 1
-            return
-        if msg.coordinate_frame not in LOCAL_FRAMES:
-            self.counters.setpoints_ignored += 1
+        if not self._accepts_setpoint(msg.coordinate_frame, LOCAL_FRAMES):
             return
         mask = msg.type_mask
         body = msg.coordinate_frame in BODY_FRAMES
@@ -451,11 +455,7 @@ class RoverAutopilot:
                             "SET_POSITION_TARGET_LOCAL_NED")
 
     def _on_set_position_target_global_int(self, port: Port, peer: PeerId, msg) -> None:
-        if self.mode != RoverMode.GUIDED or not self.position_ready():
-            self.counters.setpoints_ignored += 1
-            return
-        if msg.coordinate_frame not in GLOBAL_FRAMES:
-            self.counters.setpoints_ignored += 1
+        if not self._accepts_setpoint(msg.coordinate_frame, GLOBAL_FRAMES):
             return
         point = None
         if not msg.type_mask & POS_IGNORE:

@@ -26,8 +26,7 @@ def _sitl(args: argparse.Namespace) -> int:
         if seed is None:
             seed = data.get("seed", 1)
     if args.count is not None:
-        fleet_data["count"] = args.count
-        fleet_data.pop("boats", None) if not fleet_data.get("boats") else None
+        fleet_data["count"] = args.count  # a scenario's explicit `boats:` list still wins
     try:
         cfg = from_dict(FleetConfig, fleet_data, source=args.scenario or "<command line>", path="fleet")
         if args.out:

@@ -7,7 +7,7 @@ import pytest
 from autopilot_sim.scenario import FleetConfig
 from autopilot_sim.sitl_host import SitlHost, sysid_of
 from bridge.clock import LockstepClock
-from bridge.config import load_yaml_mapping, from_dict
+from bridge.config import from_dict, load_yaml_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = Path(sys.executable).parent / "usv-swarm"
