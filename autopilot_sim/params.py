@@ -82,7 +82,6 @@ SIM_HULL_PARAMS = {
     "SIM_HULL_RADIUS": "min_turn_radius_m",
     "SIM_WIND_DRIFT": "wind_drift_ratio",
 }
-SIM_OTHER_PARAMS = ("SIM_GPS_NOISE", "SIM_GPS_HZ")
 
 
 def build_specs(sysid: int, hull_values: dict[str, float], gps_noise_m: float,

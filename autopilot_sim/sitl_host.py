@@ -105,18 +105,19 @@ class SitlHost:
                 msg = self._decode(link, frame)
                 if msg is not None:
                     boat.receive(port, peer, frame, msg, now)
-        if self._shared_links:
-            by_sysid = {b.sysid: b for b in self.boats}
-            for link, ports in self._shared_links:
-                for peer, frame in link.poll():
-                    msg = self._decode(link, frame)
-                    if msg is None:
-                        continue
-                    target = getattr(msg, "target_system", 0)
-                    targets = self.boats if target == 0 else [by_sysid.get(target)]
-                    for boat in targets:
-                        if boat is not None:
-                            boat.receive(ports[boat.index], peer, frame, msg, now)
+        by_sysid = None  # built only on ticks where a shared link has input
+        for link, ports in self._shared_links:
+            for peer, frame in link.poll():
+                msg = self._decode(link, frame)
+                if msg is None:
+                    continue
+                if by_sysid is None:
+                    by_sysid = {b.sysid: b for b in self.boats}
+                target = getattr(msg, "target_system", 0)
+                targets = self.boats if target == 0 else [by_sysid.get(target)]
+                for boat in targets:
+                    if boat is not None:
+                        boat.receive(ports[boat.index], peer, frame, msg, now)
         if now >= self._next_update_us:
             for boat in self.boats:
                 boat.update(now)

@@ -47,15 +47,6 @@ _SIG_TS = struct.Struct("<BQ")
 MESSAGE_CLASSES: dict[int, type] = dict(mavlink.mavlink_map)
 
 
-def message_class(msgid: int) -> type | None:
-    return MESSAGE_CLASSES.get(msgid)
-
-
-def crc_extra(msgid: int) -> int | None:
-    cls = MESSAGE_CLASSES.get(msgid)
-    return None if cls is None else cls.crc_extra
-
-
 # ---------------------------------------------------------------------------------------
 # Per-class compiled payload getters and field decoders
 
@@ -217,7 +208,6 @@ class ParserCounters:
     crc_errors: int = 0
     unknown_ids: int = 0
     bad_flags: int = 0
-    decode_errors: int = 0
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from autopilot_sim.scenario import BoatConfig, FleetConfig, GpsConfig
+from autopilot_sim.scenario import FleetConfig, GpsConfig
 from autopilot_sim.sitl_host import SitlHost
 from bridge.clock import LockstepClock
 from tests.mavclient import MavClient
@@ -48,5 +48,3 @@ def tcp_rig():
     client.close()
     host.close()
 
-
-__all__ = ["BoatConfig", "Rig", "make_host"]
