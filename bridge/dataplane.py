@@ -1,0 +1,243 @@
+"""Typed streams of the data plane: the key space, the payload codec, QoS and accounting.
+
+A `DataPlane` is one participant's view over a `PubSub` session (in-process or Zenoh). It
+stamps a sequence number per publisher, decodes what arrives (a payload that fails to decode,
+is of the wrong type for its stream or claims another boat's sysid is counted and dropped) and
+keeps, per stream, published / received / decode errors / late (not newer than the newest seen
+from that source) and lost, estimated per source from gaps in the sequence numbers.
+
+QoS per stream (rationale in docs/dataplane.md): neighbour state is superseded by the next one,
+so it drops under congestion rather than stall a control loop, is sent express (no batching
+delay) at high data priority; detections, tracks and truth each carry information that is not
+repeated, so they block instead of drop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from bridge import payload as codec
+from bridge.config import bounds
+from bridge.keyspace import boat_key, check_fleet, parse_boat_key, truth_key
+from bridge.pubsub import InProcessBus, PubSub, QoS
+from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, open_zenoh
+
+Stream = Literal["state", "detections", "tracks", "truth"]
+STREAM_QOS: dict[str, QoS] = {
+    "state": QoS(congestion="drop", priority="data_high", express=True),
+    "detections": QoS(congestion="block", priority="data", express=False),
+    "tracks": QoS(congestion="block", priority="data", express=False),
+    "truth": QoS(congestion="block", priority="data_low", express=False),
+}
+STREAM_TYPE = {"state": codec.NeighbourState, "detections": codec.DetectionBatch,
+               "tracks": codec.TrackBatch, "truth": codec.TruthBatch}
+
+
+@dataclass(frozen=True)
+class DataPlaneConfig:
+    """The `dataplane:` section of a scenario. `inprocess` is deterministic and needs no
+    network; `zenoh` is used whenever participants are separate processes or hosts."""
+
+    transport: Literal["inprocess", "zenoh"] = "inprocess"
+    fleet: str = "fleet"
+    zenoh: ZenohConfig = ZenohConfig()
+    #: A neighbour not heard from for this long is forgotten by its listeners.
+    stale_after_s: float = field(default=3.0, metadata=bounds(gt=0))
+
+    def __post_init__(self) -> None:
+        check_fleet(self.fleet)
+
+
+@dataclass
+class StreamCounters:
+    published: int = 0
+    received: int = 0
+    decode_errors: int = 0
+    late: int = 0
+    lost: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+class _SeqTracker:
+    """Per-source sequence accounting: lost = span of seqs seen - distinct arrivals."""
+
+    __slots__ = ("first", "newest", "count")
+
+    def __init__(self, seq: int) -> None:
+        self.first = self.newest = seq
+        self.count = 1
+
+    def see(self, seq: int) -> bool:
+        """Record `seq`; False if it is not newer than the newest seen (late or duplicate)."""
+        if seq > self.newest:
+            self.newest = seq
+            self.count += 1
+            return True
+        if seq >= self.first:
+            self.count += 1
+        return False
+
+    @property
+    def lost(self) -> int:
+        return max(0, self.newest - self.first + 1 - self.count)
+
+
+class StreamPublisher:
+    def __init__(self, plane: DataPlane, stream: str, key: str) -> None:
+        self._plane = plane
+        self._stream = stream
+        self._pub = plane.pubsub.publisher(key, STREAM_QOS[stream])
+        self._type = STREAM_TYPE[stream]
+        self.seq = 0
+
+    def put(self, msg: codec.Message) -> None:
+        if not isinstance(msg, self._type):
+            raise TypeError(f"{self._stream} stream carries {self._type.__name__}, got {type(msg).__name__}")
+        self._pub.put(codec.encode(msg, self.seq))
+        self.seq += 1
+        self._plane.counters[self._stream].published += 1
+
+
+class StreamSubscription:
+    """Decoded messages of one stream from every matching source, in arrival order."""
+
+    def __init__(self, plane: DataPlane, stream: str, keyexpr: str) -> None:
+        self._plane = plane
+        self._stream = stream
+        self._type = STREAM_TYPE[stream]
+        self._sub = plane.pubsub.subscribe(keyexpr)
+
+    def poll(self) -> list:
+        counters = self._plane.counters[self._stream]
+        trackers = self._plane._seq[self._stream]
+        out = []
+        for sample in self._sub.poll():
+            try:
+                seq, msg = codec.decode(sample.payload)
+            except codec.PayloadError:
+                counters.decode_errors += 1
+                continue
+            if not isinstance(msg, self._type) or not _sysid_matches(sample.key, msg.sysid):
+                counters.decode_errors += 1
+                continue
+            counters.received += 1
+            tracker = trackers.get(sample.key)
+            if tracker is None:
+                trackers[sample.key] = _SeqTracker(seq)
+            elif not tracker.see(seq):
+                counters.late += 1
+            out.append(msg)
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._sub.wait(timeout_s)
+
+    def close(self) -> None:
+        self._sub.close()
+
+
+def _sysid_matches(key: str, sysid: int) -> bool:
+    parsed = parse_boat_key(key)
+    return parsed is None or parsed[1] == sysid
+
+
+class Membership:
+    """Which boats hold a liveliness token, from a liveliness subscription."""
+
+    def __init__(self, plane: DataPlane) -> None:
+        self._sub = plane.pubsub.subscribe_liveliness(boat_key(plane.fleet, "*", "alive"))
+        self.alive: set[int] = set()
+
+    def poll(self) -> tuple[list[int], list[int]]:
+        """(joined, left) since the last poll; `alive` is updated."""
+        joined, left = [], []
+        for ev in self._sub.poll():
+            parsed = parse_boat_key(ev.key)
+            if parsed is None:
+                continue
+            sysid = parsed[1]
+            if ev.alive and sysid not in self.alive:
+                self.alive.add(sysid)
+                joined.append(sysid)
+            elif not ev.alive and sysid in self.alive:
+                self.alive.discard(sysid)
+                left.append(sysid)
+        return joined, left
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._sub.wait(timeout_s)
+
+    def close(self) -> None:
+        self._sub.close()
+
+
+class DataPlane:
+    """One participant's typed access to the fleet's streams."""
+
+    def __init__(self, pubsub: PubSub, fleet: str = "fleet") -> None:
+        self.pubsub = pubsub
+        self.fleet = check_fleet(fleet)
+        self.counters = {s: StreamCounters() for s in STREAM_QOS}
+        self._seq: dict[str, dict[str, _SeqTracker]] = {s: {} for s in STREAM_QOS}
+
+    def _key(self, stream: str, sysid: int | str) -> str:
+        if stream == "truth":
+            return truth_key(self.fleet)
+        return boat_key(self.fleet, sysid, stream)
+
+    def publisher(self, stream: Stream, sysid: int = 0) -> StreamPublisher:
+        """Publisher of boat `sysid`'s `stream` (the truth stream has no sysid)."""
+        return StreamPublisher(self, stream, self._key(stream, sysid))
+
+    def subscribe(self, stream: Stream, sysid: int | str = "*") -> StreamSubscription:
+        """Messages of `stream` from boat `sysid`, or every boat with "*"."""
+        return StreamSubscription(self, stream, self._key(stream, sysid))
+
+    def announce(self, sysid: int):
+        """Declare boat `sysid` alive for as long as this session (or the token) lives."""
+        return self.pubsub.declare_token(boat_key(self.fleet, sysid, "alive"))
+
+    def membership(self) -> Membership:
+        return Membership(self)
+
+    def snapshot(self) -> dict[str, dict[str, int]]:
+        """Counters per stream, with loss summed over sources."""
+        out = {}
+        for stream, c in self.counters.items():
+            c.lost = sum(t.lost for t in self._seq[stream].values())
+            out[stream] = c.as_dict()
+        return out
+
+    def close(self) -> None:
+        self.pubsub.close()
+
+
+class DataPlaneFactory:
+    """Opens the sessions of one deployment: an in-process bus, or Zenoh through the embedded
+    router (started on first use) or the configured external endpoints."""
+
+    def __init__(self, cfg: DataPlaneConfig) -> None:
+        self.cfg = cfg
+        self.bus = InProcessBus() if cfg.transport == "inprocess" else None
+        self.router: EmbeddedRouter | None = None
+
+    @property
+    def router_endpoint(self) -> str | None:
+        if self.cfg.transport != "zenoh" or self.cfg.zenoh.connect:
+            return None
+        if self.router is None:
+            self.router = EmbeddedRouter(self.cfg.zenoh.router_listen)
+        return self.router.endpoint
+
+    def open(self) -> DataPlane:
+        if self.bus is not None:
+            return DataPlane(self.bus.session(), self.cfg.fleet)
+        return DataPlane(open_zenoh(self.cfg.zenoh, self.router_endpoint), self.cfg.fleet)
+
+    def close(self) -> None:
+        if self.router is not None:
+            self.router.close()
+            self.router = None

@@ -1,0 +1,255 @@
+"""Versioned binary payloads of the data plane (schema in docs/dataplane.md).
+
+Every payload starts with a 16-byte little-endian envelope::
+
+    u8 schema version (1) | u8 message type | u16 sysid | u32 seq | i64 time_us
+
+followed by the body of its type. Fixed-size records of a batch are numpy structured arrays,
+so a scan with many detections encodes and decodes without a Python loop. Positions are metres
+in the fleet's local north-east frame (the frame of `bridge.geodesy.LocalTangentPlane`).
+
+`decode` raises `PayloadError` for anything it cannot vouch for: a different schema version,
+an unknown type, a length that does not match the header, non-finite positions or a covariance
+that is not symmetric with a non-negative diagonal. Receivers count and drop such payloads.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+ENVELOPE = struct.Struct("<BBHIq")
+
+
+class PayloadError(ValueError):
+    """A payload that is not a valid message of this schema."""
+
+
+class MessageType(IntEnum):
+    STATE = 1
+    DETECTIONS = 2
+    TRACKS = 3
+    TRUTH = 4
+
+
+class MeasurementModel(IntEnum):
+    """What a detection's `z` holds: a north-east position (m) or range (m) and bearing
+    (rad, clockwise from north) from the sensing boat."""
+
+    POSITION_NE = 0
+    RANGE_BEARING = 1
+
+
+@dataclass(frozen=True)
+class NeighbourState:
+    """What a boat announces to its neighbours: where it is and its planner's memory.
+
+    `best_*` is the boat's personal best position and its fitness (distance to its target
+    estimate, m; NaN while it has none); `target_index` the target it has chosen (-1: none).
+    """
+
+    sysid: int
+    time_us: int
+    north_m: float
+    east_m: float
+    vn_mps: float
+    ve_mps: float
+    heading_rad: float
+    best_north_m: float = math.nan
+    best_east_m: float = math.nan
+    best_fitness_m: float = math.nan
+    target_index: int = -1
+
+
+@dataclass(frozen=True, eq=False)
+class DetectionBatch:
+    """One scan of one boat: its reported position and k detections (never target ids).
+
+    `z` is (k, 2) in the units of `model`; `cov` is (k, 2, 2), the measurement covariance.
+    """
+
+    sysid: int
+    time_us: int
+    boat_north_m: float
+    boat_east_m: float
+    model: MeasurementModel
+    z: np.ndarray
+    cov: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.z)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, DetectionBatch):
+            return NotImplemented
+        return (self.sysid, self.time_us, self.boat_north_m, self.boat_east_m, self.model) == (
+            other.sysid, other.time_us, other.boat_north_m, other.boat_east_m, other.model
+        ) and np.array_equal(self.z, other.z) and np.array_equal(self.cov, other.cov)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackBatch:
+    """A boat's confirmed tracks: ids, constant-velocity states [n, e, vn, ve] (k, 4) and
+    their covariances (k, 4, 4)."""
+
+    sysid: int
+    time_us: int
+    track_id: np.ndarray
+    x: np.ndarray
+    cov: np.ndarray
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TrackBatch):
+            return NotImplemented
+        return (self.sysid, self.time_us) == (other.sysid, other.time_us) and all(
+            np.array_equal(a, b) for a, b in ((self.track_id, other.track_id), (self.x, other.x),
+                                              (self.cov, other.cov)))
+
+
+@dataclass(frozen=True, eq=False)
+class TruthBatch:
+    """Simulation-only ground truth of every target: ids (k,), positions and velocities (k, 2)."""
+
+    time_us: int
+    target_id: np.ndarray
+    pos_ne_m: np.ndarray
+    vel_ne_mps: np.ndarray
+    sysid: int = 0
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TruthBatch):
+            return NotImplemented
+        return self.time_us == other.time_us and all(
+            np.array_equal(a, b) for a, b in ((self.target_id, other.target_id),
+                                              (self.pos_ne_m, other.pos_ne_m),
+                                              (self.vel_ne_mps, other.vel_ne_mps)))
+
+
+Message = NeighbourState | DetectionBatch | TrackBatch | TruthBatch
+
+_STATE = struct.Struct("<ddfffdddh")
+_DET_HEAD = struct.Struct("<ddBH")
+_DET_REC = np.dtype([("z", "<f8", (2,)), ("c", "<f8", (3,))])
+_COUNT = struct.Struct("<H")
+_TRACK_REC = np.dtype([("id", "<u4"), ("x", "<f8", (4,)), ("c", "<f8", (10,))])
+_TRUTH_REC = np.dtype([("id", "<u2"), ("p", "<f8", (2,)), ("v", "<f4", (2,))])
+_TRIU4 = np.triu_indices(4)
+MAX_RECORDS = 65535
+
+
+def encode(msg: Message, seq: int) -> bytes:
+    """Bytes of `msg` with publisher sequence number `seq` (wrapped to 32 bits)."""
+    seq &= 0xFFFFFFFF
+    if isinstance(msg, NeighbourState):
+        head = ENVELOPE.pack(SCHEMA_VERSION, MessageType.STATE, msg.sysid, seq, msg.time_us)
+        return head + _STATE.pack(msg.north_m, msg.east_m, msg.vn_mps, msg.ve_mps, msg.heading_rad,
+                                  msg.best_north_m, msg.best_east_m, msg.best_fitness_m,
+                                  msg.target_index)
+    if isinstance(msg, DetectionBatch):
+        k = _count(len(msg.z))
+        rec = np.empty(k, _DET_REC)
+        rec["z"] = msg.z
+        cov = np.asarray(msg.cov).reshape(k, 2, 2)
+        rec["c"] = np.stack([cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]], axis=-1) if k else 0.0
+        head = ENVELOPE.pack(SCHEMA_VERSION, MessageType.DETECTIONS, msg.sysid, seq, msg.time_us)
+        return head + _DET_HEAD.pack(msg.boat_north_m, msg.boat_east_m, int(msg.model), k) + rec.tobytes()
+    if isinstance(msg, TrackBatch):
+        k = _count(len(msg.track_id))
+        rec = np.empty(k, _TRACK_REC)
+        rec["id"] = msg.track_id
+        rec["x"] = msg.x
+        rec["c"] = np.asarray(msg.cov).reshape(k, 4, 4)[:, _TRIU4[0], _TRIU4[1]] if k else 0.0
+        head = ENVELOPE.pack(SCHEMA_VERSION, MessageType.TRACKS, msg.sysid, seq, msg.time_us)
+        return head + _COUNT.pack(k) + rec.tobytes()
+    if isinstance(msg, TruthBatch):
+        k = _count(len(msg.target_id))
+        rec = np.empty(k, _TRUTH_REC)
+        rec["id"] = msg.target_id
+        rec["p"] = msg.pos_ne_m
+        rec["v"] = msg.vel_ne_mps
+        head = ENVELOPE.pack(SCHEMA_VERSION, MessageType.TRUTH, msg.sysid, seq, msg.time_us)
+        return head + _COUNT.pack(k) + rec.tobytes()
+    raise TypeError(f"encode: not a data-plane message: {type(msg).__name__}")
+
+
+def _count(k: int) -> int:
+    if k > MAX_RECORDS:
+        raise ValueError(f"encode: at most {MAX_RECORDS} records per payload, got {k}")
+    return k
+
+
+def decode(data: bytes) -> tuple[int, Message]:
+    """(seq, message) from payload bytes; `PayloadError` naming what is wrong otherwise."""
+    if len(data) < ENVELOPE.size:
+        raise PayloadError(f"payload of {len(data)} bytes is shorter than the {ENVELOPE.size}-byte envelope")
+    version, mtype, sysid, seq, time_us = ENVELOPE.unpack_from(data)
+    if version != SCHEMA_VERSION:
+        raise PayloadError(f"schema version {version}, expected {SCHEMA_VERSION}")
+    body = memoryview(data)[ENVELOPE.size:]
+    if mtype == MessageType.STATE:
+        _expect(len(body), _STATE.size, "STATE")
+        vals = _STATE.unpack(body)
+        _finite(vals[:5], "STATE position/velocity/heading")
+        return seq, NeighbourState(sysid, time_us, *vals[:8], vals[8])
+    if mtype == MessageType.DETECTIONS:
+        if len(body) < _DET_HEAD.size:
+            raise PayloadError("DETECTIONS body shorter than its header")
+        bn, be, model, k = _DET_HEAD.unpack_from(body)
+        _expect(len(body), _DET_HEAD.size + k * _DET_REC.itemsize, f"DETECTIONS with {k} records")
+        try:
+            model = MeasurementModel(model)
+        except ValueError:
+            raise PayloadError(f"DETECTIONS: unknown measurement model {model}") from None
+        _finite((bn, be), "DETECTIONS boat position")
+        rec = np.frombuffer(body, _DET_REC, k, _DET_HEAD.size)
+        c = rec["c"]
+        cov = np.empty((k, 2, 2))
+        cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = c[:, 0], c[:, 1], c[:, 1], c[:, 2]
+        _finite(rec["z"], "DETECTIONS measurement")
+        _check_cov(cov, "DETECTIONS covariance")
+        return seq, DetectionBatch(sysid, time_us, bn, be, model, rec["z"].copy(), cov)
+    if mtype == MessageType.TRACKS:
+        rec = _records(body, _TRACK_REC, "TRACKS")
+        k = len(rec)
+        cov = np.zeros((k, 4, 4))
+        cov[:, _TRIU4[0], _TRIU4[1]] = rec["c"]
+        cov[:, _TRIU4[1], _TRIU4[0]] = rec["c"]
+        _finite(rec["x"], "TRACKS state")
+        _check_cov(cov, "TRACKS covariance")
+        return seq, TrackBatch(sysid, time_us, rec["id"].copy(), rec["x"].copy(), cov)
+    if mtype == MessageType.TRUTH:
+        rec = _records(body, _TRUTH_REC, "TRUTH")
+        _finite(rec["p"], "TRUTH position")
+        return seq, TruthBatch(time_us, rec["id"].copy(), rec["p"].copy(),
+                               rec["v"].astype(np.float64), sysid)
+    raise PayloadError(f"unknown message type {mtype}")
+
+
+def _records(body: memoryview, dtype: np.dtype, name: str) -> np.ndarray:
+    if len(body) < _COUNT.size:
+        raise PayloadError(f"{name} body shorter than its record count")
+    (k,) = _COUNT.unpack_from(body)
+    _expect(len(body), _COUNT.size + k * dtype.itemsize, f"{name} with {k} records")
+    return np.frombuffer(body, dtype, k, _COUNT.size)
+
+
+def _expect(got: int, want: int, what: str) -> None:
+    if got != want:
+        raise PayloadError(f"{what}: body of {got} bytes, expected {want}")
+
+
+def _finite(values, what: str) -> None:
+    if not np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
+        raise PayloadError(f"{what} is not finite")
+
+
+def _check_cov(cov: np.ndarray, what: str) -> None:
+    if not np.all(np.isfinite(cov)):
+        raise PayloadError(f"{what} is not finite")
+    if np.any(np.diagonal(cov, axis1=1, axis2=2) < 0):
+        raise PayloadError(f"{what} has a negative variance")

@@ -1,0 +1,197 @@
+"""The `PubSub` contract over real Eclipse Zenoh sessions, and the embedded router.
+
+Default deployment: usv-swarm opens a Zenoh session in `router` mode inside its own process
+(`EmbeddedRouter`, listening on loopback) and every participant connects to it as a client.
+Multi-host runs instead list an external router's or peers' endpoints (`tcp/10.0.0.2:7447`).
+Multicast scouting is off unless asked for: it costs about half a second per session open and
+would let a run on a shared network join someone else's.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import threading
+from dataclasses import dataclass, field
+from typing import Literal
+
+import zenoh
+
+from bridge.config import bounds
+from bridge.pubsub import DEFAULT_QOS, LivelinessEvent, PulledQueue, QoS, Sample, key_expr
+
+_LOCATOR = re.compile(r"(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[^/:\[\]]+):(\d{1,5})")
+_PRIORITY = {
+    "real_time": zenoh.Priority.REAL_TIME, "interactive_high": zenoh.Priority.INTERACTIVE_HIGH,
+    "interactive_low": zenoh.Priority.INTERACTIVE_LOW, "data_high": zenoh.Priority.DATA_HIGH,
+    "data": zenoh.Priority.DATA, "data_low": zenoh.Priority.DATA_LOW,
+    "background": zenoh.Priority.BACKGROUND,
+}
+_CONGESTION = {"drop": zenoh.CongestionControl.DROP, "block": zenoh.CongestionControl.BLOCK}
+
+
+def check_locator(text: str) -> str:
+    """A Zenoh endpoint `proto/host:port` (tcp, udp, tls, quic, ws); ValueError otherwise."""
+    m = _LOCATOR.fullmatch(text) if isinstance(text, str) else None
+    if m is None or not 0 <= int(m.group(3)) <= 65535:
+        raise ValueError(f"Zenoh endpoint must look like 'tcp/127.0.0.1:7447', got {text!r}")
+    return text
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """How a participant joins Zenoh (the `dataplane.zenoh` section of a scenario).
+
+    With `connect` empty the process starts an embedded router on `router_listen` (port 0:
+    a free port) and connects to it; otherwise it connects to the listed routers or peers.
+    """
+
+    mode: Literal["client", "peer"] = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    router_listen: str = "tcp/127.0.0.1:0"
+    multicast_scouting: bool = False
+    open_timeout_s: float = field(default=5.0, metadata=bounds(gt=0))
+
+    def __post_init__(self) -> None:
+        for ep in (*self.connect, *self.listen, self.router_listen):
+            check_locator(ep)
+
+
+def _config(mode: str, connect=(), listen=(), multicast: bool = False, timeout_s: float = 5.0) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if mode == "client":
+        conf.insert_json5("connect/timeout_ms", json.dumps(int(timeout_s * 1000)))
+    return conf
+
+
+def _free_tcp_port(host: str) -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+class EmbeddedRouter:
+    """A Zenoh router inside this process; `endpoint` is where clients connect."""
+
+    ATTEMPTS = 5
+
+    def __init__(self, listen: str = "tcp/127.0.0.1:0") -> None:
+        m = _LOCATOR.fullmatch(check_locator(listen))
+        proto, host, port = m.group(1), m.group(2), int(m.group(3))
+        last: Exception | None = None
+        for _ in range(self.ATTEMPTS if port == 0 else 1):
+            chosen = port or _free_tcp_port(host.strip("[]"))
+            endpoint = f"{proto}/{host}:{chosen}"
+            try:
+                self.session = zenoh.open(_config("router", listen=[endpoint]))
+            except zenoh.ZError as exc:  # the free port was taken in between: try another
+                last = exc
+                continue
+            self.endpoint = endpoint
+            return
+        raise OSError(f"cannot start a Zenoh router on {listen}: {last}")
+
+    def close(self) -> None:
+        self.session.close()
+
+
+class _ZenohPublisher:
+    def __init__(self, pub) -> None:
+        self._pub = pub
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def wait_matched(self, timeout_s: float) -> bool:
+        """Block up to `timeout_s` until Zenoh reports a matching subscriber (one declared in
+        another session takes a round trip through the router to be known here)."""
+        if self._pub.matching_status.matching:
+            return True
+        matched = threading.Event()
+        listener = self._pub.declare_matching_listener(lambda st: st.matching and matched.set())
+        try:
+            return self._pub.matching_status.matching or matched.wait(timeout_s)
+        finally:
+            listener.undeclare()
+
+
+class _ZenohSubscription(PulledQueue):
+    """A `PulledQueue` filled by Zenoh's callback thread (deque append is thread-safe)."""
+
+    def __init__(self) -> None:
+        super().__init__(self._undeclare)
+        self.handle = None
+
+    def _undeclare(self, _self) -> None:
+        if self.handle is not None:
+            self.handle.undeclare()
+            self.handle = None
+
+
+class ZenohPubSub:
+    """A participant's real Zenoh session."""
+
+    def __init__(self, connect: tuple[str, ...] | list[str], mode: str = "client",
+                 listen: tuple[str, ...] | list[str] = (), multicast_scouting: bool = False,
+                 open_timeout_s: float = 5.0) -> None:
+        for ep in (*connect, *listen):
+            check_locator(ep)
+        try:
+            self.session = zenoh.open(_config(mode, connect, listen, multicast_scouting, open_timeout_s))
+        except zenoh.ZError as exc:
+            raise OSError(f"cannot open a Zenoh {mode} session to {list(connect)}: {exc}") from None
+        self.closed = False
+        self._subs: list[_ZenohSubscription] = []
+        self._keep: list = []
+
+    def publisher(self, key: str, qos: QoS = DEFAULT_QOS) -> _ZenohPublisher:
+        pub = self.session.declare_publisher(key_expr(key), congestion_control=_CONGESTION[qos.congestion],
+                                             priority=_PRIORITY[qos.priority], express=qos.express)
+        self._keep.append(pub)
+        return _ZenohPublisher(pub)
+
+    def subscribe(self, keyexpr: str) -> _ZenohSubscription:
+        sub = _ZenohSubscription()
+        push = sub.push
+        sub.handle = self.session.declare_subscriber(
+            key_expr(keyexpr), lambda s: push(Sample(str(s.key_expr), s.payload.to_bytes())))
+        self._subs.append(sub)
+        return sub
+
+    def declare_token(self, key: str):
+        token = self.session.liveliness().declare_token(key_expr(key))
+        self._keep.append(token)
+        return token
+
+    def subscribe_liveliness(self, keyexpr: str) -> _ZenohSubscription:
+        sub = _ZenohSubscription()
+        push = sub.push
+        put = zenoh.SampleKind.PUT
+        sub.handle = self.session.liveliness().declare_subscriber(
+            key_expr(keyexpr), lambda s: push(LivelinessEvent(str(s.key_expr), s.kind == put)),
+            history=True)
+        self._subs.append(sub)
+        return sub
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for sub in self._subs:
+            sub.close()
+        self.session.close()
+
+
+def open_zenoh(cfg: ZenohConfig, router_endpoint: str | None = None) -> ZenohPubSub:
+    """A session per `cfg`: to its `connect` list, or to the embedded router's endpoint."""
+    connect = cfg.connect or ((router_endpoint,) if router_endpoint else ())
+    if not connect and cfg.mode == "client":
+        raise ValueError("a Zenoh client needs a router: set dataplane.zenoh.connect or start "
+                         "the embedded router")
+    return ZenohPubSub(connect, cfg.mode, cfg.listen, cfg.multicast_scouting, cfg.open_timeout_s)

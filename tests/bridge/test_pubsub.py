@@ -1,0 +1,77 @@
+"""One conformance suite for the in-process bus and real Zenoh sessions via a router."""
+
+from __future__ import annotations
+
+import pytest
+
+from bridge.pubsub import LivelinessEvent, QoS, Sample
+from tests.pubsub_helpers import WAIT_S, collect
+
+
+def test_wildcards_select_the_keys_zenoh_would(open_session):
+    a, b = open_session(), open_session()
+    one = b.subscribe("usv/f/*/state")
+    deep = b.subscribe("usv/**")
+    det = b.subscribe("usv/f/2/detections")
+    pubs = {k: a.publisher(k) for k in ("usv/f/1/state", "usv/f/2/detections", "usv/g/sim/truth", "other/x")}
+    for p in pubs.values():
+        assert p.wait_matched(WAIT_S) or p is pubs["other/x"]
+    for key, p in pubs.items():
+        p.put(key.encode())
+    got_deep = collect(deep, 3)
+    assert sorted(s.key for s in got_deep) == ["usv/f/1/state", "usv/f/2/detections", "usv/g/sim/truth"]
+    assert collect(one, 1) == [Sample("usv/f/1/state", b"usv/f/1/state")]
+    assert collect(det, 1) == [Sample("usv/f/2/detections", b"usv/f/2/detections")]
+    assert one.poll() == [] and deep.poll() == []
+
+
+def test_a_session_receives_its_own_publications_in_order(open_session):
+    a = open_session()
+    sub = a.subscribe("usv/f/3/state")
+    pub = a.publisher("usv/f/3/state", QoS(congestion="block"))
+    assert pub.wait_matched(WAIT_S)
+    for i in range(50):
+        pub.put(bytes([i]))
+    got = collect(sub, 50)
+    assert [s.payload for s in got] == [bytes([i]) for i in range(50)]
+
+
+def test_unmatched_publisher_reports_no_subscriber(open_session):
+    a = open_session()
+    assert not a.publisher("usv/nobody/1/state").wait_matched(0.2)
+
+
+def test_closed_subscription_receives_nothing(open_session):
+    a, b = open_session(), open_session()
+    sub = b.subscribe("usv/f/*/state")
+    keep = b.subscribe("usv/f/1/state")
+    pub = a.publisher("usv/f/1/state", QoS(congestion="block"))
+    assert pub.wait_matched(WAIT_S)
+    sub.close()
+    pub.put(b"x")
+    assert collect(keep, 1) == [Sample("usv/f/1/state", b"x")]
+    assert sub.poll() == []
+
+
+def test_liveliness_reports_existing_new_and_closed_sessions(open_session):
+    a, b, watcher = open_session(), open_session(), open_session()
+    a.declare_token("usv/f/1/alive")
+    live = watcher.subscribe_liveliness("usv/f/*/alive")
+    assert collect(live, 1) == [LivelinessEvent("usv/f/1/alive", True)]
+    b.declare_token("usv/f/2/alive")
+    assert collect(live, 1) == [LivelinessEvent("usv/f/2/alive", True)]
+    a.close()
+    assert collect(live, 1) == [LivelinessEvent("usv/f/1/alive", False)]
+    token = b.declare_token("usv/f/7/alive")
+    assert collect(live, 1) == [LivelinessEvent("usv/f/7/alive", True)]
+    token.undeclare()
+    assert collect(live, 1) == [LivelinessEvent("usv/f/7/alive", False)]
+
+
+@pytest.mark.parametrize("bad", ["usv//x", "usv/a*/x", "/usv", "usv/x/"])
+def test_invalid_key_expressions_are_refused(open_session, bad):
+    a = open_session()
+    with pytest.raises(ValueError, match="invalid key expression"):
+        a.subscribe(bad)
+    with pytest.raises(ValueError, match="invalid key expression"):
+        a.publisher(bad)
