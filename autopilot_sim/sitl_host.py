@@ -62,6 +62,8 @@ class SitlHost:
         self._own_links: list[tuple[MavlinkLink, Port, RoverAutopilot]] = []
         self._shared_links: list[tuple[MavlinkLink, dict[int, Port]]] = []
         self.endpoints: list[tuple[int, str]] = []
+        #: Called with the new sim time after every physics tick (world, data plane, recorders).
+        self.tick_hooks: list[Callable[[int], None]] = []
         if base_port is not None:
             for i, boat in enumerate(self.boats):
                 port = 0 if base_port == 0 else base_port + 10 * i
@@ -126,6 +128,8 @@ class SitlHost:
         self.now_us = now + self.dt_us
         if isinstance(self.clock, LockstepClock):
             self.clock.advance_us(self.dt_us)
+        for hook in self.tick_hooks:
+            hook(self.now_us)
         for boat in self.boats:
             boat.send_telemetry(self.now_us)
 

@@ -44,6 +44,8 @@ class DataPlaneConfig:
     zenoh: ZenohConfig = ZenohConfig()
     #: A neighbour not heard from for this long is forgotten by its listeners.
     stale_after_s: float = field(default=3.0, metadata=bounds(gt=0))
+    #: How often each boat publishes its neighbour state.
+    state_rate_hz: float = field(default=5.0, metadata=bounds(gt=0, le=100))
 
     def __post_init__(self) -> None:
         check_fleet(self.fleet)
@@ -223,6 +225,7 @@ class DataPlaneFactory:
         self.cfg = cfg
         self.bus = InProcessBus() if cfg.transport == "inprocess" else None
         self.router: EmbeddedRouter | None = None
+        self._opened: list[DataPlane] = []
 
     @property
     def router_endpoint(self) -> str | None:
@@ -233,11 +236,18 @@ class DataPlaneFactory:
         return self.router.endpoint
 
     def open(self) -> DataPlane:
+        """A new participant's session (closed with the factory if not before)."""
         if self.bus is not None:
-            return DataPlane(self.bus.session(), self.cfg.fleet)
-        return DataPlane(open_zenoh(self.cfg.zenoh, self.router_endpoint), self.cfg.fleet)
+            plane = DataPlane(self.bus.session(), self.cfg.fleet)
+        else:
+            plane = DataPlane(open_zenoh(self.cfg.zenoh, self.router_endpoint), self.cfg.fleet)
+        self._opened.append(plane)
+        return plane
 
     def close(self) -> None:
+        for plane in self._opened:
+            plane.close()
+        self._opened.clear()
         if self.router is not None:
             self.router.close()
             self.router = None

@@ -18,6 +18,7 @@ def _sitl(args: argparse.Namespace) -> int:
 
     seed = args.seed
     fleet_data: dict = {}
+    data: dict = {}
     source = "fleet"
     if args.scenario:
         data = load_yaml_mapping(args.scenario)
@@ -33,8 +34,9 @@ def _sitl(args: argparse.Namespace) -> int:
             parse_endpoint(args.out)
         clock = WallClock(args.speedup)
         cfg = _with_wall_epoch(cfg, clock)
-        host = SitlHost(cfg, seed if seed is not None else 1, clock, base_port=args.base_port,
-                        out=args.out, source=source)
+        seed = seed if seed is not None else 1
+        host = SitlHost(cfg, seed, clock, base_port=args.base_port, out=args.out, source=source)
+        factory = _sitl_dataplane(host, data, seed, str(args.scenario))
     except (ConfigError, EndpointError, ValueError, OSError) as exc:
         print(f"usv-swarm sitl: {exc}", file=sys.stderr)
         return 2
@@ -51,12 +53,41 @@ def _sitl(args: argparse.Namespace) -> int:
         print(f"all boats also on {args.out}", flush=True)
     print(f"usv-swarm sitl: {len(host.boats)} boats, speedup {args.speedup:g}; Ctrl-C to stop",
           flush=True)
+    if factory is not None:
+        where = factory.cfg.zenoh.connect or (factory.router_endpoint,)
+        print(f"data plane: zenoh {', '.join(where)} fleet={factory.cfg.fleet}", flush=True)
     try:
         host.run(lambda: stop["flag"])
     finally:
         host.close()
+        if factory is not None:
+            factory.close()
     print(f"usv-swarm sitl: stopped at sim time {host.now_us / 1e6:.1f} s", flush=True)
     return 0
+
+
+def _sitl_dataplane(host, data: dict, seed: int, source: str):
+    """With a `dataplane:` section, publish each boat's state (and, with a `world:`, its
+    detections and the truth) over Zenoh; returns the factory owning the sessions, or None."""
+    from autopilot_sim.world import World, WorldConfig
+    from autopilot_sim.world_publisher import WorldPublisher
+    from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
+    from bridge.rng import RngStreams
+
+    if "dataplane" not in data:
+        return None
+    dp = from_dict(DataPlaneConfig, data["dataplane"] or {}, source=source, path="dataplane")
+    if dp.transport != "zenoh":
+        raise ConfigError(source, "dataplane.transport",
+                          "usv-swarm sitl publishes for other processes: must be 'zenoh'")
+    world = None
+    if data.get("world") is not None:
+        wcfg = from_dict(WorldConfig, data["world"], source=source, path="world")
+        world = World(wcfg, list(range(1, len(host.boats) + 1)), RngStreams(seed), source)
+    factory = DataPlaneFactory(dp)
+    publisher = WorldPublisher(host.fleet, world, factory.open(), dp.state_rate_hz)
+    host.tick_hooks.append(publisher.step)
+    return factory
 
 
 def _with_wall_epoch(cfg, clock):

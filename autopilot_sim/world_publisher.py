@@ -1,0 +1,48 @@
+"""Publishes a simulated fleet's sensing and state on the data plane.
+
+Each boat announces itself with a liveliness token, publishes its detection batches as its
+sensor releases them and its neighbour state (GPS estimate, velocity, heading) at
+`state_rate_hz`; ground truth goes on the simulation-only truth stream whenever targets move.
+Data-plane ids are boat index + 1: the MAVLink sysid for fleets of up to 255 boats.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot_sim.fleet import Fleet
+from autopilot_sim.world import World
+from bridge.dataplane import DataPlane
+from bridge.payload import NeighbourState
+
+
+class WorldPublisher:
+    """Call `step(now_us)` after every physics tick."""
+
+    def __init__(self, fleet: Fleet, world: World | None, plane: DataPlane, state_rate_hz: float) -> None:
+        self.fleet = fleet
+        self.world = world
+        self.plane = plane
+        self.ids = list(range(1, fleet.n + 1))
+        self._tokens = [plane.announce(i) for i in self.ids]
+        self._state = [plane.publisher("state", i) for i in self.ids]
+        self._det = {i: plane.publisher("detections", i) for i in self.ids} if world else {}
+        self._truth = plane.publisher("truth") if world else None
+        self.state_period_us = int(round(1e6 / state_rate_hz))
+        self._next_state_us = 0
+
+    def step(self, now_us: int) -> None:
+        f = self.fleet
+        if self.world is not None:
+            true_ne = np.stack([f.dyn.north_m, f.dyn.east_m], axis=1)
+            est_ne = np.stack([f.est_n_m, f.est_e_m], axis=1)
+            for batch in self.world.step(now_us, true_ne, est_ne):
+                self._det[batch.sysid].put(batch)
+            if self.world.truth_changed:
+                self._truth.put(self.world.truth(now_us))
+        if now_us >= self._next_state_us:
+            self._next_state_us = now_us + self.state_period_us
+            yaw = f.dyn.yaw_rad
+            for i, pub in enumerate(self._state):
+                pub.put(NeighbourState(self.ids[i], now_us, float(f.est_n_m[i]), float(f.est_e_m[i]),
+                                       float(f.est_vn_mps[i]), float(f.est_ve_mps[i]), float(yaw[i])))

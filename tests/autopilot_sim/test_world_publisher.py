@@ -1,0 +1,91 @@
+"""A simulated fleet publishing its state, detections and truth over a real Zenoh router."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from autopilot_sim.scenario import FleetConfig
+from autopilot_sim.sitl_host import SitlHost
+from autopilot_sim.world import World, WorldConfig
+from autopilot_sim.world_publisher import WorldPublisher
+from bridge.clock import LockstepClock
+from bridge.config import from_dict
+from bridge.dataplane import DataPlane, DataPlaneConfig, DataPlaneFactory
+from bridge.rng import RngStreams
+from bridge.zenoh_pubsub import ZenohPubSub
+from tests.pubsub_helpers import WAIT_S, collect
+
+CLI = Path(sys.executable).parent / "usv-swarm"
+WORLD = {"target_count": 2, "target_defaults": {"motion": "static", "north_m": 5.0, "east_m": 5.0},
+         "sensing": {"sensor": {"radius_m": 100, "pd_at_zero_range": 1.0, "pd_at_radius": 1.0,
+                                "scan_rate_hz": 2.0}}}
+
+
+def test_host_publishes_state_detections_truth_and_liveliness(zenoh_router):
+    factory = DataPlaneFactory(from_dict(DataPlaneConfig, {"transport": "zenoh", "fleet": "t",
+                                                           "zenoh": {"connect": [zenoh_router.endpoint]}}, "t"))
+    listener = DataPlane(ZenohPubSub([zenoh_router.endpoint]), "t")
+    try:
+        states, dets, truth = listener.subscribe("state"), listener.subscribe("detections"), listener.subscribe("truth")
+        members = listener.membership()
+        host = SitlHost(FleetConfig(count=3), 1, LockstepClock(), base_port=None)
+        world = World(from_dict(WorldConfig, WORLD, "t"), [1, 2, 3], RngStreams(1))
+        pub = WorldPublisher(host.fleet, world, factory.open(), state_rate_hz=5.0)
+        host.tick_hooks.append(pub.step)
+        assert pub._state[0]._pub.wait_matched(WAIT_S) and pub._truth._pub.wait_matched(WAIT_S)
+        host.run_for(2.0)  # 10 state rounds, 4 scans, 2 target steps
+        got = collect(states, 30)
+        assert sorted({m.sysid for m in got}) == [1, 2, 3] and len(got) == 30
+        boat2 = [m for m in got if m.sysid == 2][-1]
+        assert abs(boat2.east_m - 10.0) < 2.0 and boat2.time_us > 1_500_000
+        batches = collect(dets, 12)
+        assert len(batches) == 12 and all(len(b) == 2 for b in batches)
+        assert np.allclose(batches[0].z, 5.0, atol=10.0)
+        t = collect(truth, 2)
+        assert len(t) == 2 and t[0].pos_ne_m.tolist() == [[5.0, 5.0], [5.0, 5.0]]
+        deadline = time.monotonic() + WAIT_S
+        while members.alive != {1, 2, 3} and time.monotonic() < deadline:
+            members.wait(0.1)
+            members.poll()
+        assert members.alive == {1, 2, 3}
+        factory.close()
+        while members.alive and time.monotonic() < deadline + WAIT_S:
+            members.wait(0.1)
+            members.poll()
+        assert members.alive == set()
+    finally:
+        factory.close()
+        listener.close()
+
+
+def test_sitl_command_publishes_on_zenoh_when_the_scenario_asks(tmp_path, zenoh_router):
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(f"seed: 3\nfleet: {{count: 2}}\nworld: {WORLD}\n"
+                        f"dataplane: {{transport: zenoh, fleet: cli, zenoh: {{connect: [{zenoh_router.endpoint}]}}}}\n")
+    listener = DataPlane(ZenohPubSub([zenoh_router.endpoint]), "cli")
+    states, dets = listener.subscribe("state"), listener.subscribe("detections")
+    proc = subprocess.Popen([str(CLI), "sitl", "--scenario", str(scenario), "--base-port", "0", "--speedup", "5"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert {m.sysid for m in collect(states, 20, timeout_s=20)} == {1, 2}
+        assert len(collect(dets, 2, timeout_s=10)) >= 2
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=20)
+        listener.close()
+    assert re.search(r"data plane: zenoh tcp/127\.0\.0\.1:\d+ fleet=cli", out), (out, err)
+    assert proc.returncode == 0, err
+
+
+def test_sitl_refuses_an_inprocess_data_plane(tmp_path):
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("fleet: {count: 1}\ndataplane: {transport: inprocess}\n")
+    res = subprocess.run([str(CLI), "sitl", "--scenario", str(scenario), "--base-port", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "dataplane.transport: usv-swarm sitl publishes for other processes" in res.stderr
