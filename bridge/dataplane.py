@@ -25,7 +25,7 @@ from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, open_zenoh
 
 Stream = Literal["state", "detections", "tracks", "truth"]
 STREAM_QOS: dict[str, QoS] = {
-    "state": QoS(congestion="drop", priority="data_high", express=True),
+    "state": QoS(congestion="drop", priority="data_high", express=False),
     "detections": QoS(congestion="block", priority="data", express=False),
     "tracks": QoS(congestion="block", priority="data", express=False),
     "truth": QoS(congestion="block", priority="data_low", express=False),

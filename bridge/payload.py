@@ -244,7 +244,8 @@ def _expect(got: int, want: int, what: str) -> None:
 
 
 def _finite(values, what: str) -> None:
-    if not np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
+    ok = all(map(math.isfinite, values)) if isinstance(values, tuple) else np.all(np.isfinite(values))
+    if not ok:
         raise PayloadError(f"{what} is not finite")
 
 

@@ -13,6 +13,7 @@ import json
 import re
 import socket
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -121,8 +122,8 @@ class _ZenohPublisher:
             listener.undeclare()
 
 
-class _ZenohSubscription(PulledQueue):
-    """A `PulledQueue` filled by Zenoh's callback thread (deque append is thread-safe)."""
+class _ZenohLiveliness(PulledQueue):
+    """Liveliness events, pushed by Zenoh's callback thread (rare: a deque suffices)."""
 
     def __init__(self) -> None:
         super().__init__(self._undeclare)
@@ -134,12 +135,52 @@ class _ZenohSubscription(PulledQueue):
             self.handle = None
 
 
+class _ZenohSubscription:
+    """Samples queued inside Zenoh (a ring channel, no Python callback per sample), drained
+    by `poll`. Taking samples without a callback keeps Zenoh's threads off the GIL, which
+    under fan-out otherwise adds milliseconds of latency; a ring never stalls the session's
+    receive thread when a consumer is slow: the oldest samples are dropped (and show up as
+    sequence-gap loss)."""
+
+    WAIT_STEP_S = 0.0005
+
+    def __init__(self, session, keyexpr: zenoh.KeyExpr, capacity: int) -> None:
+        self._sub = session.declare_subscriber(keyexpr, zenoh.handlers.RingChannel(capacity))
+        self._held: list[Sample] = []
+        self.closed = False
+
+    def poll(self) -> list[Sample]:
+        out, self._held = self._held, []
+        if self.closed:
+            return out
+        recv = self._sub.try_recv
+        while (s := recv()) is not None:
+            out.append(Sample(str(s.key_expr), s.payload.to_bytes()))
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        """Up to `timeout_s` (wall time, in short sleeps) until a sample is there to poll."""
+        for _ in range(max(1, int(timeout_s / self.WAIT_STEP_S))):
+            if self._held:
+                return True
+            if not self.closed and (s := self._sub.try_recv()) is not None:
+                self._held.append(Sample(str(s.key_expr), s.payload.to_bytes()))
+                return True
+            time.sleep(self.WAIT_STEP_S)
+        return bool(self._held)
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._sub.undeclare()
+
+
 class ZenohPubSub:
     """A participant's real Zenoh session."""
 
     def __init__(self, connect: tuple[str, ...] | list[str], mode: str = "client",
                  listen: tuple[str, ...] | list[str] = (), multicast_scouting: bool = False,
-                 open_timeout_s: float = 5.0) -> None:
+                 open_timeout_s: float = 5.0, queue_capacity: int = 65536) -> None:
         for ep in (*connect, *listen):
             check_locator(ep)
         try:
@@ -147,7 +188,8 @@ class ZenohPubSub:
         except zenoh.ZError as exc:
             raise OSError(f"cannot open a Zenoh {mode} session to {list(connect)}: {exc}") from None
         self.closed = False
-        self._subs: list[_ZenohSubscription] = []
+        self.queue_capacity = queue_capacity
+        self._subs: list = []
         self._keep: list = []
 
     def publisher(self, key: str, qos: QoS = DEFAULT_QOS) -> _ZenohPublisher:
@@ -157,10 +199,7 @@ class ZenohPubSub:
         return _ZenohPublisher(pub)
 
     def subscribe(self, keyexpr: str) -> _ZenohSubscription:
-        sub = _ZenohSubscription()
-        push = sub.push
-        sub.handle = self.session.declare_subscriber(
-            key_expr(keyexpr), lambda s: push(Sample(str(s.key_expr), s.payload.to_bytes())))
+        sub = _ZenohSubscription(self.session, key_expr(keyexpr), self.queue_capacity)
         self._subs.append(sub)
         return sub
 
@@ -169,8 +208,8 @@ class ZenohPubSub:
         self._keep.append(token)
         return token
 
-    def subscribe_liveliness(self, keyexpr: str) -> _ZenohSubscription:
-        sub = _ZenohSubscription()
+    def subscribe_liveliness(self, keyexpr: str) -> _ZenohLiveliness:
+        sub = _ZenohLiveliness()
         push = sub.push
         put = zenoh.SampleKind.PUT
         sub.handle = self.session.liveliness().declare_subscriber(

@@ -39,13 +39,13 @@ def test_host_publishes_state_detections_truth_and_liveliness(zenoh_router):
         pub = WorldPublisher(host.fleet, world, factory.open(), state_rate_hz=5.0)
         host.tick_hooks.append(pub.step)
         assert pub._state[0]._pub.wait_matched(WAIT_S) and pub._truth._pub.wait_matched(WAIT_S)
-        host.run_for(2.0)  # 10 state rounds, 4 scans, 2 target steps
+        host.run_for(2.0)  # 10 state rounds, 5 scans (t = 0.02, 0.5, 1, 1.5, 2 s), 2 target steps
         got = collect(states, 30)
         assert sorted({m.sysid for m in got}) == [1, 2, 3] and len(got) == 30
         boat2 = [m for m in got if m.sysid == 2][-1]
         assert abs(boat2.east_m - 10.0) < 2.0 and boat2.time_us > 1_500_000
-        batches = collect(dets, 12)
-        assert len(batches) == 12 and all(len(b) == 2 for b in batches)
+        batches = collect(dets, 15)
+        assert len(batches) == 15 and all(len(b) == 2 for b in batches)
         assert np.allclose(batches[0].z, 5.0, atol=10.0)
         t = collect(truth, 2)
         assert len(t) == 2 and t[0].pos_ne_m.tolist() == [[5.0, 5.0], [5.0, 5.0]]
