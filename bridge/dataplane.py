@@ -42,8 +42,6 @@ class DataPlaneConfig:
     transport: Literal["inprocess", "zenoh"] = "inprocess"
     fleet: str = "fleet"
     zenoh: ZenohConfig = ZenohConfig()
-    #: A neighbour not heard from for this long is forgotten by its listeners.
-    stale_after_s: float = field(default=3.0, metadata=bounds(gt=0))
     #: How often each boat publishes its neighbour state.
     state_rate_hz: float = field(default=5.0, metadata=bounds(gt=0, le=100))
 

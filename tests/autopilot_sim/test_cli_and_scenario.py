@@ -38,3 +38,16 @@ def test_sysids_wrap_past_255_and_out_link_refuses_large_fleets():
     assert [sysid_of(i) for i in (0, 1, 254, 255, 256)] == [1, 2, 255, 1, 2]
     with pytest.raises(ValueError, match="at most 255"):
         SitlHost(FleetConfig(count=256), 1, LockstepClock(), base_port=None, out="udpout:127.0.0.1:9")
+
+
+def test_shipped_world_scenario_loads():
+    from autopilot_sim.world import World, WorldConfig
+    from bridge.dataplane import DataPlaneConfig
+    from bridge.rng import RngStreams
+
+    data = load_yaml_mapping(ROOT / "configs" / "sitl_world.yaml")
+    wcfg = from_dict(WorldConfig, data["world"], source="sitl_world.yaml", path="world")
+    dp = from_dict(DataPlaneConfig, data["dataplane"], source="sitl_world.yaml", path="dataplane")
+    world = World(wcfg, [1, 2, 3, 4, 5], RngStreams(data["seed"]))
+    assert len(world.targets) == 5 and dp.transport == "zenoh"
+    assert all(40 <= r <= 80 for r in world.sensors.radius_m)

@@ -89,3 +89,22 @@ def test_sitl_refuses_an_inprocess_data_plane(tmp_path):
     res = subprocess.run([str(CLI), "sitl", "--scenario", str(scenario), "--base-port", "0"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "dataplane.transport: usv-swarm sitl publishes for other processes" in res.stderr
+
+
+def _inprocess_run(seed: int) -> list[bytes]:
+    factory = DataPlaneFactory(DataPlaneConfig())
+    raw = factory.open().pubsub.subscribe("usv/fleet/**")
+    host = SitlHost(FleetConfig(count=3), seed, LockstepClock(), base_port=None)
+    cfg = from_dict(WorldConfig, {**WORLD, "target_defaults": {"motion": "random_heading", "speed_mps": 3.0},
+                                  "sensing": {"sensor": {"radius_m": 400, "clutter_per_scan": 1.0}}}, "t")
+    pub = WorldPublisher(host.fleet, World(cfg, [1, 2, 3], RngStreams(seed)), factory.open(), 5.0)
+    host.tick_hooks.append(pub.step)
+    host.run_for(5.0)
+    factory.close()
+    return [s.key.encode() + s.payload for s in raw.poll()]
+
+
+def test_inprocess_runs_are_bit_identical_for_a_seed_and_differ_across_seeds():
+    a, b, c = _inprocess_run(4), _inprocess_run(4), _inprocess_run(5)
+    assert len(a) > 100 and a == b
+    assert a != c
