@@ -128,3 +128,24 @@ def test_factory_starts_an_embedded_router_and_connects_participants():
 def test_bad_dataplane_config_names_the_field(data, where):
     with pytest.raises(ConfigError, match=where.replace(".", r"\.")):
         from_dict(DataPlaneConfig, data, source="s.yaml", path="dataplane")
+
+
+def test_peers_reach_each_other_without_a_router():
+    import socket
+
+    from bridge.zenoh_pubsub import ZenohPubSub
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    a = DataPlane(ZenohPubSub([], mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), "p")
+    b = DataPlane(ZenohPubSub([f"tcp/127.0.0.1:{port}"], mode="peer"), "p")
+    try:
+        sub = a.subscribe("state")
+        pub = b.publisher("state", 3)
+        assert pub._pub.wait_matched(WAIT_S)
+        pub.put(_state(3))
+        assert collect(sub, 1) == [_state(3)]
+    finally:
+        a.close()
+        b.close()
