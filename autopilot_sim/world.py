@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopilot_sim.sensors import SensingConfig, Sensors
-from autopilot_sim.targets import AreaConfig, TargetConfig, Targets
+from autopilot_sim.targets import TargetConfig, Targets
+from bridge.area import AreaConfig
 from bridge.config import ConfigError, bounds
 from bridge.payload import DetectionBatch, TruthBatch
 from bridge.rng import RngStreams

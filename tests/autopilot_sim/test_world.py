@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from autopilot_sim.sensors import SensingConfig, SensorConfig, Sensors
-from autopilot_sim.targets import AreaConfig, TargetConfig, Targets, fold_into
+from autopilot_sim.targets import TargetConfig, Targets, fold_into
 from autopilot_sim.world import World, WorldConfig
+from bridge.area import AreaConfig
 from bridge.config import ConfigError, from_dict
 from bridge.payload import MeasurementModel
 from bridge.rng import RngStreams

@@ -1,0 +1,168 @@
+"""The swarm planner: search pattern, target assignment and APSO-kNN blended into one desired
+velocity per boat, per iteration. Pure computation on arrays (no sockets, no MAVLink).
+
+Blend (docs/planner.md): u_i = (1 - beta_i) u_pattern,i + beta_i u_apso,i, where
+u_apso = v_apso / iteration_s and beta_i = apso_weight * min(1, n_i / ramp_iterations), n_i the
+iterations boat i has had a target estimate in a row. A boat with no target is pure pattern;
+once targets are known APSO pulls in over `ramp_iterations`. The result is clamped to the
+boat's speed limit.
+
+`plan` serves the central planner (every boat's row at once). `plan_one` serves a per-boat
+planner: one row, from the boat's own picture and the neighbours it heard (their positions for
+kNN and the global best, their announced target choices for the assignment).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bridge.area import AreaConfig
+from bridge.config import bounds
+from bridge.rng import RngStreams
+from swarm_planner.apso import ApsoConfig, ApsoMemory, apso_iteration, clamp_norm, group_best
+from swarm_planner.assignment import balanced_assignment
+from swarm_planner.patterns import PatternConfig, build_pattern
+
+
+@dataclass(frozen=True)
+class BlendConfig:
+    apso_weight: float = field(default=1.0, metadata=bounds(ge=0, le=1))
+    ramp_iterations: int = field(default=5, metadata=bounds(ge=1))
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The `planner:` section of a scenario."""
+
+    iteration_s: float = field(default=1.0, metadata=bounds(gt=0))
+    apso: ApsoConfig = ApsoConfig()
+    pattern: PatternConfig = PatternConfig()
+    blend: BlendConfig = BlendConfig()
+    #: A boat's current target is preferred by this many metres (no flapping).
+    assignment_stickiness_m: float = field(default=10.0, metadata=bounds(ge=0))
+
+
+@dataclass(frozen=True)
+class Boats:
+    """The rows to plan: ids (N,), positions (N, 2) m, speed limits (N,) m/s, sensing radii (N,) m."""
+
+    ids: np.ndarray
+    pos_ne_m: np.ndarray
+    max_speed_mps: np.ndarray
+    radius_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """What a per-boat planner knows of a neighbour (from its announced state)."""
+
+    sysid: int
+    pos_ne_m: np.ndarray
+    target_index: int
+
+
+@dataclass
+class Plan:
+    velocity_ne_mps: np.ndarray  # (N, 2) to command
+    target_index: np.ndarray  # (N,) -1 = searching
+    pbest_ne_m: np.ndarray  # (N, 2), NaN rows for boats without a target
+    pbest_fitness_m: np.ndarray  # (N,), NaN without a target
+    inertia: float
+    success_rate: float
+
+
+class SwarmPlanner:
+    """Pattern, memory and schedules of one planner (central: the fleet; per-boat: one boat)."""
+
+    def __init__(self, cfg: PlannerConfig, area: AreaConfig, fleet_ids: list[int], rng: RngStreams) -> None:
+        self.cfg = cfg
+        self.pattern = build_pattern(cfg.pattern, area, fleet_ids, rng)
+        self.memory = ApsoMemory()
+        self._rng = rng
+        self._r_streams: dict[int, np.random.Generator] = {}
+        self._tracked: dict[int, int] = {}
+        self.iteration = 0
+        self.inertia = cfg.apso.w_max
+        self._last_g: dict[int, np.ndarray] = {}
+        #: First iteration at which every target's best position moved less than epsilon
+        #: (eq. 7), or T; None until then.
+        self.converged_at: int | None = None
+
+    def _r(self, ids: np.ndarray) -> np.ndarray:
+        """(N, 3) uniforms from each boat's own stream: central and per-boat planners draw the
+        same numbers for the same boat."""
+        out = np.empty((len(ids), 3))
+        for row, i in enumerate(ids.tolist()):
+            s = self._r_streams.get(i)
+            if s is None:
+                s = self._r_streams[i] = self._rng.stream(f"planner/apso/{i}/r")
+            out[row] = s.random(3)
+        return out
+
+    def plan(self, boats: Boats, targets_ne_m: np.ndarray, t_s: float) -> Plan:
+        """Central: assign every boat, then one iteration for all rows."""
+        current = np.array([self.memory.target.get(i, -1) for i in boats.ids.tolist()], dtype=int)
+        assign = balanced_assignment(boats.pos_ne_m, targets_ne_m, current, self.cfg.assignment_stickiness_m)
+        return self._iterate(boats, targets_ne_m, assign, t_s, others=None, gbest=None)
+
+    def plan_one(self, boat: Boats, neighbours: list[Neighbour], targets_ne_m: np.ndarray, t_s: float) -> Plan:
+        """Per-boat: this boat's row only, from what it heard."""
+        targets = np.asarray(targets_ne_m, dtype=float).reshape(-1, 2)
+        me = int(boat.ids[0])
+        pos = np.vstack([boat.pos_ne_m[:1]] + [n.pos_ne_m.reshape(1, 2) for n in neighbours])
+        current = np.array([self.memory.target.get(me, -1)] + [n.target_index for n in neighbours], dtype=int)
+        assign = balanced_assignment(pos, targets, current, self.cfg.assignment_stickiness_m)[:1]
+        others = pos[1:]
+        gbest = None
+        if assign[0] >= 0:
+            same = np.flatnonzero(current[1:] == assign[0]) + 1
+            cand = np.vstack([pos[:1], pos[same]])
+            fit = np.linalg.norm(cand - targets[assign[0]], axis=1)
+            gbest = group_best(cand, fit, np.zeros(len(cand), dtype=int))[:1]
+        return self._iterate(boat, targets, assign, t_s, others=others, gbest=gbest)
+
+    def _iterate(self, boats: Boats, targets_ne_m: np.ndarray, assign: np.ndarray, t_s: float,
+                 others: np.ndarray | None, gbest: np.ndarray | None) -> Plan:
+        cfg = self.cfg
+        ids, x = boats.ids, np.asarray(boats.pos_ne_m, dtype=float)
+        targets = np.asarray(targets_ne_m, dtype=float).reshape(-1, 2)
+        n = len(ids)
+        speed = boats.max_speed_mps * cfg.pattern.speed_fraction
+        u = self.pattern.velocities(ids, x, boats.radius_m, speed, t_s)
+        pbest = np.full((n, 2), np.nan)
+        fit = np.full(n, np.nan)
+        rows = np.flatnonzero(assign >= 0)
+        success = 0.0
+        with_target = set(ids[rows].tolist())
+        for i in ids.tolist():
+            self._tracked[i] = self._tracked.get(i, 0) + 1 if i in with_target else 0
+        if rows.size:
+            rid = ids[rows]
+            v, p = self.memory.rows(rid, x[rows], assign[rows])
+            res = apso_iteration(cfg.apso, self.iteration, x[rows], v, p, targets[assign[rows]], assign[rows],
+                                 boats.max_speed_mps[rows] * cfg.iteration_s, self._r(rid), others=others,
+                                 gbest=gbest)
+            self.memory.store(rid, res.v, res.pbest, assign[rows])
+            self.inertia, success = res.inertia, res.success_rate
+            beta = cfg.blend.apso_weight * np.minimum(
+                1.0, np.array([self._tracked[i] for i in rid.tolist()]) / cfg.blend.ramp_iterations)
+            u[rows] = (1.0 - beta[:, None]) * u[rows] + beta[:, None] * (res.v / cfg.iteration_s)
+            pbest[rows], fit[rows] = res.pbest, res.pbest_fitness_m
+            self._check_convergence(assign[rows], res.gbest)
+        self.iteration += 1
+        if self.converged_at is None and self.iteration >= cfg.apso.iterations:
+            self.converged_at = cfg.apso.iterations
+        return Plan(clamp_norm(u, boats.max_speed_mps), assign, pbest, fit, self.inertia, success)
+
+    def _check_convergence(self, groups: np.ndarray, gbest: np.ndarray) -> None:
+        """Eq. 7 per target: ||g(t+1) - g(t)|| < epsilon for every target being worked."""
+        moved = []
+        for j in np.unique(groups).tolist():
+            g = gbest[np.flatnonzero(groups == j)[0]]
+            last = self._last_g.get(j)
+            moved.append(np.inf if last is None else float(np.linalg.norm(g - last)))
+            self._last_g[j] = g.copy()
+        if self.converged_at is None and moved and max(moved) < self.cfg.apso.epsilon_m:
+            self.converged_at = self.iteration

@@ -1,0 +1,144 @@
+"""APSO-kNN at the equation level, and the balanced assignment."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from bridge.area import AreaConfig
+from bridge.rng import RngStreams
+from swarm_planner.apso import (
+    ApsoConfig,
+    apso_iteration,
+    clamp_norm,
+    knn_centroid,
+    linear_inertia,
+    success_rate_inertia,
+    velocity_update,
+)
+from swarm_planner.assignment import balanced_assignment
+from swarm_planner.planner import Boats, Neighbour, PlannerConfig, SwarmPlanner
+
+
+def test_three_term_update_matches_the_hand_computation():
+    x, v = np.array([[0.0, 0.0]]), np.array([[1.0, 2.0]])
+    p, g, xbar = np.array([[4.0, 0.0]]), np.array([[0.0, 10.0]]), np.array([[-2.0, -2.0]])
+    r = np.array([[0.5, 0.25, 1.0]])
+    got = velocity_update(0.7, v, x, p, g, xbar, (1.5, 2.0, 0.5), r)
+    # 0.7*(1,2) + 1.5*0.5*(4,0) + 2*0.25*(0,10) + 0.5*1*(-2,-2)
+    assert got == pytest.approx(np.array([[0.7 + 3.0 - 1.0, 1.4 + 5.0 - 1.0]]))
+
+
+def test_eq1_and_eq4_are_the_special_cases():
+    rng = np.random.default_rng(1)
+    x, v, p, g, xbar = (rng.normal(size=(6, 2)) for _ in range(5))
+    r = rng.random((6, 3))
+    eq1 = 0.6 * v + 1.4 * r[:, :1] * (p - x) + 1.6 * r[:, 1:2] * (g - x)
+    eq4 = 0.6 * v + 1.4 * r[:, :1] * (p - x) + 1.6 * r[:, 2:3] * (xbar - x)
+    assert velocity_update(0.6, v, x, p, g, xbar, (1.4, 1.6, 0.0), r) == pytest.approx(eq1)
+    assert velocity_update(0.6, v, x, p, g, xbar, (1.4, 0.0, 1.6), r) == pytest.approx(eq4)
+
+
+def test_linear_inertia_endpoints_and_monotone():
+    w = [linear_inertia(t, 0.9, 0.4, 100) for t in range(0, 150)]
+    assert w[0] == 0.9 and w[100] == pytest.approx(0.4) and w[149] == pytest.approx(0.4)
+    assert all(a >= b for a, b in zip(w, w[1:]))
+    assert success_rate_inertia(0.0, 0.9, 0.4) == 0.4 and success_rate_inertia(1.0, 0.9, 0.4) == 0.9
+    assert success_rate_inertia(0.5, 0.9, 0.4) == pytest.approx(0.65)
+
+
+@settings(max_examples=100)
+@given(hnp.arrays(np.float64, st.tuples(st.integers(1, 40), st.just(2)), elements=st.floats(-1e3, 1e3)),
+       st.integers(1, 8))
+def test_knn_centroid_equals_brute_force(x, k):
+    got = knn_centroid(x, k)
+    n = len(x)
+    k_eff = min(k, n - 1)
+    for i in range(n):
+        if k_eff == 0:
+            assert got[i] == pytest.approx(x[i])
+            continue
+        d = np.linalg.norm(x - x[i], axis=1)
+        d[i] = np.inf
+        order = np.argsort(d, kind="stable")
+        kth = d[order[k_eff - 1]]
+        if k_eff < n - 1 and np.isclose(d[order[k_eff]], kth):
+            continue  # a tie at the k-th distance: either neighbour is right
+        assert got[i] == pytest.approx(x[order[:k_eff]].mean(axis=0), abs=1e-6)
+
+
+@given(hnp.arrays(np.float64, (10, 2), elements=st.floats(-100, 100)), st.floats(0.1, 20))
+def test_velocity_clamp_limits_norm_and_keeps_direction(v, vmax):
+    got = clamp_norm(v, np.full(10, vmax))
+    assert np.all(np.linalg.norm(got, axis=1) <= vmax + 1e-9)
+    short = np.linalg.norm(v, axis=1) <= vmax
+    assert np.array_equal(got[short], v[short])
+    long = ~short
+    cross = got[long][:, 0] * v[long][:, 1] - got[long][:, 1] * v[long][:, 0]
+    assert np.allclose(cross, 0.0, atol=1e-6)
+
+
+def test_personal_best_is_reevaluated_against_a_moved_target():
+    cfg = ApsoConfig(c1=1.0, c2=0.0, c3=0.0, inertia="constant", w_max=0.0, w_min=0.0)
+    x = np.array([[10.0, 0.0]])
+    old_best = np.array([[0.0, 0.0]])  # was best for a target at the origin
+    res = apso_iteration(cfg, 0, x, np.zeros((1, 2)), old_best, np.array([[12.0, 0.0]]), np.zeros(1, int),
+                         np.array([100.0]), np.ones((1, 3)))
+    assert res.pbest[0].tolist() == [10.0, 0.0] and res.pbest_fitness_m[0] == pytest.approx(2.0)
+    assert res.success_rate == 1.0
+
+
+def test_convergence_when_the_best_position_settles():
+    cfg = PlannerConfig(apso=ApsoConfig(epsilon_m=0.05, iterations=1000))
+    planner = SwarmPlanner(cfg, AreaConfig(), [1, 2, 3], RngStreams(1))
+    pos = np.array([[0.0, 0.0], [30.0, 0.0], [0.0, 30.0]])
+    boats = lambda p: Boats(np.array([1, 2, 3]), p, np.full(3, 2.0), np.full(3, 20.0))  # noqa: E731
+    target = np.array([[10.0, 10.0]])
+    for it in range(200):
+        plan = planner.plan(boats(pos), target, float(it))
+        pos = pos + plan.velocity_ne_mps * cfg.iteration_s
+        if planner.converged_at is not None:
+            break
+    assert planner.converged_at is not None and planner.converged_at < 200
+    assert np.min(np.linalg.norm(pos - target, axis=1)) < 2.0
+
+
+def test_linear_schedule_reaches_its_deadline_as_convergence():
+    cfg = PlannerConfig(apso=ApsoConfig(inertia="linear", iterations=5))
+    planner = SwarmPlanner(cfg, AreaConfig(), [1], RngStreams(1))
+    for it in range(5):
+        planner.plan(Boats(np.array([1]), np.array([[0.0, 0.0]]), np.ones(1), np.ones(1)), np.zeros((0, 2)), it)
+    assert planner.converged_at == 5
+
+
+def test_balanced_assignment_spreads_boats_and_sticks():
+    boats = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [100.0, 0.0]])
+    targets = np.array([[0.0, 5.0], [100.0, 5.0]])
+    got = balanced_assignment(boats, targets)
+    assert sorted(np.bincount(got, minlength=2).tolist()) == [2, 3]
+    assert got[4] == 1
+    assert balanced_assignment(boats, np.zeros((0, 2))).tolist() == [-1] * 5
+    many = balanced_assignment(boats[:2], np.array([[0.0, 1.0], [1.0, 1.0], [50.0, 50.0]]))
+    assert len(set(many.tolist())) == 2
+    # near-equal choice: the current one wins with stickiness
+    two = np.array([[0.0, 0.0]]), np.array([[10.0, 0.0], [-10.5, 0.0]])
+    assert balanced_assignment(*two).tolist() == [0]
+    assert balanced_assignment(*two, current=np.array([1]), stickiness_m=1.0).tolist() == [1]
+
+
+def test_per_boat_planner_agrees_with_central_on_the_same_picture():
+    cfg = PlannerConfig()
+    ids = [1, 2, 3, 4]
+    pos = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [10.0, 10.0]])
+    targets = np.array([[50.0, 50.0], [-40.0, 0.0]])
+    central = SwarmPlanner(cfg, AreaConfig(), ids, RngStreams(3))
+    plan = central.plan(Boats(np.array(ids), pos, np.full(4, 2.0), np.full(4, 20.0)), targets, 0.0)
+    for row, me in enumerate(ids):
+        own = SwarmPlanner(cfg, AreaConfig(), ids, RngStreams(3))
+        neigh = [Neighbour(j, pos[k], -1) for k, j in enumerate(ids) if j != me]
+        one = own.plan_one(Boats(np.array([me]), pos[row:row + 1], np.full(1, 2.0), np.full(1, 20.0)),
+                           neigh, targets, 0.0)
+        assert one.target_index[0] == plan.target_index[row]
