@@ -192,7 +192,8 @@ class RoverAutopilot:
         self._set_target(TargetKind.LOITER, point_n_m=n + stop_m * math.cos(yaw),
                          point_e_m=e + stop_m * math.sin(yaw))
 
-    def _speed_default(self) -> float:
+    def speed_default_mps(self) -> float:
+        """WP_SPEED, or CRUISE_SPEED when WP_SPEED is 0: the speed GUIDED velocities are held to."""
         wp = self.params.get("WP_SPEED")
         return wp if wp > 0 else self.params.get("CRUISE_SPEED")
 
@@ -200,7 +201,7 @@ class RoverAutopilot:
         """Mirror parameters into the controllers and hull at once (a set takes effect now)."""
         p, f, i = self.params, self.fleet, self.index
         ctl, dyn = f.ctl, f.dyn
-        ctl.speed_max_mps[i] = self.nav_speed_mps or self._speed_default()
+        ctl.speed_max_mps[i] = self.nav_speed_mps or self.speed_default_mps()
         ctl.accel_max_mps2[i] = max(p.get("ATC_ACCEL_MAX"), 0.05)
         ctl.heading_p[i] = p.get("ATC_STR_ANG_P")
         ctl.turn_rate_max_rps[i] = math.radians(max(p.get("ATC_STR_RAT_MAX"), 1.0))
@@ -487,7 +488,7 @@ class RoverAutopilot:
         if not mask & ACC_IGNORE:
             self.send_text(M.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
             return
-        speed_max = self._speed_default()
+        speed_max = self.speed_default_mps()
         speed = heading = 0.0
         if not vel_ignore:
             speed = min(math.hypot(vx, vy), speed_max)

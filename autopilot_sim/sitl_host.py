@@ -94,6 +94,13 @@ class SitlHost:
         self._shared_links.append((link, ports))
         return link
 
+    def detach(self, index: int) -> None:
+        """Close and drop boat `index`'s own links: it goes silent, as a boat lost at sea."""
+        for link, _port, boat in self._own_links:
+            if boat.index == index:
+                link.close()
+        self._own_links = [e for e in self._own_links if e[2].index != index]
+
     def links(self) -> list[MavlinkLink]:
         return [lk for lk, _, _ in self._own_links] + [lk for lk, _ in self._shared_links]
 

@@ -1,0 +1,216 @@
+"""The ground-station end of MAVLink links: how a planner sees and commands boats.
+
+`GcsLink` owns one MAVLink link (a boat's TCP port, a shared UDP port, an in-process pair).
+It heartbeats as the GCS (sysid 255 by default: the id ArduPilot's `SYSID_MYGCS` failsafe
+watches) and discovers vehicles from their heartbeats. Each `MavlinkVehicle` then:
+
+- asks for `GLOBAL_POSITION_INT` at `position_rate_hz` (`MAV_CMD_SET_MESSAGE_INTERVAL`),
+  retried until acknowledged;
+- switches to GUIDED (`MAV_CMD_DO_SET_MODE`) and arms (`MAV_CMD_COMPONENT_ARM_DISARM`),
+  retrying every `command_retry_s` on refusal and logging the reason (the ack result and the
+  last STATUSTEXT, e.g. ardurover's "Flight mode change failed" before its position is ready);
+- sends velocity-only `SET_POSITION_TARGET_LOCAL_NED` (type_mask 3527, `MAV_FRAME_LOCAL_NED`,
+  m/s) whenever the planner commands and again every `setpoint_refresh_s`, well inside
+  Rover's 3 s guided timeout; counts "target not received" STATUSTEXTs;
+- is alive while heartbeats keep coming (`heartbeat_timeout_s`).
+
+Positions come from `GLOBAL_POSITION_INT`, converted into the fleet's frame with the fleet
+origin: each ArduPilot boat's `LOCAL_POSITION_NED` has its own origin (its EKF origin), so it
+cannot place boats relative to each other.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from bridge.config import bounds
+from bridge.geodesy import LocalTangentPlane
+from bridge.mavlink_codec import MavlinkEncoder, decode
+from bridge.mavlink_link import MavlinkLink
+
+log = logging.getLogger("usv_swarm.gcs")
+
+GUIDED = 15
+VELOCITY_ONLY_MASK = 3527  # ignore position, acceleration, yaw, yaw rate
+VEHICLE_TYPES = (M.MAV_TYPE_SURFACE_BOAT, M.MAV_TYPE_GROUND_ROVER)
+HEARTBEAT_PERIOD_US = 1_000_000
+
+
+@dataclass(frozen=True)
+class GcsConfig:
+    """The planner's MAVLink identity and patience (the `planner.gcs` scenario section)."""
+
+    sysid: int = field(default=255, metadata=bounds(ge=1, le=255))
+    compid: int = field(default=190, metadata=bounds(ge=1, le=255))  # MAV_COMP_ID_MISSIONPLANNER
+    heartbeat_timeout_s: float = field(default=3.0, metadata=bounds(gt=0))
+    command_retry_s: float = field(default=1.0, metadata=bounds(gt=0))
+    setpoint_refresh_s: float = field(default=0.5, metadata=bounds(gt=0, lt=3))
+    position_rate_hz: float = field(default=10.0, metadata=bounds(gt=0, le=50))
+
+
+DEFAULT_GCS = GcsConfig()
+
+
+@dataclass
+class VehicleCounters:
+    setpoints_sent: int = 0
+    commands_sent: int = 0
+    commands_refused: int = 0
+    target_not_received: int = 0
+    statustexts: int = 0
+
+
+class MavlinkVehicle:
+    """One boat as the planner sees it: position (fleet frame), mode, armed, alive."""
+
+    def __init__(self, gcs: GcsLink, sysid: int, compid: int) -> None:
+        self.gcs = gcs
+        self.sysid = sysid
+        self.compid = compid
+        self.counters = VehicleCounters()
+        self.mode: int | None = None
+        self.armed = False
+        self.last_heartbeat_us = -1
+        self.position_us = -1
+        self.north_m = self.east_m = math.nan
+        self.vn_mps = self.ve_mps = 0.0
+        self.heading_rad = 0.0
+        self.last_text = ""
+        self.last_refusal = ""
+        self._interval_acked = False
+        self._next_try_us = 0
+        self._velocity: tuple[float, float] | None = None
+        self._next_setpoint_us = 0
+
+    # ------------------------------------------------------------ what the planner reads
+
+    def alive(self, now_us: int) -> bool:
+        return self.last_heartbeat_us >= 0 and now_us - self.last_heartbeat_us <= self.gcs.cfg.heartbeat_timeout_s * 1e6
+
+    @property
+    def has_position(self) -> bool:
+        return self.position_us >= 0
+
+    @property
+    def ready(self) -> bool:
+        """In GUIDED, armed and placed: setpoints will be obeyed."""
+        return self.mode == GUIDED and self.armed and self.has_position
+
+    # ------------------------------------------------------------ what the planner does
+
+    def command_velocity(self, vn_mps: float, ve_mps: float, now_us: int) -> None:
+        """Hold this velocity (m/s, north/east) until the next command; sent now if ready."""
+        self._velocity = (float(vn_mps), float(ve_mps))
+        self._next_setpoint_us = now_us
+        self._maybe_setpoint(now_us)
+
+    # ------------------------------------------------------------ link side
+
+    def handle(self, msg, now_us: int) -> None:
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if self.last_heartbeat_us < 0 or not self.alive(now_us):
+                self._interval_acked = False  # new or back: ask for streams again
+            self.last_heartbeat_us = now_us
+            self.mode = msg.custom_mode
+            self.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif t == "GLOBAL_POSITION_INT":
+            self.north_m, self.east_m = self.gcs.plane.latlon_e7_to_ned(msg.lat, msg.lon)
+            self.vn_mps, self.ve_mps = msg.vx / 100.0, msg.vy / 100.0
+            if msg.hdg != 65535:
+                self.heading_rad = math.radians(msg.hdg / 100.0)
+            self.position_us = now_us
+        elif t == "COMMAND_ACK":
+            self._on_ack(msg)
+        elif t == "STATUSTEXT":
+            self.counters.statustexts += 1
+            self.last_text = msg.text
+            if "target not received" in msg.text:
+                self.counters.target_not_received += 1
+
+    def _on_ack(self, msg) -> None:
+        if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and msg.result == M.MAV_RESULT_ACCEPTED:
+            self._interval_acked = True
+        elif msg.result not in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS):
+            name = M.enums["MAV_CMD"][msg.command].name if msg.command in M.enums["MAV_CMD"] else msg.command
+            result = M.enums["MAV_RESULT"][msg.result].name if msg.result in M.enums["MAV_RESULT"] else msg.result
+            self.counters.commands_refused += 1
+            self.last_refusal = f"{name}: {result}" + (f" ({self.last_text})" if self.last_text else "")
+            log.warning("%s boat sysid %d refused %s", self.gcs.name, self.sysid, self.last_refusal)
+
+    def step(self, now_us: int) -> None:
+        """Retry what is not yet so (streams, GUIDED, armed), refresh the setpoint."""
+        if not self.alive(now_us):
+            return
+        if now_us >= self._next_try_us:
+            if not self._interval_acked:
+                self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                              1e6 / self.gcs.cfg.position_rate_hz)
+            if self.mode != GUIDED:
+                self._command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
+            elif not self.armed:
+                self._command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            self._next_try_us = now_us + int(self.gcs.cfg.command_retry_s * 1e6)
+        self._maybe_setpoint(now_us)
+
+    def _command(self, command: int, p1: float = 0.0, p2: float = 0.0) -> None:
+        self.counters.commands_sent += 1
+        self.gcs.send(M.MAVLink_command_long_message(self.sysid, self.compid, command, 0, p1, p2, 0, 0, 0, 0, 0))
+
+    def _maybe_setpoint(self, now_us: int) -> None:
+        if self._velocity is None or not self.ready or now_us < self._next_setpoint_us:
+            return
+        vn, ve = self._velocity
+        self.gcs.send(M.MAVLink_set_position_target_local_ned_message(
+            (now_us // 1000) & 0xFFFFFFFF, self.sysid, self.compid, M.MAV_FRAME_LOCAL_NED,
+            VELOCITY_ONLY_MASK, 0, 0, 0, vn, ve, 0, 0, 0, 0, 0, 0))
+        self.counters.setpoints_sent += 1
+        self._next_setpoint_us = now_us + int(self.gcs.cfg.setpoint_refresh_s * 1e6)
+
+
+class GcsLink:
+    """The planner's end of one MAVLink link; vehicles appear as they heartbeat."""
+
+    def __init__(self, link: MavlinkLink, plane: LocalTangentPlane, cfg: GcsConfig = DEFAULT_GCS,
+                 name: str = "") -> None:
+        self.link = link
+        self.plane = plane
+        self.cfg = cfg
+        self.name = name or link.name
+        self.encoder = MavlinkEncoder(cfg.sysid, cfg.compid)
+        self.vehicles: dict[int, MavlinkVehicle] = {}
+        self.decode_errors = 0
+        self._next_heartbeat_us = 0
+
+    def send(self, msg) -> None:
+        self.link.send(self.encoder.encode(msg))
+
+    def step(self, now_us: int) -> None:
+        """Read the link, heartbeat at 1 Hz, let each vehicle retry and refresh."""
+        for _peer, frame in self.link.poll():
+            try:
+                msg = decode(frame)
+            except Exception:  # a checked frame pymavlink cannot build: count, drop
+                self.decode_errors += 1
+                continue
+            v = self.vehicles.get(frame.sysid)
+            if v is None:
+                if msg.get_type() != "HEARTBEAT" or msg.type not in VEHICLE_TYPES:
+                    continue
+                v = self.vehicles[frame.sysid] = MavlinkVehicle(self, frame.sysid, frame.compid)
+                log.info("%s: boat sysid %d joined", self.name, frame.sysid)
+            if frame.compid == v.compid:
+                v.handle(msg, now_us)
+        if now_us >= self._next_heartbeat_us:
+            self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  M.MAV_STATE_ACTIVE, 3))
+            self._next_heartbeat_us = now_us + HEARTBEAT_PERIOD_US
+        for v in self.vehicles.values():
+            v.step(now_us)
+
+    def close(self) -> None:
+        self.link.close()

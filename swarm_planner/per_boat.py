@@ -1,0 +1,77 @@
+"""A per-boat planner: one planner per boat, with only its own MAVLink link.
+
+It knows its neighbours only from what it hears on the data plane: their announced state
+(position, velocity, personal best, fitness, chosen target), forgotten `neighbour_timeout_s`
+after it was last heard. It announces its own state at the data plane's state rate, with its
+liveliness token, and plans its own row every `iteration_s` (`SwarmPlanner.plan_one`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bridge.dataplane import DataPlane
+from bridge.mavlink_vehicle import GcsLink
+from bridge.payload import NeighbourState
+from swarm_planner.planner import Boats, Neighbour, Plan, SwarmPlanner
+from swarm_planner.ports import BoatSpec, TargetSource
+
+
+class BoatPlanner:
+    def __init__(self, link: GcsLink, spec: BoatSpec, plane: DataPlane, planner: SwarmPlanner,
+                 targets: TargetSource, state_rate_hz: float, neighbour_timeout_s: float) -> None:
+        self.link = link
+        self.spec = spec
+        self.sysid = spec.sysid
+        self.plane = plane
+        self.planner = planner
+        self.targets = targets
+        self._token = plane.announce(spec.sysid)
+        self._pub = plane.publisher("state", spec.sysid)
+        self._sub = plane.subscribe("state")
+        self.neighbours: dict[int, tuple[NeighbourState, int]] = {}
+        self.timeout_us = int(neighbour_timeout_s * 1e6)
+        self.iteration_us = int(round(planner.cfg.iteration_s * 1e6))
+        self.state_period_us = int(round(1e6 / state_rate_hz))
+        self._next_us = 0
+        self._next_state_us = 0
+        self.last_plan: Plan | None = None
+
+    @property
+    def vehicle(self):
+        return self.link.vehicles.get(self.sysid)
+
+    def step(self, now_us: int) -> None:
+        self.link.step(now_us)
+        for msg in self._sub.poll():
+            if msg.sysid != self.sysid:
+                self.neighbours[msg.sysid] = (msg, now_us)
+        self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
+        v = self.vehicle
+        if v is None or not v.alive(now_us) or not v.has_position:
+            return
+        if now_us >= self._next_us and v.ready:
+            self._next_us = now_us + self.iteration_us
+            self._iterate(v, now_us)
+        if now_us >= self._next_state_us:
+            self._next_state_us = now_us + self.state_period_us
+            self._announce(v, now_us)
+
+    def _iterate(self, v, now_us: int) -> None:
+        heard = [Neighbour(m.sysid, np.array([m.north_m, m.east_m]), m.target_index)
+                 for m, _ in sorted(self.neighbours.values(), key=lambda e: e[0].sysid)]
+        me = Boats(np.array([self.sysid]), np.array([[v.north_m, v.east_m]]),
+                   np.array([self.spec.max_speed_mps]), np.array([self.spec.radius_m]))
+        plan = self.planner.plan_one(me, heard, self.targets.estimates(now_us, self.sysid), now_us / 1e6)
+        v.command_velocity(*plan.velocity_ne_mps[0], now_us)
+        self.last_plan = plan
+
+    def _announce(self, v, now_us: int) -> None:
+        p = self.last_plan
+        best = p.pbest_ne_m[0] if p is not None else (math.nan, math.nan)
+        self._pub.put(NeighbourState(
+            self.sysid, now_us, v.north_m, v.east_m, v.vn_mps, v.ve_mps, v.heading_rad,
+            float(best[0]), float(best[1]), float(p.pbest_fitness_m[0]) if p is not None else math.nan,
+            int(p.target_index[0]) if p is not None else -1))

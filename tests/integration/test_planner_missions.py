@@ -1,0 +1,95 @@
+"""Planners flying simulated boats over real MAVLink 2 bytes, waiting in sim time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bridge.config import from_dict
+from swarm_planner.runner import Mission, MissionConfig
+
+GUIDED = 15
+
+
+def _mission(mode: str, links: str = "inprocess", targets=None, count: int = 5, **world) -> Mission:
+    data = {
+        "mode": mode, "links": links, "seed": 3,
+        "fleet": {"count": count, "spacing_m": 10},
+        "world": {"area": {"north_min_m": -100, "north_max_m": 100, "east_min_m": -100, "east_max_m": 100},
+                  "targets": targets or [{"motion": "static", "north_m": 60, "east_m": 40}],
+                  "sensing": {"sensor": {"radius_m": 30}}, **world},
+        "planner": {"pattern": {"kind": "lawnmower"}},
+    }
+    return Mission(from_dict(MissionConfig, data, source="test"))
+
+
+def _distances(m: Mission, j: int = 0) -> np.ndarray:
+    return np.linalg.norm(m.true_positions() - m.world.targets.pos_ne_m[j], axis=1)
+
+
+@pytest.mark.parametrize("mode, links", [("central", "inprocess"), ("per_boat", "inprocess"), ("central", "tcp")])
+def test_planner_brings_five_boats_guided_armed_and_onto_a_static_target(mode, links):
+    m = _mission(mode, links)
+    try:
+        assert m.run_until(lambda: len(m.vehicles()) == 5 and all(
+            v.mode == GUIDED and v.armed for v in m.vehicles().values()), timeout_s=10)
+        radius = m.world.sensors.radius_m
+        assert m.run_until(lambda: bool(np.all(_distances(m) < radius)), timeout_s=300), _distances(m)
+        v = m.vehicles()
+        assert all(x.counters.setpoints_sent > 0 for x in v.values())
+        assert sum(x.counters.target_not_received for x in v.values()) == 0
+        m.run_for(30)  # and they stay
+        assert np.all(_distances(m) < radius)
+    finally:
+        m.close()
+
+
+@pytest.mark.parametrize("mode", ["central", "per_boat"])
+def test_boats_keep_tracking_a_moving_target(mode):
+    target = [{"motion": "random_heading", "north_m": 40, "east_m": 40, "speed_mps": 1.0, "turn_every_steps": 20}]
+    m = _mission(mode, targets=target)
+    try:
+        assert m.run_until(lambda: float(np.mean(_distances(m))) < 20, timeout_s=300)
+        worst = 0.0
+        for _ in range(120):
+            m.run_for(1.0)
+            worst = max(worst, float(np.mean(_distances(m))))
+        assert worst < 30.0, worst
+    finally:
+        m.close()
+
+
+@pytest.mark.parametrize("mode", ["central", "per_boat"])
+def test_a_killed_boat_is_dropped_and_its_target_reassigned(mode):
+    targets = [{"motion": "static", "north_m": 70, "east_m": -70}, {"motion": "static", "north_m": 70, "east_m": 70}]
+    m = _mission(mode, targets=targets, count=4, sensing={"sensor": {"radius_m": 200}})
+    try:
+        def assignment():
+            if m.central is not None:
+                plan = m.central.last_plan
+                return {} if plan is None else dict(zip(m.central.last_ids.tolist(), plan.target_index.tolist()))
+            return {p.sysid: int(p.last_plan.target_index[0]) for p in m.boat_planners
+                    if p.last_plan is not None and p.sysid not in m.killed}
+        assert m.run_until(lambda: sorted(assignment().values()) == [0, 0, 1, 1], timeout_s=60)
+        m.run_for(20)
+        before = assignment()
+        victim = next(s for s, j in before.items() if j == 0)
+        partner = next(s for s, j in before.items() if j == 0 and s != victim)
+        m.kill_boat(victim)
+
+        def dropped():
+            if m.central is not None:
+                return victim not in m.central.last_ids.tolist()
+            return all(victim not in p.neighbours for p in m.boat_planners if p.sysid not in m.killed)
+        assert m.run_until(dropped, timeout_s=10)
+        if m.central is not None:  # the central planner saw its heartbeats stop
+            assert not m.vehicles()[victim].alive(m.now_us)
+        m.run_for(2)
+        after = assignment()
+        assert len(after) == 3 and victim not in after
+        assert set(after.values()) == {0, 1} and after[partner] == 0  # target 0 keeps a boat
+        sent = m.vehicles()[victim].counters.setpoints_sent
+        m.run_for(5)
+        assert m.vehicles()[victim].counters.setpoints_sent == sent  # nothing more for a dead boat
+    finally:
+        m.close()
