@@ -62,20 +62,14 @@ def success_rate_inertia(success_rate: float, w_max: float, w_min: float) -> flo
 
 def knn_centroid(x: np.ndarray, k: int) -> np.ndarray:
     """Centroid of each point's k nearest *other* points (k capped at N - 1); a lone point's
-    centroid is itself (the term vanishes). cKDTree build and query: O(N log N)."""
+    centroid is itself (the term vanishes). cKDTree build and query: O(N log N). The query's
+    first column is the point itself, or a point at the same place, which is the same."""
     x = np.asarray(x, dtype=float)
-    n = len(x)
-    k_eff = min(k, n - 1)
+    k_eff = min(k, len(x) - 1)
     if k_eff <= 0:
         return x.copy()
     _, idx = cKDTree(x).query(x, k=k_eff + 1)
-    idx = np.asarray(idx).reshape(n, k_eff + 1)
-    own = idx == np.arange(n)[:, None]
-    # drop self (normally column 0, but coincident points may reorder), keep k_eff others
-    keep = ~own
-    keep[np.flatnonzero(~own.any(axis=1)), -1] = False
-    others = idx[keep].reshape(n, k_eff)
-    return x[others].mean(axis=1)
+    return x[idx[:, 1:]].mean(axis=1)
 
 
 def velocity_update(w: float | np.ndarray, v: np.ndarray, x: np.ndarray, p: np.ndarray,
@@ -89,7 +83,7 @@ def velocity_update(w: float | np.ndarray, v: np.ndarray, x: np.ndarray, p: np.n
 
 def clamp_norm(v: np.ndarray, vmax: np.ndarray) -> np.ndarray:
     """Scale rows of `v` down to norm `vmax` (per row) where longer; direction kept."""
-    norm = np.linalg.norm(v, axis=1)
+    norm = norm_rows(v)
     scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)
     return v * scale[:, None]
 
@@ -97,37 +91,46 @@ def clamp_norm(v: np.ndarray, vmax: np.ndarray) -> np.ndarray:
 def group_best(x: np.ndarray, fitness: np.ndarray, group: np.ndarray) -> np.ndarray:
     """Eq. 6 per group: for each row, the position of the fittest row in its group (lowest
     fitness); rows with group -1 get their own position."""
-    g = x.copy()
-    for j in np.unique(group[group >= 0]):
-        members = np.flatnonzero(group == j)
-        g[members] = x[members[np.argmin(fitness[members])]]
-    return g
+    order = np.lexsort((fitness, group))
+    first = order[np.r_[True, np.diff(group[order]) != 0]]  # fittest row of each group
+    best_of = np.full(int(group.max(initial=-1)) + 2, -1)
+    best_of[group[first]] = first
+    g = x[best_of[group]]
+    return np.where((group >= 0)[:, None], g, x)
+
+
+def norm_rows(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row of an (N, 2) array (cheaper than np.linalg.norm here)."""
+    return np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
 
 
 class ApsoMemory:
-    """Per-boat PSO memory keyed by boat id: velocity (m/iteration), personal best."""
+    """Per-boat PSO memory in arrays indexed by boat id: velocity (m per iteration), personal
+    best, and the target it belongs to (a personal best is only kept for the same target)."""
 
-    def __init__(self) -> None:
-        self.v: dict[int, np.ndarray] = {}
-        self.pbest: dict[int, np.ndarray] = {}
-        self.target: dict[int, int] = {}
+    def __init__(self, max_id: int) -> None:
+        self.v = np.zeros((max_id + 1, 2))
+        self.pbest = np.zeros((max_id + 1, 2))
+        self.target = np.full(max_id + 1, -1, dtype=int)
+
+    def current(self, ids: np.ndarray) -> np.ndarray:
+        """Each boat's target at the last iteration (-1: none)."""
+        return self.target[ids]
 
     def rows(self, ids: np.ndarray, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(v, pbest) arrays for `ids`; a boat new to the memory, or whose target changed,
-        starts with v = 0 and its personal best at its position."""
-        v = np.zeros_like(x)
-        p = x.copy()
-        for row, i in enumerate(ids.tolist()):
-            if i in self.v and self.target.get(i) == int(target[row]):
-                v[row] = self.v[i]
-                p[row] = self.pbest[i]
-        return v, p
+        """(v, pbest) for `ids`; a boat new to its target starts at rest with its personal
+        best where it is."""
+        keep = (self.target[ids] == target)[:, None]
+        return np.where(keep, self.v[ids], 0.0), np.where(keep, self.pbest[ids], x)
 
     def store(self, ids: np.ndarray, v: np.ndarray, p: np.ndarray, target: np.ndarray) -> None:
-        for row, i in enumerate(ids.tolist()):
-            self.v[i] = v[row].copy()
-            self.pbest[i] = p[row].copy()
-            self.target[i] = int(target[row])
+        self.v[ids] = v
+        self.pbest[ids] = p
+        self.target[ids] = target
+
+    def forget(self, ids: np.ndarray) -> None:
+        """Boats that planned without a target this iteration."""
+        self.target[ids] = -1
 
 
 @dataclass
@@ -152,8 +155,8 @@ def apso_iteration(cfg: ApsoConfig, t: int, x: np.ndarray, v: np.ndarray, pbest:
     positions they heard (the kNN term then uses those instead of the other rows), and
     `gbest`, the best position they know of on their target.
     """
-    fit_x = np.linalg.norm(x - target_ne, axis=1)
-    fit_p = np.linalg.norm(pbest - target_ne, axis=1)  # re-evaluated: the target moved
+    fit_x = norm_rows(x - target_ne)
+    fit_p = norm_rows(pbest - target_ne)  # re-evaluated: the target moved
     improved = fit_x < fit_p
     pbest = np.where(improved[:, None], x, pbest)
     fit_p = np.minimum(fit_x, fit_p)

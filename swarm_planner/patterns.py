@@ -11,8 +11,8 @@ nothing to track, and keeps exploring under the APSO pull (docs/planner.md, the 
 - `mixed`: the fleet cut into consecutive groups (by id), one pattern per group
   (paper: four groups of five).
 
-Patterns hold per-boat memory keyed by boat id; random draws come from
-`planner/random_walk/<id>` streams.
+Patterns hold per-boat memory in arrays indexed by boat id, so an iteration over 2000 boats
+is a handful of numpy operations; the random walk draws from its planner's stream.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from bridge.area import AreaConfig
 from bridge.config import bounds
-from bridge.rng import RngStreams
+from swarm_planner.apso import norm_rows
 
 PatternKind = Literal["random_walk", "spiral", "lawnmower", "cluster", "mixed"]
 SinglePattern = Literal["random_walk", "spiral", "lawnmower", "cluster"]
@@ -47,49 +47,43 @@ class PatternConfig:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    """Rows of an (N, 2) array scaled to length 1 (zero rows stay zero)."""
+    n = norm_rows(v)[:, None]
     return np.where(n > 1e-9, v / np.maximum(n, 1e-300), 0.0)
 
 
 class RandomWalk:
     """Random headings, held for `hold_s`, turned back inside near the area's edge."""
 
-    def __init__(self, area: AreaConfig, hold_s: float, rng: RngStreams) -> None:
+    EDGE_S = 3.0  # seconds of way from the edge at which a heading out is turned back
+
+    def __init__(self, area: AreaConfig, hold_s: float, rng: np.random.Generator, max_id: int) -> None:
         self.area = area
         self.hold_s = hold_s
         self._rng = rng
-        self._heading: dict[int, float] = {}
-        self._until: dict[int, float] = {}
-        self._streams: dict[int, np.random.Generator] = {}
-
-    def _draw(self, i: int) -> float:
-        r = self._streams.get(i)
-        if r is None:
-            r = self._streams[i] = self._rng.stream(f"planner/random_walk/{i}")
-        return float(r.uniform(0.0, 2.0 * math.pi))
+        self._heading = np.zeros(max_id + 1)
+        self._until = np.full(max_id + 1, -math.inf)
 
     def velocities(self, ids, x, radius_m, speed_mps, t_s) -> np.ndarray:
-        out = np.zeros_like(x)
-        lo, hi = self.area.lo, self.area.hi
-        for row, i in enumerate(ids.tolist()):
-            if t_s >= self._until.get(i, -math.inf):
-                self._heading[i] = self._draw(i)
-                self._until[i] = t_s + self.hold_s
-            d = np.array([math.cos(self._heading[i]), math.sin(self._heading[i])])
-            margin = speed_mps[row] * 3.0  # three seconds of way from the edge
-            out_low = x[row] - margin < lo
-            out_high = x[row] + margin > hi
-            if np.any((out_low & (d < 0)) | (out_high & (d > 0))):
-                d = np.where(out_low, np.abs(d), np.where(out_high, -np.abs(d), d))
-                self._heading[i] = math.atan2(d[1], d[0])
-            out[row] = d * speed_mps[row]
-        return out
+        due = ids[self._until[ids] <= t_s]
+        if due.size:
+            self._heading[due] = self._rng.uniform(0.0, 2.0 * math.pi, due.size)
+            self._until[due] = t_s + self.hold_s
+        h = self._heading[ids]
+        d = np.stack([np.cos(h), np.sin(h)], axis=1)
+        margin = (speed_mps * self.EDGE_S)[:, None]
+        low = x - margin < self.area.lo
+        high = x + margin > self.area.hi
+        d = np.where(low, np.abs(d), np.where(high, -np.abs(d), d))
+        self._heading[ids] = np.arctan2(d[:, 1], d[:, 0])
+        return d * speed_mps[:, None]
 
 
-def spiral_point(centre: np.ndarray, spacing_m: float, theta: float) -> np.ndarray:
-    """Point of the Archimedean spiral r = b theta (b = spacing / 2 pi) about `centre`."""
-    b = spacing_m / (2.0 * math.pi)
-    return centre + b * theta * np.array([math.cos(theta), math.sin(theta)])
+def spiral_point(centre: np.ndarray, spacing_m, theta) -> np.ndarray:
+    """Point(s) of the Archimedean spiral r = b theta (b = spacing / 2 pi) about `centre`."""
+    b = np.asarray(spacing_m) / (2.0 * math.pi)
+    theta = np.asarray(theta, dtype=float)
+    return centre + (b * theta)[..., None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
 
 
 class Spiral:
@@ -97,36 +91,36 @@ class Spiral:
     diameter apart. Restarts from the centre once the spiral outgrows the area."""
 
     GAIN_PER_S = 0.5
+    START_THETA = 2.0 * math.pi  # r = one spacing: the first lap covers the centre
 
-    def __init__(self, area: AreaConfig) -> None:
+    def __init__(self, area: AreaConfig, max_id: int) -> None:
         self.area = area
-        self._centre: dict[int, np.ndarray] = {}
-        self._theta: dict[int, float] = {}
-        self._last_t: dict[int, float] = {}
+        self._centre = np.zeros((max_id + 1, 2))
+        self._theta = np.zeros(max_id + 1)
+        self._last_t = np.zeros(max_id + 1)
+        self._started = np.zeros(max_id + 1, dtype=bool)
 
     def velocities(self, ids, x, radius_m, speed_mps, t_s) -> np.ndarray:
-        out = np.zeros_like(x)
+        new = ~self._started[ids]
+        if new.any():
+            fresh = ids[new]
+            self._centre[fresh] = x[new]
+            self._theta[fresh] = self.START_THETA
+            self._last_t[fresh] = t_s
+            self._started[fresh] = True
+        spacing = 2.0 * radius_m
+        b = spacing / (2.0 * math.pi)
+        dt = np.maximum(0.0, t_s - self._last_t[ids])
+        th = self._theta[ids]
+        th = th + speed_mps * dt / (b * np.hypot(th, 1.0))  # arc length ds = b sqrt(th^2 + 1) dth
         r_max = float(np.linalg.norm(self.area.hi - self.area.lo))
-        for row, i in enumerate(ids.tolist()):
-            spacing = 2.0 * radius_m[row]
-            b = spacing / (2.0 * math.pi)
-            if i not in self._centre:
-                self._centre[i] = x[row].copy()
-                self._theta[i] = 2.0 * math.pi  # r = one spacing: the first lap covers the centre
-                self._last_t[i] = t_s
-            dt = max(0.0, t_s - self._last_t[i])
-            self._last_t[i] = t_s
-            th = self._theta[i]
-            th += speed_mps[row] * dt / (b * math.hypot(th, 1.0))  # arc length ds = b sqrt(th^2+1) dth
-            if b * th > r_max:
-                th = 2.0 * math.pi
-            self._theta[i] = th
-            tangent = np.array([math.cos(th) - th * math.sin(th), math.sin(th) + th * math.cos(th)])
-            goal = spiral_point(self._centre[i], spacing, th)
-            v = speed_mps[row] * _unit(tangent) + self.GAIN_PER_S * (goal - x[row])
-            n = np.linalg.norm(v)
-            out[row] = v if n <= speed_mps[row] else v * (speed_mps[row] / n)
-        return out
+        th = np.where(b * th > r_max, self.START_THETA, th)
+        self._theta[ids], self._last_t[ids] = th, t_s
+        tangent = np.stack([np.cos(th) - th * np.sin(th), np.sin(th) + th * np.cos(th)], axis=1)
+        goal = spiral_point(self._centre[ids], spacing, th)
+        v = speed_mps[:, None] * _unit(tangent) + self.GAIN_PER_S * (goal - x)
+        n = norm_rows(v)
+        return v * np.minimum(1.0, speed_mps / np.maximum(n, 1e-300))[:, None]
 
 
 def lawnmower_waypoints(north_min: float, north_max: float, east_min: float, east_max: float,
@@ -152,12 +146,16 @@ class Lawnmower:
     """The area split into one strip (along east) per boat in `group_ids`, each swept back and
     forth in lanes one sensing diameter apart."""
 
-    def __init__(self, area: AreaConfig, group_ids: list[int]) -> None:
+    MAX_ADVANCES = 3  # waypoints passed in one call at most (short lanes, fast boats)
+
+    def __init__(self, area: AreaConfig, group_ids: list[int], max_id: int) -> None:
         self.area = area
         self.rank = {i: k for k, i in enumerate(sorted(group_ids))}
-        self._wps: dict[int, np.ndarray] = {}
-        self._next: dict[int, int] = {}
-        self._dir: dict[int, int] = {}
+        self._wps: list[np.ndarray | None] = [None] * (max_id + 1)
+        self._count = np.zeros(max_id + 1, dtype=int)
+        self._next = np.zeros(max_id + 1, dtype=int)
+        self._dir = np.ones(max_id + 1, dtype=int)
+        self._table = np.zeros((max_id + 1, 2, 2))
 
     def strip(self, i: int) -> tuple[float, float]:
         n = len(self.rank)
@@ -165,28 +163,39 @@ class Lawnmower:
         e0, e1 = self.area.east_min_m, self.area.east_max_m
         return e0 + (e1 - e0) * k / n, e0 + (e1 - e0) * (k + 1) / n
 
-    def velocities(self, ids, x, radius_m, speed_mps, t_s) -> np.ndarray:
-        out = np.zeros_like(x)
-        for row, i in enumerate(ids.tolist()):
+    def _build(self, ids: np.ndarray, radius_m: np.ndarray) -> None:
+        for i, r in zip(ids.tolist(), radius_m.tolist()):
             if i not in self.rank:
                 raise KeyError(f"boat {i} is not in the lawnmower group {sorted(self.rank)}")
-            if i not in self._wps:
-                e0, e1 = self.strip(i)
-                self._wps[i] = lawnmower_waypoints(self.area.north_min_m, self.area.north_max_m, e0, e1,
-                                                   float(radius_m[row]))
-                self._next[i], self._dir[i] = 0, 1
-            wps = self._wps[i]
-            reach = max(2.0, float(speed_mps[row]) * 1.0)
-            while np.linalg.norm(wps[self._next[i]] - x[row]) < reach:
-                nxt = self._next[i] + self._dir[i]
-                if not 0 <= nxt < len(wps):  # end of the strip: sweep it again backwards
-                    self._dir[i] = -self._dir[i]
-                    nxt = self._next[i] + self._dir[i]
-                    if not 0 <= nxt < len(wps):
-                        break
-                self._next[i] = nxt
-            out[row] = _unit(wps[self._next[i]] - x[row]) * speed_mps[row]
-        return out
+            e0, e1 = self.strip(i)
+            self._wps[i] = lawnmower_waypoints(self.area.north_min_m, self.area.north_max_m, e0, e1, r)
+            self._count[i] = len(self._wps[i])
+        longest = max(len(w) for w in self._wps if w is not None)
+        if longest > self._table.shape[1]:
+            table = np.zeros((len(self._wps), longest, 2))
+            table[:, : self._table.shape[1]] = self._table
+            self._table = table
+        for i in ids.tolist():
+            self._table[i, : self._count[i]] = self._wps[i]
+
+    def velocities(self, ids, x, radius_m, speed_mps, t_s) -> np.ndarray:
+        new = self._count[ids] == 0
+        if new.any():
+            self._build(ids[new], radius_m[new])
+        reach = np.maximum(2.0, speed_mps)
+        for _ in range(self.MAX_ADVANCES):
+            goal = self._table[ids, self._next[ids]]
+            at = norm_rows(goal - x) < reach
+            if not at.any():
+                break
+            hit = ids[at]
+            nxt = self._next[hit] + self._dir[hit]
+            turn = (nxt < 0) | (nxt >= self._count[hit])  # strip done: sweep it again backwards
+            self._dir[hit[turn]] *= -1
+            nxt[turn] = self._next[hit[turn]] + self._dir[hit[turn]]
+            self._next[hit] = np.clip(nxt, 0, self._count[hit] - 1)
+        goal = self._table[ids, self._next[ids]]
+        return _unit(goal - x) * speed_mps[:, None]
 
 
 class Cluster:
@@ -198,20 +207,20 @@ class Cluster:
 
     def velocities(self, ids, x, radius_m, speed_mps, t_s) -> np.ndarray:
         d = self.centre - x
-        dist = np.linalg.norm(d, axis=1)
+        dist = norm_rows(d)
         return _unit(d) * (speed_mps * np.minimum(1.0, dist / self.radius_m))[:, None]
 
 
 class Mixed:
     """Consecutive groups of the fleet's ids, each on its own pattern."""
 
-    def __init__(self, patterns: list, group_of: dict[int, int]) -> None:
+    def __init__(self, patterns: list, group_of: np.ndarray) -> None:
         self.patterns = patterns
         self.group_of = group_of
 
     def velocities(self, ids, x, radius_m, speed_mps, t_s) -> np.ndarray:
         out = np.zeros_like(x)
-        groups = np.array([self.group_of[i] for i in ids.tolist()], dtype=int)
+        groups = self.group_of[ids]
         for g in np.unique(groups):
             rows = np.flatnonzero(groups == g)
             out[rows] = self.patterns[g].velocities(ids[rows], x[rows], radius_m[rows], speed_mps[rows], t_s)
@@ -225,15 +234,18 @@ def split_groups(fleet_ids: list[int], n_groups: int) -> list[list[int]]:
     return [ids[bounds_[g]:bounds_[g + 1]] for g in range(n_groups)]
 
 
-def build_pattern(cfg: PatternConfig, area: AreaConfig, fleet_ids: list[int], rng: RngStreams):
-    """The pattern object for the fleet (a `Mixed` one for kind `mixed`)."""
+def build_pattern(cfg: PatternConfig, area: AreaConfig, fleet_ids: list[int], rng: np.random.Generator):
+    """The pattern object for the fleet (a `Mixed` one for kind `mixed`); `rng` drives the
+    random walk. Memory is sized by the largest id."""
+    max_id = max(fleet_ids, default=0)
+
     def single(kind: str, ids: list[int]):
         if kind == "random_walk":
-            return RandomWalk(area, cfg.random_walk_hold_s, rng)
+            return RandomWalk(area, cfg.random_walk_hold_s, rng, max_id)
         if kind == "spiral":
-            return Spiral(area)
+            return Spiral(area, max_id)
         if kind == "lawnmower":
-            return Lawnmower(area, ids)
+            return Lawnmower(area, ids, max_id)
         centre = area.centre if cfg.cluster_centre_ne_m is None else np.array(cfg.cluster_centre_ne_m)
         return Cluster(centre, cfg.cluster_radius_m)
 
@@ -241,4 +253,7 @@ def build_pattern(cfg: PatternConfig, area: AreaConfig, fleet_ids: list[int], rn
         return single(cfg.kind, list(fleet_ids))
     groups = split_groups(fleet_ids, len(cfg.mixed_groups))
     patterns = [single(kind, ids) for kind, ids in zip(cfg.mixed_groups, groups)]
-    return Mixed(patterns, {i: g for g, ids in enumerate(groups) for i in ids})
+    group_of = np.zeros(max_id + 1, dtype=int)
+    for g, ids in enumerate(groups):
+        group_of[ids] = g
+    return Mixed(patterns, group_of)

@@ -21,7 +21,14 @@ import numpy as np
 from bridge.area import AreaConfig
 from bridge.config import bounds
 from bridge.rng import RngStreams
-from swarm_planner.apso import ApsoConfig, ApsoMemory, apso_iteration, clamp_norm, group_best
+from swarm_planner.apso import (
+    ApsoConfig,
+    ApsoMemory,
+    apso_iteration,
+    clamp_norm,
+    group_best,
+    norm_rows,
+)
 from swarm_planner.assignment import balanced_assignment
 from swarm_planner.patterns import PatternConfig, build_pattern
 
@@ -76,50 +83,41 @@ class Plan:
 class SwarmPlanner:
     """Pattern, memory and schedules of one planner (central: the fleet; per-boat: one boat)."""
 
-    def __init__(self, cfg: PlannerConfig, area: AreaConfig, fleet_ids: list[int], rng: RngStreams) -> None:
+    def __init__(self, cfg: PlannerConfig, area: AreaConfig, fleet_ids: list[int], rng: RngStreams,
+                 name: str = "planner") -> None:
+        """`name` prefixes the planner's random streams (`<name>/apso/r`,
+        `<name>/random_walk`): per-boat planners use `planner/<sysid>`."""
         self.cfg = cfg
-        self.pattern = build_pattern(cfg.pattern, area, fleet_ids, rng)
-        self.memory = ApsoMemory()
-        self._rng = rng
-        self._r_streams: dict[int, np.random.Generator] = {}
-        self._tracked: dict[int, int] = {}
+        max_id = max(fleet_ids, default=0)
+        self.pattern = build_pattern(cfg.pattern, area, fleet_ids, rng.stream(f"{name}/random_walk"))
+        self.memory = ApsoMemory(max_id)
+        self._r = rng.stream(f"{name}/apso/r")
+        self._tracked = np.zeros(max_id + 1, dtype=int)
         self.iteration = 0
         self.inertia = cfg.apso.w_max
-        self._last_g: dict[int, np.ndarray] = {}
+        self._last_g = np.zeros((0, 2))
         #: First iteration at which every target's best position moved less than epsilon
         #: (eq. 7), or T; None until then.
         self.converged_at: int | None = None
 
-    def _r(self, ids: np.ndarray) -> np.ndarray:
-        """(N, 3) uniforms from each boat's own stream: central and per-boat planners draw the
-        same numbers for the same boat."""
-        out = np.empty((len(ids), 3))
-        for row, i in enumerate(ids.tolist()):
-            s = self._r_streams.get(i)
-            if s is None:
-                s = self._r_streams[i] = self._rng.stream(f"planner/apso/{i}/r")
-            out[row] = s.random(3)
-        return out
-
     def plan(self, boats: Boats, targets_ne_m: np.ndarray, t_s: float) -> Plan:
         """Central: assign every boat, then one iteration for all rows."""
-        current = np.array([self.memory.target.get(i, -1) for i in boats.ids.tolist()], dtype=int)
+        current = self.memory.current(boats.ids)
         assign = balanced_assignment(boats.pos_ne_m, targets_ne_m, current, self.cfg.assignment_stickiness_m)
         return self._iterate(boats, targets_ne_m, assign, t_s, others=None, gbest=None)
 
     def plan_one(self, boat: Boats, neighbours: list[Neighbour], targets_ne_m: np.ndarray, t_s: float) -> Plan:
         """Per-boat: this boat's row only, from what it heard."""
         targets = np.asarray(targets_ne_m, dtype=float).reshape(-1, 2)
-        me = int(boat.ids[0])
         pos = np.vstack([boat.pos_ne_m[:1]] + [n.pos_ne_m.reshape(1, 2) for n in neighbours])
-        current = np.array([self.memory.target.get(me, -1)] + [n.target_index for n in neighbours], dtype=int)
+        current = np.array([self.memory.current(boat.ids[:1])[0]] + [n.target_index for n in neighbours], dtype=int)
         assign = balanced_assignment(pos, targets, current, self.cfg.assignment_stickiness_m)[:1]
         others = pos[1:]
         gbest = None
         if assign[0] >= 0:
             same = np.flatnonzero(current[1:] == assign[0]) + 1
             cand = np.vstack([pos[:1], pos[same]])
-            fit = np.linalg.norm(cand - targets[assign[0]], axis=1)
+            fit = norm_rows(cand - targets[assign[0]])
             gbest = group_best(cand, fit, np.zeros(len(cand), dtype=int))[:1]
         return self._iterate(boat, targets, assign, t_s, others=others, gbest=gbest)
 
@@ -135,19 +133,19 @@ class SwarmPlanner:
         fit = np.full(n, np.nan)
         rows = np.flatnonzero(assign >= 0)
         success = 0.0
-        with_target = set(ids[rows].tolist())
-        for i in ids.tolist():
-            self._tracked[i] = self._tracked.get(i, 0) + 1 if i in with_target else 0
+        has = assign >= 0
+        self._tracked[ids] = np.where(has, self._tracked[ids] + 1, 0)
+        self.memory.forget(ids[~has])
         if rows.size:
             rid = ids[rows]
             v, p = self.memory.rows(rid, x[rows], assign[rows])
             res = apso_iteration(cfg.apso, self.iteration, x[rows], v, p, targets[assign[rows]], assign[rows],
-                                 boats.max_speed_mps[rows] * cfg.iteration_s, self._r(rid), others=others,
+                                 boats.max_speed_mps[rows] * cfg.iteration_s, self._r.random((rows.size, 3)),
+                                 others=others,
                                  gbest=gbest)
             self.memory.store(rid, res.v, res.pbest, assign[rows])
             self.inertia, success = res.inertia, res.success_rate
-            beta = cfg.blend.apso_weight * np.minimum(
-                1.0, np.array([self._tracked[i] for i in rid.tolist()]) / cfg.blend.ramp_iterations)
+            beta = cfg.blend.apso_weight * np.minimum(1.0, self._tracked[rid] / cfg.blend.ramp_iterations)
             u[rows] = (1.0 - beta[:, None]) * u[rows] + beta[:, None] * (res.v / cfg.iteration_s)
             pbest[rows], fit[rows] = res.pbest, res.pbest_fitness_m
             self._check_convergence(assign[rows], res.gbest)
@@ -158,11 +156,14 @@ class SwarmPlanner:
 
     def _check_convergence(self, groups: np.ndarray, gbest: np.ndarray) -> None:
         """Eq. 7 per target: ||g(t+1) - g(t)|| < epsilon for every target being worked."""
-        moved = []
-        for j in np.unique(groups).tolist():
-            g = gbest[np.flatnonzero(groups == j)[0]]
-            last = self._last_g.get(j)
-            moved.append(np.inf if last is None else float(np.linalg.norm(g - last)))
-            self._last_g[j] = g.copy()
-        if self.converged_at is None and moved and max(moved) < self.cfg.apso.epsilon_m:
+        targets, first = np.unique(groups, return_index=True)
+        g = gbest[first]
+        last = self._last_g
+        if len(last) <= targets.max():
+            grown = np.full((targets.max() + 1, 2), np.nan)
+            grown[: len(last)] = last
+            last = self._last_g = grown
+        moved = norm_rows(g - last[targets])  # NaN (never seen) compares as not converged
+        last[targets] = g
+        if self.converged_at is None and np.all(moved < self.cfg.apso.epsilon_m):
             self.converged_at = self.iteration

@@ -103,7 +103,7 @@ class Mission:
             self.dataplane = DataPlaneFactory(cfg.dataplane)
             self.boat_planners = [
                 BoatPlanner(link, self.specs[s], self.dataplane.open(),
-                            SwarmPlanner(cfg.planner, area, self.sysids, rng), self.targets,
+                            SwarmPlanner(cfg.planner, area, self.sysids, rng, f"planner/{s}"), self.targets,
                             cfg.dataplane.state_rate_hz, cfg.neighbour_timeout_s)
                 for link, s in zip(self.links, self.sysids)]
         self.host.tick_hooks.append(self._tick)

@@ -142,3 +142,37 @@ def test_per_boat_planner_agrees_with_central_on_the_same_picture():
         one = own.plan_one(Boats(np.array([me]), pos[row:row + 1], np.full(1, 2.0), np.full(1, 20.0)),
                            neigh, targets, 0.0)
         assert one.target_index[0] == plan.target_index[row]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 8), st.integers(0, 10_000), st.booleans())
+def test_cycle_cancelling_finds_the_linear_sum_assignment_optimum(n, m, seed, warm):
+    import math
+
+    from scipy.optimize import linear_sum_assignment
+
+    from swarm_planner.assignment import min_cost_assignment
+
+    rng = np.random.default_rng(seed)
+    cost = rng.uniform(0, 100, (n, m)).round(1)
+    cap = math.ceil(n / m)
+    start = rng.integers(-1, m, n) if warm else np.full(n, -1)
+    got = min_cost_assignment(cost, cap, start)
+    assert np.all((got >= 0) & (got < m)) and np.bincount(got, minlength=m).max() <= cap
+    rows, cols = linear_sum_assignment(np.tile(cost, (1, cap)))
+    assert cost[np.arange(n), got].sum() == pytest.approx(cost[rows, cols % m].sum(), abs=1e-6)
+
+
+def test_large_problems_take_the_warm_path_and_stay_optimal():
+    from scipy.optimize import linear_sum_assignment
+
+    rng = np.random.default_rng(4)
+    boats, targets = rng.uniform(-500, 500, (300, 2)), rng.uniform(-500, 500, (12, 2))
+    a = balanced_assignment(boats, targets)
+    for _ in range(3):
+        boats = boats + rng.normal(0, 3, boats.shape)
+        a = balanced_assignment(boats, targets, a)
+    cost = np.linalg.norm(boats[:, None] - targets[None], axis=2)
+    rows, cols = linear_sum_assignment(np.tile(cost, (1, 25)))
+    assert cost[np.arange(300), a].sum() == pytest.approx(cost[rows, cols % 12].sum())
+    assert np.bincount(a, minlength=12).max() <= 25

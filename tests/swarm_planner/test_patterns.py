@@ -48,7 +48,7 @@ def test_lawnmower_lanes_are_a_diameter_apart_and_cover_each_strip():
 
 def test_lawnmower_splits_the_area_among_its_boats_and_sweeps_it():
     ids = [1, 2, 3]
-    mower = Lawnmower(AREA, ids)
+    mower = Lawnmower(AREA, ids, 3)
     strips = [mower.strip(i) for i in ids]
     assert strips == [(-150, -50), (-50, 50), (50, 150)]
     start = np.array([[0.0, -100.0], [0.0, 0.0], [0.0, 100.0]])
@@ -67,13 +67,13 @@ def test_spiral_arms_are_one_sensing_diameter_apart():
     for th in (2 * math.pi, 7.0, 20.0):
         a, b = spiral_point(c, 30.0, th), spiral_point(c, 30.0, th + 2 * math.pi)
         assert np.linalg.norm(b - c) - np.linalg.norm(a - c) == pytest.approx(30.0)
-    track = _fly(Spiral(AREA), [1], [[0.0, 0.0]], radius=15.0, speed=3.0, seconds=300)[:, 0]
+    track = _fly(Spiral(AREA, 1), [1], [[0.0, 0.0]], radius=15.0, speed=3.0, seconds=300)[:, 0]
     r = np.linalg.norm(track, axis=1)
     assert r.max() > 60 and np.all(np.diff(r[100:]) > -1.0)  # expanding after the first lap
 
 
 def test_random_walk_stays_inside_the_area():
-    rw = RandomWalk(AREA, 5.0, RngStreams(2))
+    rw = RandomWalk(AREA, 5.0, RngStreams(2).stream("rw"), 6)
     start = np.zeros((6, 2))
     track = _fly(rw, list(range(1, 7)), start, radius=10.0, speed=4.0, seconds=600)
     assert np.all(track[..., 0] >= AREA.north_min_m - 1) and np.all(track[..., 0] <= AREA.north_max_m + 1)
@@ -91,7 +91,7 @@ def test_cluster_converges_on_its_centre():
 def test_mixed_assigns_four_groups_of_five_to_the_four_patterns():
     ids = list(range(1, 21))
     assert split_groups(ids, 4) == [ids[0:5], ids[5:10], ids[10:15], ids[15:20]]
-    mixed = build_pattern(PatternConfig(kind="mixed"), AREA, ids, RngStreams(1))
+    mixed = build_pattern(PatternConfig(kind="mixed"), AREA, ids, RngStreams(1).stream("rw"))
     kinds = [type(p).__name__ for p in mixed.patterns]
     assert kinds == ["RandomWalk", "Spiral", "Lawnmower", "Cluster"]
     assert {mixed.group_of[i] for i in ids[10:15]} == {2}
