@@ -22,6 +22,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sitl_fleet.py
 	$(BIN)/python benchmarks/bench_codec.py
 	$(BIN)/python benchmarks/bench_dataplane.py
+	$(BIN)/python benchmarks/bench_planner.py
+	$(BIN)/python benchmarks/bench_modes.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

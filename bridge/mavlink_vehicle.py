@@ -139,8 +139,11 @@ class MavlinkVehicle:
             name = M.enums["MAV_CMD"][msg.command].name if msg.command in M.enums["MAV_CMD"] else msg.command
             result = M.enums["MAV_RESULT"][msg.result].name if msg.result in M.enums["MAV_RESULT"] else msg.result
             self.counters.commands_refused += 1
-            self.last_refusal = f"{name}: {result}" + (f" ({self.last_text})" if self.last_text else "")
-            log.warning("%s boat sysid %d refused %s", self.gcs.name, self.sysid, self.last_refusal)
+            refusal = f"{name}: {result}" + (f" ({self.last_text})" if self.last_text else "")
+            if refusal != self.last_refusal:  # every refusal is counted, each new reason logged
+                log.warning("%s boat sysid %d refused %s; retrying every %g s", self.gcs.name, self.sysid,
+                            refusal, self.gcs.cfg.command_retry_s)
+            self.last_refusal = refusal
 
     def step(self, now_us: int) -> None:
         """Retry what is not yet so (streams, GUIDED, armed), refresh the setpoint."""

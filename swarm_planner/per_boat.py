@@ -3,7 +3,8 @@
 It knows its neighbours only from what it hears on the data plane: their announced state
 (position, velocity, personal best, fitness, chosen target), forgotten `neighbour_timeout_s`
 after it was last heard. It announces its own state at the data plane's state rate, with its
-liveliness token, and plans its own row every `iteration_s` (`SwarmPlanner.plan_one`).
+liveliness token, and plans its own row every `iteration_s` (`SwarmPlanner.plan_one`). A
+boat joins the swarm (plans and announces) once it is ready: GUIDED, armed and placed.
 """
 
 from __future__ import annotations
@@ -50,9 +51,11 @@ class BoatPlanner:
                 self.neighbours[msg.sysid] = (msg, now_us)
         self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
         v = self.vehicle
-        if v is None or not v.alive(now_us) or not v.has_position:
+        if v is None or not v.alive(now_us):
             return
-        if now_us >= self._next_us and v.ready:
+        if not v.ready:  # not in the swarm until it can be commanded
+            return
+        if now_us >= self._next_us:
             self._next_us = now_us + self.iteration_us
             self._iterate(v, now_us)
         if now_us >= self._next_state_us:

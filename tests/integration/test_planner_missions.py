@@ -93,3 +93,40 @@ def test_a_killed_boat_is_dropped_and_its_target_reassigned(mode):
         assert m.vehicles()[victim].counters.setpoints_sent == sent  # nothing more for a dead boat
     finally:
         m.close()
+
+
+@pytest.mark.parametrize("mode", ["central", "per_boat"])
+def test_a_boat_that_becomes_ready_later_joins_the_swarm(mode):
+    data = {"mode": mode, "seed": 2,
+            "fleet": {"boats": [{"east_m": 0}, {"east_m": 10}, {"east_m": 20, "position_ready_s": 30}]},
+            "world": {"targets": [{"motion": "static", "north_m": 50, "east_m": 0}],
+                      "sensing": {"sensor": {"radius_m": 300}}}}
+    m = Mission(from_dict(MissionConfig, data, source="test"))
+    try:
+        def planned():
+            if m.central is not None:
+                return set(m.central.last_ids.tolist())
+            return {p.sysid for p in m.boat_planners if p.last_plan is not None
+                    and m.vehicles()[p.sysid].ready} | {s for p in m.boat_planners for s in p.neighbours}
+        m.run_for(20)
+        assert 3 not in planned() and {1, 2} <= planned()
+        assert m.run_until(lambda: 3 in planned(), timeout_s=30)
+        assert m.now_us > 30_000_000
+    finally:
+        m.close()
+
+
+def test_per_boat_planners_share_state_over_a_real_zenoh_router():
+    data = {"mode": "per_boat", "seed": 5, "fleet": {"count": 3, "spacing_m": 10},
+            "world": {"targets": [{"motion": "static", "north_m": 40, "east_m": 10}],
+                      "sensing": {"sensor": {"radius_m": 300}}},
+            "dataplane": {"transport": "zenoh", "fleet": "zt"}}
+    m = Mission(from_dict(MissionConfig, data, source="test"))
+    try:
+        assert m.dataplane.router is not None or m.dataplane.router_endpoint
+        assert m.run_until(lambda: all(len(p.neighbours) == 2 for p in m.boat_planners), timeout_s=20)
+        assert m.run_until(lambda: bool(np.all(_distances(m) < 30)), timeout_s=120)
+        got = m.boat_planners[0].plane.snapshot()["state"]
+        assert got["received"] > 0 and got["decode_errors"] == 0
+    finally:
+        m.close()

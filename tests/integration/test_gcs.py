@@ -1,0 +1,137 @@
+"""The planner's MAVLink side against simulated ArduPilot-Rover boats, in sim time."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot_sim.scenario import BoatConfig, FleetConfig
+from autopilot_sim.sitl_host import SERIAL0, SitlHost
+from bridge.clock import LockstepClock
+from bridge.mavlink_codec import FrameParser, decode
+from bridge.mavlink_link import MavlinkLink
+from bridge.mavlink_vehicle import DEFAULT_GCS, GUIDED, VELOCITY_ONLY_MASK, GcsConfig, GcsLink
+from bridge.transport import InProcessTransport
+
+
+class Tap:
+    """A transport wrapper recording every frame the GCS sends (decoded by the codec)."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.parser = FrameParser()
+        self.sent = []
+
+    def send(self, data, peer=None):
+        self.sent.extend(decode(f) for f in self.parser.feed(data))
+        self.inner.send(data, peer)
+
+    def poll(self):
+        return self.inner.poll()
+
+    def peers(self):
+        return self.inner.peers()
+
+    def close(self):
+        self.inner.close()
+
+
+def _rig(boats=None, gcs=DEFAULT_GCS, count=1):
+    cfg = FleetConfig(boats=tuple(boats)) if boats else FleetConfig(count=count)
+    host = SitlHost(cfg, 1, LockstepClock(), base_port=None)
+    links = []
+    for i in range(len(host.boats)):
+        boat_end, gcs_end = InProcessTransport.pair()
+        host.attach(i, boat_end, SERIAL0)
+        tap = Tap(gcs_end)
+        links.append((GcsLink(MavlinkLink(tap), host.plane, gcs), tap))
+    host.tick_hooks.extend(lambda now, g=g: g.step(now) for g, _ in links)
+    return host, links
+
+
+def test_vehicle_is_brought_to_guided_armed_with_streams_raised_and_placed_in_the_fleet_frame():
+    host, [(gcs, tap)] = _rig([BoatConfig(north_m=30.0, east_m=-20.0)])
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
+    v = gcs.vehicles[1]
+    assert v.mode == GUIDED and v.armed
+    assert abs(v.north_m - 30.0) < 2.0 and abs(v.east_m + 20.0) < 2.0  # GLOBAL_POSITION_INT -> fleet frame
+    intervals = [m for m in tap.sent if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL]
+    assert intervals and intervals[0].param1 == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT and intervals[0].param2 == 100_000
+    seen = []
+    host.tick_hooks.append(lambda now: seen.append(v.position_us))
+    host.run_for(2.0)
+    assert len(set(seen)) >= 19  # about 10 Hz of fresh positions
+    hbs = [m for m in tap.sent if m.get_type() == "HEARTBEAT"]
+    assert hbs and all(m.type == M.MAV_TYPE_GCS for m in hbs)
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in tap.sent} == {(255, 190)}
+
+
+def test_setpoints_are_velocity_only_local_ned_and_refreshed_inside_the_guided_timeout():
+    host, [(gcs, tap)] = _rig()
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
+    v = gcs.vehicles[1]
+    v.command_velocity(1.5, -0.5, host.now_us)
+    host.run_for(10.0)
+    sp = [m for m in tap.sent if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert all(m.type_mask == VELOCITY_ONLY_MASK == 3527 and m.coordinate_frame == M.MAV_FRAME_LOCAL_NED for m in sp)
+    assert all((m.vx, m.vy, m.vz) == (1.5, -0.5, 0.0) and m.target_system == 1 for m in sp)
+    gaps = np.diff([m.time_boot_ms for m in sp])
+    assert len(sp) >= 19 and gaps.max() <= 520
+    dyn = host.fleet.dyn
+    assert abs(dyn.vn_mps[0] - 1.5) < 0.2 and abs(dyn.ve_mps[0] + 0.5) < 0.2
+    assert v.counters.target_not_received == 0
+
+
+def test_refusals_are_retried_with_their_reason_logged(caplog):
+    caplog.set_level(logging.WARNING, logger="usv_swarm.gcs")
+    host, [(gcs, tap)] = _rig([BoatConfig(position_ready_s=5.0)])
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=20)
+    assert host.now_us > 5_000_000  # not before the position estimate was ready
+    v = gcs.vehicles[1]
+    assert v.counters.commands_refused >= 3
+    assert "MAV_CMD_DO_SET_MODE" in caplog.text and "requires position" in caplog.text
+    modes = [m for m in tap.sent if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_DO_SET_MODE]
+    assert len(modes) >= 5 and all(m.param2 == GUIDED for m in modes)
+
+
+def test_target_not_received_texts_are_counted():
+    host, [(gcs, _)] = _rig([BoatConfig(params={"GUID_TIMEOUT": 1.0})], gcs=GcsConfig(setpoint_refresh_s=2.5))
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
+    v = gcs.vehicles[1]
+    v.command_velocity(1.0, 0.0, host.now_us)
+    host.run_for(6.0)
+    assert v.counters.target_not_received >= 2
+
+
+def test_gcs_sysid_is_configurable():
+    host, [(gcs, tap)] = _rig(gcs=GcsConfig(sysid=200, compid=191))
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in tap.sent} == {(200, 191)}
+
+
+def test_the_boat_failsafe_watches_the_planner_heartbeat_as_sysid_255():
+    host, [(gcs, _)] = _rig([BoatConfig(params={"FS_GCS_ENABLE": 1})])
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
+    host.run_for(10.0)
+    assert host.boats[0].mode.value == GUIDED and host.boats[0].failsafe_bits == 0
+    host.tick_hooks.clear()  # the planner stops: no more heartbeats
+    host.run_for(10.0)
+    assert host.boats[0].failsafe_bits != 0 and host.boats[0].mode.value != GUIDED
+
+
+def test_a_silent_boat_is_not_alive_and_rejoins_when_it_heartbeats_again():
+    host, links = _rig(count=2)
+    g1 = links[0][0]
+    assert host.run_until(lambda: 1 in g1.vehicles and g1.vehicles[1].ready, timeout_s=10)
+    v = g1.vehicles[1]
+    boat = host.boats[0]
+    saved = boat.send_telemetry
+    boat.send_telemetry = lambda now_us: None  # the autopilot's radio goes quiet
+    host.run_for(4.0)
+    assert not v.alive(host.now_us)
+    before = v.counters.commands_sent
+    boat.send_telemetry = saved
+    host.run_for(2.0)
+    assert v.alive(host.now_us) and v.counters.commands_sent > before  # streams asked for again
