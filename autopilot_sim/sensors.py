@@ -149,7 +149,8 @@ class Sensors:
             zs = np.array([z[k] for k in order], dtype=float).reshape(-1, 2)
             batches.append(DetectionBatch(self.sysids[i], now_us, float(reported[i, 0]),
                                           float(reported[i, 1]), self.model, zs,
-                                          np.broadcast_to(self.cov, (len(zs), 2, 2)).copy()))
+                                          np.broadcast_to(self.cov, (len(zs), 2, 2)).copy(),
+                                          float(self.radius_m[i])))
         return batches
 
     def _measure(self, i: int, j: int, rel_ne: np.ndarray, range_m: float,

@@ -50,7 +50,9 @@ class NeighbourState:
     """What a boat announces to its neighbours: where it is and its planner's memory.
 
     `best_*` is the boat's personal best position and its fitness (distance to its target
-    estimate, m; NaN while it has none); `target_index` the target it has chosen (-1: none).
+    estimate, m; NaN while it has none); `target_index` the target it has chosen in its own
+    picture (-1: none) and `target_*` where that target is: pictures of different boats
+    number targets differently, so neighbours match choices by position.
     """
 
     sysid: int
@@ -64,13 +66,17 @@ class NeighbourState:
     best_east_m: float = math.nan
     best_fitness_m: float = math.nan
     target_index: int = -1
+    target_north_m: float = math.nan
+    target_east_m: float = math.nan
 
 
 @dataclass(frozen=True, eq=False)
 class DetectionBatch:
     """One scan of one boat: its reported position and k detections (never target ids).
 
-    `z` is (k, 2) in the units of `model`; `cov` is (k, 2, 2), the measurement covariance.
+    `z` is (k, 2) in the units of `model`; `cov` is (k, 2, 2), the measurement covariance;
+    `radius_m` the sensing radius of the scan (NaN: not stated), so a tracker knows which
+    tracks the scan could have seen.
     """
 
     sysid: int
@@ -80,6 +86,7 @@ class DetectionBatch:
     model: MeasurementModel
     z: np.ndarray
     cov: np.ndarray
+    radius_m: float = math.nan
 
     def __len__(self) -> int:
         return len(self.z)
@@ -87,9 +94,10 @@ class DetectionBatch:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, DetectionBatch):
             return NotImplemented
+        same_radius = self.radius_m == other.radius_m or (math.isnan(self.radius_m) and math.isnan(other.radius_m))
         return (self.sysid, self.time_us, self.boat_north_m, self.boat_east_m, self.model) == (
             other.sysid, other.time_us, other.boat_north_m, other.boat_east_m, other.model
-        ) and np.array_equal(self.z, other.z) and np.array_equal(self.cov, other.cov)
+        ) and same_radius and np.array_equal(self.z, other.z) and np.array_equal(self.cov, other.cov)
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,8 +140,8 @@ class TruthBatch:
 
 Message = NeighbourState | DetectionBatch | TrackBatch | TruthBatch
 
-_STATE = struct.Struct("<ddfffdddh")
-_DET_HEAD = struct.Struct("<ddBH")
+_STATE = struct.Struct("<ddfffdddhdd")
+_DET_HEAD = struct.Struct("<ddfBH")
 _DET_REC = np.dtype([("z", "<f8", (2,)), ("c", "<f8", (3,))])
 _COUNT = struct.Struct("<H")
 _TRACK_REC = np.dtype([("id", "<u4"), ("x", "<f8", (4,)), ("c", "<f8", (10,))])
@@ -149,7 +157,7 @@ def encode(msg: Message, seq: int) -> bytes:
         head = ENVELOPE.pack(SCHEMA_VERSION, MessageType.STATE, msg.sysid, seq, msg.time_us)
         return head + _STATE.pack(msg.north_m, msg.east_m, msg.vn_mps, msg.ve_mps, msg.heading_rad,
                                   msg.best_north_m, msg.best_east_m, msg.best_fitness_m,
-                                  msg.target_index)
+                                  msg.target_index, msg.target_north_m, msg.target_east_m)
     if isinstance(msg, DetectionBatch):
         k = _count(len(msg.z))
         rec = np.empty(k, _DET_REC)
@@ -157,7 +165,7 @@ def encode(msg: Message, seq: int) -> bytes:
         cov = np.asarray(msg.cov).reshape(k, 2, 2)
         rec["c"] = np.stack([cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]], axis=-1) if k else 0.0
         head = ENVELOPE.pack(SCHEMA_VERSION, MessageType.DETECTIONS, msg.sysid, seq, msg.time_us)
-        return head + _DET_HEAD.pack(msg.boat_north_m, msg.boat_east_m, int(msg.model), k) + rec.tobytes()
+        return head + _DET_HEAD.pack(msg.boat_north_m, msg.boat_east_m, msg.radius_m, int(msg.model), k) + rec.tobytes()
     if isinstance(msg, TrackBatch):
         k = _count(len(msg.track_id))
         rec = np.empty(k, _TRACK_REC)
@@ -195,11 +203,11 @@ def decode(data: bytes) -> tuple[int, Message]:
         _expect(len(body), _STATE.size, "STATE")
         vals = _STATE.unpack(body)
         _finite(vals[:5], "STATE position/velocity/heading")
-        return seq, NeighbourState(sysid, time_us, *vals[:8], vals[8])
+        return seq, NeighbourState(sysid, time_us, *vals)
     if mtype == MessageType.DETECTIONS:
         if len(body) < _DET_HEAD.size:
             raise PayloadError("DETECTIONS body shorter than its header")
-        bn, be, model, k = _DET_HEAD.unpack_from(body)
+        bn, be, radius, model, k = _DET_HEAD.unpack_from(body)
         _expect(len(body), _DET_HEAD.size + k * _DET_REC.itemsize, f"DETECTIONS with {k} records")
         try:
             model = MeasurementModel(model)
@@ -212,7 +220,7 @@ def decode(data: bytes) -> tuple[int, Message]:
         cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = c[:, 0], c[:, 1], c[:, 1], c[:, 2]
         _finite(rec["z"], "DETECTIONS measurement")
         _check_cov(cov, "DETECTIONS covariance")
-        return seq, DetectionBatch(sysid, time_us, bn, be, model, rec["z"].copy(), cov)
+        return seq, DetectionBatch(sysid, time_us, bn, be, model, rec["z"].copy(), cov, radius)
     if mtype == MessageType.TRACKS:
         rec = _records(body, _TRACK_REC, "TRACKS")
         k = len(rec)

@@ -14,7 +14,7 @@ from tests.pubsub_helpers import WAIT_S, collect
 
 
 def _state(sysid, t=0):
-    return codec.NeighbourState(sysid, t, 1.0 * sysid, 2.0, 0.5, 0.25, 0.125, 3.0, 4.0, 5.0, 2)
+    return codec.NeighbourState(sysid, t, 1.0 * sysid, 2.0, 0.5, 0.25, 0.125, 3.0, 4.0, 5.0, 2, 6.0, 7.0)
 
 
 def test_states_flow_between_boats_with_counters(open_session):

@@ -30,8 +30,9 @@ def detection_batches(draw):
     z = draw(_arrays(k, (2,)))
     a = draw(_arrays(k, (2, 2), st.floats(-100, 100)))
     cov = a @ np.swapaxes(a, 1, 2)
+    radius = draw(st.one_of(st.just(math.nan), st.floats(0, 1e4, width=32)))
     return codec.DetectionBatch(draw(sysids), draw(times), draw(finite), draw(finite),
-                                draw(st.sampled_from(list(codec.MeasurementModel))), z, cov)
+                                draw(st.sampled_from(list(codec.MeasurementModel))), z, cov, radius)
 
 
 @st.composite
@@ -56,7 +57,7 @@ def states(draw):
     f32 = st.floats(-1e3, 1e3, width=32)
     return codec.NeighbourState(draw(sysids), draw(times), draw(finite), draw(finite), draw(f32),
                                 draw(f32), draw(f32), draw(finite), draw(finite),
-                                draw(st.floats(0, 1e6)), draw(st.integers(-1, 32767)))
+                                draw(st.floats(0, 1e6)), draw(st.integers(-1, 32767)), draw(finite), draw(finite))
 
 
 @settings(max_examples=200)
@@ -69,10 +70,10 @@ def test_every_message_round_trips_exactly(msg, seq):
     assert codec.encode(got, seq) == data
 
 
-def test_state_without_a_best_keeps_nan_and_is_70_bytes():
+def test_state_without_a_best_keeps_nan_and_is_86_bytes():
     s = codec.NeighbourState(3, 10, 1.0, 2.0, 0.5, -0.5, 1.0)
     data = codec.encode(s, 7)
-    assert len(data) == 70
+    assert len(data) == 86
     _, got = codec.decode(data)
     assert math.isnan(got.best_fitness_m) and got.target_index == -1
 
@@ -103,13 +104,13 @@ def _det_bytes(cov):
     (b"", "shorter than"),
     (bytes([2]) + _state_bytes()[1:], "schema version 2"),
     (_state_bytes()[:1] + bytes([99]) + _state_bytes()[2:], "unknown message type 99"),
-    (_state_bytes()[:-1], "expected 54"),
-    (_state_bytes() + b"\0", "expected 54"),
+    (_state_bytes()[:-1], "expected 70"),
+    (_state_bytes() + b"\0", "expected 70"),
     (_det_bytes(np.eye(2))[:-3], "DETECTIONS with 1 records"),
     (_det_bytes(np.diag([-1.0, 1.0])), "negative variance"),
     (_det_bytes(np.diag([math.nan, 1.0])), "not finite"),
-    (_det_bytes(np.eye(2))[:16 + 16] + bytes([9]) + _det_bytes(np.eye(2))[33:], "unknown measurement model"),
-    (codec.ENVELOPE.pack(1, 1, 1, 0, 0) + struct.pack("<ddfffdddh", math.inf, 0, 0, 0, 0, 0, 0, 0, 0),
+    (_det_bytes(np.eye(2))[:16 + 20] + bytes([9]) + _det_bytes(np.eye(2))[37:], "unknown measurement model"),
+    (codec.ENVELOPE.pack(1, 1, 1, 0, 0) + struct.pack("<ddfffdddhdd", math.inf, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),
      "not finite"),
 ])
 def test_malformed_payloads_raise_payload_error(data, reason):
