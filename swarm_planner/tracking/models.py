@@ -8,10 +8,9 @@ per axis the constant-velocity Q is q [[dt^3/3, dt^2/2], [dt^2/2, dt]] - filterp
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
-
-import math
 
 import numpy as np
 

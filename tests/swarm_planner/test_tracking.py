@@ -1,0 +1,241 @@
+"""Tracker roles against filterpy, the lifecycle, fusion and the metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
+
+from bridge.payload import DetectionBatch, MeasurementModel
+from swarm_planner.tracking.fusion import covariance_intersection, fuse_pictures
+from swarm_planner.tracking.kalman import predict, update_many, update_one
+from swarm_planner.tracking.measurement import position_measurements
+from swarm_planner.tracking.metrics import TrackScorer, gospa, ospa
+from swarm_planner.tracking.models import LinearMotionModel
+from swarm_planner.tracking.tracker import MultiTargetTracker, TrackerConfig
+
+CV = LinearMotionModel(1, 0.05)
+
+
+def _filterpy(x, P, q, dt):
+    """filterpy's CV filter in our state order [n, e, vn, ve]."""
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.x, kf.P = x.copy(), P.copy()
+    kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    qa = Q_continuous_white_noise(2, dt, q)
+    kf.Q = np.zeros((4, 4))
+    for a in range(2):
+        kf.Q[np.ix_([a, a + 2], [a, a + 2])] = qa
+    kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0.0]])
+    return kf
+
+
+def _spd(draw_seed, dim, scale):
+    a = np.random.default_rng(draw_seed).normal(0, scale, (dim, dim))
+    return a @ a.T + np.eye(dim) * scale * 0.1
+
+
+@settings(max_examples=60)
+@given(st.integers(0, 10_000), st.floats(0.01, 3.0), st.floats(0.001, 2.0), st.integers(1, 3))
+def test_batch_filter_matches_filterpy(seed, dt, q, k):
+    rng = np.random.default_rng(seed)
+    model = LinearMotionModel(1, q)
+    x = rng.normal(0, 10, (1, 4))
+    P = _spd(seed, 4, 3.0)[None]
+    zs = rng.normal(0, 10, (k, 2))
+    Rs = np.stack([_spd(seed + i + 1, 2, 2.0) for i in range(k)])
+    kf = _filterpy(x[0], P[0], q, dt)
+    kf.predict()
+    xp, Pp = predict(model, x, P, dt)
+    assert np.allclose(xp[0], kf.x, atol=1e-9, rtol=0) and np.allclose(Pp[0], kf.P, atol=1e-9, rtol=0)
+    x1, P1 = update_one(model, xp, Pp, zs[:1], Rs[:1])
+    kf1 = _filterpy(kf.x, kf.P, q, dt)
+    kf1.update(zs[0], R=Rs[0])
+    assert np.allclose(x1[0], kf1.x, atol=1e-9) and np.allclose(P1[0], kf1.P, atol=1e-9)
+    for i in range(k):
+        kf.update(zs[i], R=Rs[i])
+    xm, Pm = update_many(model, xp, Pp, np.zeros(k, dtype=int), zs, Rs)
+    assert np.allclose(xm[0], kf.x, atol=1e-7 * max(1, np.abs(kf.x).max()))
+    assert np.allclose(Pm[0], kf.P, atol=1e-9 * max(1, np.abs(kf.P).max()) + 1e-9)
+
+
+def _batch(t_us, z, sigma=1.0, boat=(0.0, 0.0), radius=1e4, sysid=1):
+    z = np.asarray(z, dtype=float).reshape(-1, 2)
+    return DetectionBatch(sysid, t_us, boat[0], boat[1], MeasurementModel.POSITION_NE, z,
+                          np.repeat(np.eye(2)[None] * sigma ** 2, len(z), 0), radius)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 1000), st.floats(0.3, 5.0))
+def test_a_single_target_converges_and_its_covariance_stays_spd(seed, sigma):
+    rng = np.random.default_rng(seed)
+    tr = MultiTargetTracker(TrackerConfig(max_position_sigma_m=1e3))
+    v = np.array([1.0, -0.5])
+    for k in range(80):
+        truth = np.array([10.0, 20.0]) + v * k * 0.5
+        tr.process(k * 500_000, [_batch(k * 500_000, truth + rng.normal(0, sigma, 2), sigma)])
+        for P in tr.tracks.P:
+            assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0)
+    ids, x, P = tr.confirmed()
+    assert len(ids) == 1
+    assert np.linalg.norm(x[0, :2] - truth) < 3 * sigma
+    assert np.linalg.norm(x[0, 2:] - v) < 0.5 + sigma * 0.3
+
+
+def test_filter_consistency_nees_and_nis_within_chi_square_bounds():
+    runs, steps, dt, sigma = 60, 40, 0.5, 1.5  # CV has q = 0.05
+    F, Q = CV.F(dt), CV.Q(dt)
+    nees, nis = np.zeros(steps), np.zeros(steps)
+    for r in range(runs):
+        rng = np.random.default_rng(r)
+        truth = np.r_[0.0, 0.0, rng.normal(0, 2.0, 2)]  # drawn from the prior the filter starts with
+        x = np.r_[truth[:2] + rng.normal(0, sigma, 2), 0.0, 0.0][None]
+        P = np.diag([sigma ** 2, sigma ** 2, 4.0, 4.0])[None]
+        R = np.eye(2)[None] * sigma ** 2
+        for k in range(steps):
+            truth = F @ truth + rng.multivariate_normal(np.zeros(4), Q)
+            x, P = predict(CV, x, P, dt)
+            z = truth[:2] + rng.normal(0, sigma, 2)
+            y, S = z - x[0, :2], P[0, :2, :2] + R[0]
+            nis[k] += y @ np.linalg.solve(S, y)
+            x, P = update_one(CV, x, P, z[None], R)
+            e = truth - x[0]
+            nees[k] += e @ np.linalg.solve(P[0], e)
+    lo4, hi4 = stats.chi2.ppf([0.005, 0.995], 4 * runs * steps) / (runs * steps)
+    lo2, hi2 = stats.chi2.ppf([0.005, 0.995], 2 * runs * steps) / (runs * steps)
+    assert lo4 < nees.sum() / (runs * steps) < hi4
+    assert lo2 < nis.sum() / (runs * steps) < hi2
+
+
+def test_gating_rejects_an_outlier():
+    tr = MultiTargetTracker()
+    for k in range(6):
+        tr.process(k * 500_000, [_batch(k * 500_000, [k * 0.5, 0.0])])
+    before = tr.tracks.x[0].copy()
+    tr.process(6 * 500_000, [_batch(6 * 500_000, [3.0 + 60.0, 0.0])])  # 60 sigma away
+    assert abs(tr.tracks.x[0, 0] - (before[0] + 0.5 * before[2])) < 1e-6  # predicted only
+    assert len(tr.tracks) == 2 and not tr.tracks.confirmed[1]  # the outlier starts a tentative track
+
+
+def test_two_crossing_targets_keep_their_ids_at_15_m_separation():
+    rng = np.random.default_rng(3)
+    tr = MultiTargetTracker()
+    scorer = TrackScorer(c=20.0)
+    for k in range(120):
+        t = k * 0.5
+        a = np.array([-60.0 + 1.0 * t, 7.5])
+        b = np.array([60.0 - 1.0 * t, -7.5])
+        truth = np.stack([a, b])
+        tr.process(int(t * 1e6), [_batch(int(t * 1e6), truth + rng.normal(0, 1.0, truth.shape))])
+        ids, x, _ = tr.confirmed()
+        if k > 10:
+            scorer.score(int(t * 1e6), np.array([0, 1]), truth, ids, x[:, :2])
+    assert scorer.switches == 0
+    assert len(tr.confirmed()[0]) == 2
+
+
+def test_clutter_at_half_an_alarm_per_scan_confirms_no_false_track():
+    rng = np.random.default_rng(11)
+    tr = MultiTargetTracker()
+    for k in range(400):
+        n = rng.poisson(0.5)
+        r, b = 100 * np.sqrt(rng.random(n)), rng.uniform(0, 2 * np.pi, n)
+        z = np.stack([r * np.cos(b), r * np.sin(b)], axis=1)
+        tr.process(k * 500_000, [_batch(k * 500_000, z, radius=100.0)])
+    assert tr.counters.tracks_started > 100 and tr.counters.tracks_confirmed == 0
+
+
+def test_a_target_that_stops_being_seen_is_deleted_in_coverage_and_out_of_it():
+    tr = MultiTargetTracker()
+    for k in range(10):
+        tr.process(k * 500_000, [_batch(k * 500_000, [5.0, 5.0], radius=50.0)])
+    assert len(tr.confirmed()[0]) == 1
+    for k in range(10, 15):  # still inside the disc, no detections: misses
+        tr.process(k * 500_000, [_batch(k * 500_000, np.zeros((0, 2)), radius=50.0)])
+    assert len(tr.tracks) == 0
+    tr2 = MultiTargetTracker()
+    for k in range(10):
+        tr2.process(k * 500_000, [_batch(k * 500_000, [5.0, 5.0], radius=50.0)])
+    k = 10
+    while len(tr2.tracks) and k < 2000:  # the sensing boat is far away now: no misses, sigma grows
+        tr2.process(k * 500_000, [_batch(k * 500_000, np.zeros((0, 2)), boat=(1e4, 0.0), radius=50.0)])
+        k += 1
+    assert len(tr2.tracks) == 0 and k > 15
+
+
+def test_several_boats_seeing_a_new_target_start_one_track():
+    tr = MultiTargetTracker()
+    for k in range(8):
+        t = k * 500_000
+        tr.process(t, [_batch(t, [10.0 + d, 0.0], sysid=s) for s, d in ((1, 0.3), (2, -0.4), (3, 0.1))])
+    assert len(tr.tracks) == 1 and tr.tracks.confirmed[0]
+
+
+def test_out_of_sequence_batches_are_dropped_and_late_ones_reordered_within_the_window():
+    tr = MultiTargetTracker(TrackerConfig(reorder_window_s=0.4))
+    tr.add(_batch(1_000_000, [0.0, 0.0]))
+    tr.add(_batch(800_000, [0.0, 0.0]))  # late but inside the window
+    tr.step(1_500_000)
+    assert tr.counters.scans == 2 and tr.time_us == 1_000_000
+    tr.add(_batch(900_000, [0.0, 0.0]))  # older than what was processed
+    tr.step(2_000_000)
+    assert tr.counters.out_of_sequence == 1 and tr.counters.scans == 2
+
+
+def test_range_bearing_detections_convert_with_the_jacobian():
+    b = DetectionBatch(1, 0, 10.0, -5.0, MeasurementModel.RANGE_BEARING, np.array([[100.0, math.pi / 2]]),
+                       np.diag([4.0, 1e-4])[None], 200.0)
+    z, R = position_measurements(b)
+    assert z[0] == pytest.approx([10.0, 95.0])
+    assert R[0] == pytest.approx(np.diag([100.0 ** 2 * 1e-4, 4.0]))
+
+
+def test_covariance_intersection_is_consistent_and_no_worse_than_either_input():
+    rng = np.random.default_rng(5)
+    Pa, Pb = np.diag([4.0, 1.0]), np.diag([1.0, 4.0])
+    nees = []
+    for _ in range(4000):
+        common = rng.normal(0, 1.0, 2)  # correlated part the fusion does not know of
+        ea = common * np.sqrt([3.0, 0.5]) + rng.normal(0, 1, 2) * np.sqrt([1.0, 0.5])
+        eb = common * np.sqrt([0.5, 3.0]) + rng.normal(0, 1, 2) * np.sqrt([0.5, 1.0])
+        x, P, w = covariance_intersection(ea, Pa, eb, Pb)
+        nees.append(x @ np.linalg.solve(P, x))
+    assert np.mean(nees) <= 2.0 * 1.05  # consistent: no smaller than the true error
+    assert np.trace(P) <= min(np.trace(Pa), np.trace(Pb)) and 0 < w < 1
+    assert np.trace(P) < min(np.trace(Pa), np.trace(Pb))
+
+
+def test_decentralised_pictures_agree_after_fusion():
+    rng = np.random.default_rng(2)
+    truth = np.array([[0.0, 0.0], [80.0, 0.0], [40.0, 60.0]])
+    boats = [MultiTargetTracker(), MultiTargetTracker()]
+    for k in range(20):
+        t = k * 500_000
+        boats[0].process(t, [_batch(t, truth[:2] + rng.normal(0, 1, (2, 2)), boat=(0, 0), radius=90)])
+        boats[1].process(t, [_batch(t, truth[1:] + rng.normal(0, 1, (2, 2)), boat=(60, 30), radius=60)])
+    (_, xa, Pa), (_, xb, Pb) = boats[0].confirmed(), boats[1].confirmed()
+    thr = boats[0].threshold
+    fa = fuse_pictures(xa, Pa, [(xb, Pb)], thr)
+    fb = fuse_pictures(xb, Pb, [(xa, Pa)], thr)
+    assert len(fa[0]) == len(fb[0]) == 3
+    assert gospa(fa[0][:, :2], fb[0][:, :2], c=10.0).distance < 2.0
+    assert gospa(truth, fa[0][:, :2], c=10.0).missed == 0
+
+
+def test_gospa_and_ospa_match_hand_computed_examples():
+    truth = np.array([[0.0, 0.0], [10.0, 0.0]])
+    est = np.array([[0.0, 3.0], [100.0, 100.0], [50.0, 50.0]])
+    g = gospa(truth, est, c=5.0, p=2)
+    # (0,0)-(0,3): 9; truth (10,0) missed; two false: 25/2 * (1 + 2)
+    assert (g.localisation, g.missed, g.false) == (9.0, 1, 2)
+    assert g.distance == pytest.approx(math.sqrt(9 + 12.5 * 3))
+    assert ospa(truth, est, c=5.0, p=2) == pytest.approx(math.sqrt((9 + 25 + 25) / 3))
+    assert ospa(truth, truth, c=5.0) == 0.0 and gospa(np.zeros((0, 2)), np.zeros((0, 2)), 5.0).distance == 0.0
+    assert ospa(truth, np.zeros((0, 2)), c=5.0) == 5.0
+    assert gospa(truth, np.zeros((0, 2)), c=4.0, p=1).distance == pytest.approx(4.0)
