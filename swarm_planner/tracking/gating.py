@@ -8,6 +8,7 @@ when below the chi-square quantile of 2 degrees of freedom at the gate probabili
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 
@@ -24,3 +25,42 @@ def mahalanobis_sq(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.nd
     det = a * d - b * c
     y0, y1 = y[..., 0], y[..., 1]
     return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det
+
+
+def pair_mahalanobis_sq(pa: np.ndarray, ca: np.ndarray, pb: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """d^2 of paired rows: positions (K, 2) and covariances (K, 2, 2), S = ca + cb."""
+    y = pb - pa
+    S = ca + cb
+    a, b, c, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
+    y0, y1 = y[:, 0], y[:, 1]
+    return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+
+
+def max_eigenvalue_2x2(c: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of each symmetric 2x2 matrix (K, 2, 2), closed form."""
+    half_trace = (c[:, 0, 0] + c[:, 1, 1]) / 2
+    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
+    return half_trace + np.sqrt(np.maximum(half_trace ** 2 - det, 0.0))
+
+
+def gate_radius(threshold: float, ca: np.ndarray, cb: np.ndarray) -> float:
+    """A Euclidean radius no gated pair can exceed: sqrt(threshold * largest eigenvalue of
+    any S), bounded by the largest eigenvalues of either side. Used to pre-select pairs
+    before computing Mahalanobis distances."""
+    lam = lambda c: float(max_eigenvalue_2x2(c).max()) if len(c) else 0.0  # noqa: E731
+    return float(np.sqrt(threshold * (lam(ca) + lam(cb))))
+
+
+DENSE_PAIRS = 4096
+
+
+def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(rows of a, rows of b) within `radius` of each other: brute force for small sets,
+    a cKDTree sparse distance matrix for large ones."""
+    if len(pa) == 0 or len(pb) == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    if len(pa) * len(pb) <= DENSE_PAIRS:
+        d = pa[:, None, :] - pb[None, :, :]
+        return np.nonzero(d[..., 0] ** 2 + d[..., 1] ** 2 <= radius * radius)
+    m = cKDTree(pa).sparse_distance_matrix(cKDTree(pb), radius, output_type="coo_matrix")
+    return m.row.astype(int), m.col.astype(int)

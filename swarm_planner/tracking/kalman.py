@@ -18,7 +18,7 @@ def predict(model: LinearMotionModel, x: np.ndarray, P: np.ndarray, dt: float) -
     """x (T, d), P (T, d, d) propagated by dt seconds."""
     if dt == 0 or len(x) == 0:
         return x, P
-    F, Q = model.F(dt), model.Q(dt)
+    F, Q = model.FQ(dt)
     return x @ F.T, F @ P @ F.T + Q
 
 

@@ -32,6 +32,16 @@ class LinearMotionModel:
         self.dim = 2 * (order + 1)
         self.H = np.zeros((2, self.dim))
         self.H[0, 0] = self.H[1, 1] = 1.0
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    def FQ(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q for a step of dt, cached (scans come at a few fixed periods)."""
+        got = self._cache.get(dt)
+        if got is None:
+            if len(self._cache) > 64:
+                self._cache.clear()
+            got = self._cache[dt] = (self.F(dt), self.Q(dt))
+        return got
 
     def F(self, dt: float) -> np.ndarray:
         """Per axis [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]] (cut to the order), blocks of I2

@@ -26,15 +26,23 @@ and dropped (its information is already superseded by newer scans).
 from __future__ import annotations
 
 import heapq
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from bridge.config import bounds
 from bridge.payload import DetectionBatch
-from swarm_planner.tracking.association import gnn
-from swarm_planner.tracking.gating import gate_threshold, mahalanobis_sq
+from swarm_planner.tracking.association import gnn_sparse
+from swarm_planner.tracking.gating import (
+    candidate_pairs,
+    gate_radius,
+    gate_threshold,
+    max_eigenvalue_2x2,
+    pair_mahalanobis_sq,
+)
 from swarm_planner.tracking.kalman import predict, update_many
 from swarm_planner.tracking.measurement import position_measurements
 from swarm_planner.tracking.models import LinearMotionModel, MotionModelConfig, build_model
@@ -112,38 +120,27 @@ class MultiTargetTracker:
         self.time_us = time_us
         tr.x, tr.P = predict(self.model, tr.x, tr.P, dt)
         self.counters.scans += 1
-        meas = [position_measurements(b) for b in batches]
-        self.counters.detections += sum(len(z) for z, _ in meas)
+        z, R, group = _stack([position_measurements(b) for b in batches])
+        self.counters.detections += len(z)
         n_old = len(tr)
         pos, pos_cov = tr.x[:, :2], tr.P[:, :2, :2]
         hit = np.zeros(n_old, dtype=bool)
-        covered = np.zeros(n_old, dtype=bool)
-        upd_track, upd_z, upd_R, spare = [], [], [], []
-        for b, (z, R) in zip(batches, meas):
-            if n_old:
-                covered |= _inside(pos, b)
-            if not len(z):
-                continue
-            free = np.ones(len(z), dtype=bool)
-            if n_old:
-                rows, cols = gnn(mahalanobis_sq(pos, pos_cov, z, R), self.threshold)
-                hit[rows] = True
-                free[cols] = False
-                upd_track.append(rows)
-                upd_z.append(z[cols])
-                upd_R.append(R[cols])
-            spare.append((z[free], R[free]))
-        if upd_track:
-            rows = np.concatenate(upd_track)
+        free = np.ones(len(z), dtype=bool)
+        if n_old and len(z):
+            ti, di = candidate_pairs(pos, z, gate_radius(self.threshold, pos_cov, R))
+            d2 = pair_mahalanobis_sq(pos[ti], pos_cov[ti], z[di], R[di])
+            gated = d2 < self.threshold
+            rows, cols = gnn_sparse(ti[gated], di[gated], group[di[gated]], d2[gated])
+            hit[rows] = True
+            free[cols] = False
             self.counters.associated += len(rows)
-            tr.x, tr.P = update_many(self.model, tr.x, tr.P, rows, np.concatenate(upd_z), np.concatenate(upd_R))
-        seen = np.flatnonzero(covered | hit)
+            tr.x, tr.P = update_many(self.model, tr.x, tr.P, rows, z[cols], R[cols])
+        seen = np.flatnonzero(_covered(pos, batches) | hit)
         tr.record(seen, hit[seen], cfg.confirm_n)
         self._confirm(time_us)
-        self._delete(n_old)
+        self._delete()
         self._merge_duplicates()
-        for z, R in spare:
-            self._initiate(z, R, time_us)
+        self._initiate(z[free], R[free], group[free], time_us)
 
     def _confirm(self, now_us: int) -> None:
         tr = self.tracks
@@ -153,9 +150,11 @@ class MultiTargetTracker:
             tr.confirmed_us[new] = now_us
             self.counters.tracks_confirmed += int(new.sum())
 
-    def _delete(self, n_old: int) -> None:
+    def _delete(self) -> None:
         cfg, tr = self.cfg, self.tracks
-        sigma = np.sqrt(np.linalg.eigvalsh(tr.P[:, :2, :2])[:, -1]) if len(tr) else np.zeros(0)
+        if not len(tr):
+            return
+        sigma = np.sqrt(max_eigenvalue_2x2(tr.P[:, :2, :2]))
         lost = tr.confirmed & (tr.misses >= cfg.delete_after_misses)
         hopeless = ~tr.confirmed & (tr.opportunities >= cfg.confirm_n)
         dead = lost | hopeless | (sigma > cfg.max_position_sigma_m)
@@ -171,12 +170,14 @@ class MultiTargetTracker:
         if len(tr) < 2:
             return
         pos, cov = tr.x[:, :2], tr.P[:, :2, :2]
-        d2 = mahalanobis_sq(pos, cov, pos, cov)
-        i, j = np.nonzero(np.triu(d2 < self.threshold, k=1))
-        if i.size == 0:
+        i, j = candidate_pairs(pos, pos, gate_radius(self.threshold, cov, cov))
+        upper = i < j
+        i, j = i[upper], j[upper]
+        close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold
+        if not close.any():
             return
         drop = np.zeros(len(tr), dtype=bool)
-        for a, b in zip(i.tolist(), j.tolist()):  # few pairs; ids increase with age order
+        for a, b in zip(i[close].tolist(), j[close].tolist()):  # few pairs
             if drop[a] or drop[b]:
                 continue
             keep_a = (tr.confirmed[a], -tr.ids[a]) >= (tr.confirmed[b], -tr.ids[b])
@@ -184,29 +185,30 @@ class MultiTargetTracker:
         self.counters.tracks_deleted += int(drop.sum())
         tr.keep(~drop)
 
-    def _initiate(self, z: np.ndarray, R: np.ndarray, now_us: int) -> None:
-        """Detections no existing track took: join a track started in this scan (another
-        boat saw the same new target) or start a tentative one."""
-        tr = self.tracks
+    def _initiate(self, z: np.ndarray, R: np.ndarray, group: np.ndarray, now_us: int) -> None:
+        """Tentative tracks from detections no track took. Detections of different boats
+        that gate on each other (R1 + R2) are one new target: connected groups start one
+        track each, fused in information form."""
         if not len(z):
             return
-        young = np.flatnonzero(tr.born_us == now_us)
-        free = np.ones(len(z), dtype=bool)
-        if young.size:
-            rows, cols = gnn(mahalanobis_sq(tr.x[young, :2], tr.P[young, :2, :2], z, R), self.threshold)
-            if rows.size:
-                tr.x, tr.P = update_many(self.model, tr.x, tr.P, young[rows], z[cols], R[cols])
-                free[cols] = False
-        k = int(free.sum())
-        if k == 0:
-            return
+        i, j = candidate_pairs(z, z, gate_radius(self.threshold, R, R))
+        pair = (i < j) & (group[i] != group[j])
+        i, j = i[pair], j[pair]
+        joined = pair_mahalanobis_sq(z[i], R[i], z[j], R[j]) < self.threshold
+        k, label = _components(len(z), i[joined], j[joined])
+        Rinv = np.linalg.inv(R)
+        info = np.zeros((k, 2, 2))
+        vec = np.zeros((k, 2))
+        np.add.at(info, label, Rinv)
+        np.add.at(vec, label, np.einsum("kij,kj->ki", Rinv, z))
+        P_pos = np.linalg.inv(info)
         x = np.zeros((k, self.model.dim))
-        x[:, :2] = z[free]
+        x[:, :2] = np.einsum("kij,kj->ki", P_pos, vec)
         P = np.zeros((k, self.model.dim, self.model.dim))
-        P[:, :2, :2] = R[free]
+        P[:, :2, :2] = P_pos
         for d in range(2, self.model.dim):
             P[:, d, d] = self.cfg.initial_speed_sigma_mps ** 2 * (1.0 if d < 4 else 0.25)
-        tr.add(x, P, now_us)
+        self.tracks.add(x, P, now_us)
         self.counters.tracks_started += k
 
     # ------------------------------------------------------------ output
@@ -221,9 +223,33 @@ class MultiTargetTracker:
         return tr.ids[sel], x, P
 
 
-def _inside(pos: np.ndarray, batch: DetectionBatch) -> np.ndarray:
-    """Tracks within the batch's sensed disc (all of them when the radius is not stated)."""
-    if math.isnan(batch.radius_m):
-        return np.ones(len(pos), dtype=bool)
-    d = np.hypot(pos[:, 0] - batch.boat_north_m, pos[:, 1] - batch.boat_east_m)
-    return d <= batch.radius_m
+def _components(n: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of n nodes joined by edges (i, j): (count, label per node)."""
+    if i.size == 0:
+        return n, np.arange(n)
+    graph = coo_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    return connected_components(graph, directed=False)
+
+
+def _stack(meas: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All detections of a scan: z (D, 2), R (D, 2, 2) and the batch each came from (D,)."""
+    if not meas:
+        return np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int)
+    group = np.concatenate([np.full(len(z), b) for b, (z, _) in enumerate(meas)])
+    return np.concatenate([z for z, _ in meas]), np.concatenate([r for _, r in meas]), group
+
+
+def _covered(pos: np.ndarray, batches: list[DetectionBatch]) -> np.ndarray:
+    """Tracks within some batch's sensed disc; a batch without a stated radius covers all."""
+    covered = np.zeros(len(pos), dtype=bool)
+    if not len(pos) or not batches:
+        return covered
+    radius = np.array([b.radius_m for b in batches])
+    if np.isnan(radius).any():
+        covered[:] = True
+        return covered
+    boats = np.array([[b.boat_north_m, b.boat_east_m] for b in batches])
+    near = cKDTree(pos).query_ball_point(boats, radius)
+    for rows in near:
+        covered[rows] = True
+    return covered
