@@ -1,8 +1,10 @@
 """Publishes a simulated fleet's sensing and state on the data plane.
 
-Each boat announces itself with a liveliness token, publishes its detection batches as its
-sensor releases them and its neighbour state (GPS estimate, velocity, heading) at
-`state_rate_hz`; ground truth goes on the simulation-only truth stream whenever targets move.
+Each boat publishes its detection batches as its sensor releases them; ground truth goes on
+the simulation-only truth stream whenever targets move. With `state_rate_hz` set (the SITL
+host, where no planner speaks for the boats) each boat also holds a liveliness token and
+publishes its neighbour state (GPS estimate, velocity, heading) at that rate; in a mission
+the boats' planners do that instead.
 Data-plane ids are boat index + 1: the MAVLink sysid for fleets of up to 255 boats.
 """
 
@@ -19,16 +21,17 @@ from bridge.payload import NeighbourState
 class WorldPublisher:
     """Call `step(now_us)` after every physics tick."""
 
-    def __init__(self, fleet: Fleet, world: World | None, plane: DataPlane, state_rate_hz: float) -> None:
+    def __init__(self, fleet: Fleet, world: World | None, plane: DataPlane, state_rate_hz: float | None) -> None:
         self.fleet = fleet
         self.world = world
         self.plane = plane
         self.ids = list(range(1, fleet.n + 1))
-        self._tokens = [plane.announce(i) for i in self.ids]
-        self._state = [plane.publisher("state", i) for i in self.ids]
+        speaks = state_rate_hz is not None
+        self._tokens = [plane.announce(i) for i in self.ids] if speaks else []
+        self._state = [plane.publisher("state", i) for i in self.ids] if speaks else []
         self._det = {i: plane.publisher("detections", i) for i in self.ids} if world else {}
         self._truth = plane.publisher("truth") if world else None
-        self.state_period_us = int(round(1e6 / state_rate_hz))
+        self.state_period_us = int(round(1e6 / state_rate_hz)) if speaks else 0
         self._next_state_us = 0
 
     def step(self, now_us: int) -> None:
@@ -40,7 +43,7 @@ class WorldPublisher:
                 self._det[batch.sysid].put(batch)
             if self.world.truth_changed:
                 self._truth.put(self.world.truth(now_us))
-        if now_us >= self._next_state_us:
+        if self._state and now_us >= self._next_state_us:
             self._next_state_us = now_us + self.state_period_us
             yaw = f.dyn.yaw_rad
             for i, pub in enumerate(self._state):

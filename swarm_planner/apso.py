@@ -43,6 +43,11 @@ class ApsoConfig:
     iterations: int = field(default=300, metadata=bounds(ge=1))
     #: epsilon of eq. 7, m: converged when the best position moves less than this.
     epsilon_m: float = field(default=0.5, metadata=bounds(gt=0))
+    #: What the social term c2 pulls to. `swarm`: eq. 6 literally, the fittest boat's
+    #: position on the same target. `estimate`: the target estimate itself - the position
+    #: the swarm knows with the best fitness (0). With moving targets `swarm` stagnates once
+    #: the fittest boat stops gaining (every pull points at boats, none at the target).
+    social_best: Literal["swarm", "estimate"] = "estimate"
 
     def __post_init__(self) -> None:
         if self.w_min > self.w_max:
@@ -140,7 +145,7 @@ class ApsoResult:
     v: np.ndarray  # new velocity, m per iteration, clamped
     pbest: np.ndarray
     pbest_fitness_m: np.ndarray
-    gbest: np.ndarray
+    gbest: np.ndarray  # eq. 6 (the fittest boat per target), for the convergence test of eq. 7
     inertia: float
     success_rate: float
 
@@ -167,10 +172,11 @@ def apso_iteration(cfg: ApsoConfig, t: int, x: np.ndarray, v: np.ndarray, pbest:
         w = success_rate_inertia(success, cfg.w_max, cfg.w_min)
     else:
         w = cfg.w_max
-    g = group_best(x, fit_x, group) if gbest is None else gbest
+    swarm_g = group_best(x, fit_x, group) if gbest is None else gbest
+    g = target_ne if cfg.social_best == "estimate" else swarm_g
     xbar = knn_centroid(x, cfg.k) if others is None else _centroids_from(x, others, cfg.k)
     v_new = clamp_norm(velocity_update(w, v, x, pbest, g, xbar, (cfg.c1, cfg.c2, cfg.c3), r), vmax)
-    return ApsoResult(v_new, pbest, fit_p, g, w, success)
+    return ApsoResult(v_new, pbest, fit_p, swarm_g, w, success)
 
 
 def _centroids_from(x: np.ndarray, others: np.ndarray, k: int) -> np.ndarray:

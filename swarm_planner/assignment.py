@@ -34,9 +34,12 @@ DENSE_LIMIT_CELLS = 4096
 
 
 def balanced_assignment(boats_ne_m: np.ndarray, targets_ne_m: np.ndarray,
-                        current: np.ndarray | None = None, stickiness_m: float = 0.0) -> np.ndarray:
+                        current: np.ndarray | None = None, stickiness_m: float = 0.0,
+                        max_per_target: int = 0) -> np.ndarray:
     """Target index for each boat (N,), all -1 when there are no targets. `current` (N,)
-    is the previous choice (-1: none) - both the warm start and what stickiness favours."""
+    is the previous choice (-1: none) - both the warm start and what stickiness favours.
+    `max_per_target` > 0 caps the boats per target below ceil(N / M); the boats left over
+    get -1 (they keep searching)."""
     boats = np.asarray(boats_ne_m, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets_ne_m, dtype=float).reshape(-1, 2)
     n, m = len(boats), len(targets)
@@ -49,7 +52,9 @@ def balanced_assignment(boats_ne_m: np.ndarray, targets_ne_m: np.ndarray,
         held = np.flatnonzero(start >= 0)
         cost[held, start[held]] -= stickiness_m
     copies = math.ceil(n / m)
-    if n * m * copies <= DENSE_LIMIT_CELLS:
+    if max_per_target:
+        copies = min(copies, max_per_target)
+    if n * m * copies <= DENSE_LIMIT_CELLS or m * copies < n:
         rows, cols = linear_sum_assignment(np.tile(cost, (1, copies)))
         out = np.full(n, -1, dtype=int)
         out[rows] = cols % m

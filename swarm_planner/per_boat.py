@@ -39,6 +39,7 @@ class BoatPlanner:
         self._next_us = 0
         self._next_state_us = 0
         self.last_plan: Plan | None = None
+        self.last_target_ne_m = np.full(2, math.nan)
 
     @property
     def vehicle(self):
@@ -63,13 +64,16 @@ class BoatPlanner:
             self._announce(v, now_us)
 
     def _iterate(self, v, now_us: int) -> None:
-        heard = [Neighbour(m.sysid, np.array([m.north_m, m.east_m]), m.target_index)
+        heard = [Neighbour(m.sysid, np.array([m.north_m, m.east_m]), np.array([m.target_north_m, m.target_east_m]))
                  for m, _ in sorted(self.neighbours.values(), key=lambda e: e[0].sysid)]
         me = Boats(np.array([self.sysid]), np.array([[v.north_m, v.east_m]]),
                    np.array([self.spec.max_speed_mps]), np.array([self.spec.radius_m]))
-        plan = self.planner.plan_one(me, heard, self.targets.estimates(now_us, self.sysid), now_us / 1e6)
+        targets = self.targets.estimates(now_us, self.sysid)
+        plan = self.planner.plan_one(me, heard, targets, now_us / 1e6)
         v.command_velocity(*plan.velocity_ne_mps[0], now_us)
         self.last_plan = plan
+        j = int(plan.target_index[0])
+        self.last_target_ne_m = targets[j].copy() if j >= 0 else np.full(2, math.nan)
 
     def _announce(self, v, now_us: int) -> None:
         p = self.last_plan
@@ -77,4 +81,5 @@ class BoatPlanner:
         self._pub.put(NeighbourState(
             self.sysid, now_us, v.north_m, v.east_m, v.vn_mps, v.ve_mps, v.heading_rad,
             float(best[0]), float(best[1]), float(p.pbest_fitness_m[0]) if p is not None else math.nan,
-            int(p.target_index[0]) if p is not None else -1))
+            int(p.target_index[0]) if p is not None else -1,
+            float(self.last_target_ne_m[0]), float(self.last_target_ne_m[1])))

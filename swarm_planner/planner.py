@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from bridge.area import AreaConfig
 from bridge.config import bounds
@@ -49,6 +50,11 @@ class PlannerConfig:
     blend: BlendConfig = BlendConfig()
     #: A boat's current target is preferred by this many metres (no flapping).
     assignment_stickiness_m: float = field(default=10.0, metadata=bounds(ge=0))
+    #: At most this many boats per target (0: ceil(N / M)); the rest keep searching.
+    max_boats_per_target: int = field(default=0, metadata=bounds(ge=0))
+    #: Estimates of consecutive iterations (and neighbours' announced choices) within this
+    #: distance are taken to be the same target when the estimate list changes.
+    target_match_m: float = field(default=15.0, metadata=bounds(gt=0))
 
 
 @dataclass(frozen=True)
@@ -67,7 +73,7 @@ class Neighbour:
 
     sysid: int
     pos_ne_m: np.ndarray
-    target_index: int
+    target_ne_m: np.ndarray  # where its chosen target is (NaN: none)
 
 
 @dataclass
@@ -96,22 +102,43 @@ class SwarmPlanner:
         self.iteration = 0
         self.inertia = cfg.apso.w_max
         self._last_g = np.zeros((0, 2))
+        self._last_targets: np.ndarray | None = None
         #: First iteration at which every target's best position moved less than epsilon
         #: (eq. 7), or T; None until then.
         self.converged_at: int | None = None
 
+    def _follow_targets(self, targets: np.ndarray) -> None:
+        """Target estimates come as a list whose order changes when tracks start or end:
+        re-index the remembered choices by matching the new estimates to the last ones."""
+        last = self._last_targets
+        self._last_targets = targets.copy()
+        if last is None or (len(last) == len(targets) and np.all(norm_rows(last - targets) < self.cfg.target_match_m)):
+            return
+        mapping = np.full(len(last) + 1, -1)  # index -1 maps to -1 (last slot)
+        if len(last) and len(targets):
+            d = np.linalg.norm(last[:, None] - targets[None], axis=2)
+            r, c = linear_sum_assignment(d)
+            ok = d[r, c] < self.cfg.target_match_m
+            mapping[r[ok]] = c[ok]
+        self.memory.target = mapping[self.memory.target]
+
     def plan(self, boats: Boats, targets_ne_m: np.ndarray, t_s: float) -> Plan:
         """Central: assign every boat, then one iteration for all rows."""
+        self._follow_targets(np.asarray(targets_ne_m, dtype=float).reshape(-1, 2))
         current = self.memory.current(boats.ids)
-        assign = balanced_assignment(boats.pos_ne_m, targets_ne_m, current, self.cfg.assignment_stickiness_m)
+        assign = balanced_assignment(boats.pos_ne_m, targets_ne_m, current, self.cfg.assignment_stickiness_m,
+                                     self.cfg.max_boats_per_target)
         return self._iterate(boats, targets_ne_m, assign, t_s, others=None, gbest=None)
 
     def plan_one(self, boat: Boats, neighbours: list[Neighbour], targets_ne_m: np.ndarray, t_s: float) -> Plan:
         """Per-boat: this boat's row only, from what it heard."""
         targets = np.asarray(targets_ne_m, dtype=float).reshape(-1, 2)
+        self._follow_targets(targets)
         pos = np.vstack([boat.pos_ne_m[:1]] + [n.pos_ne_m.reshape(1, 2) for n in neighbours])
-        current = np.array([self.memory.current(boat.ids[:1])[0]] + [n.target_index for n in neighbours], dtype=int)
-        assign = balanced_assignment(pos, targets, current, self.cfg.assignment_stickiness_m)[:1]
+        theirs = [self._match(n.target_ne_m, targets) for n in neighbours]
+        current = np.array([self.memory.current(boat.ids[:1])[0]] + theirs, dtype=int)
+        assign = balanced_assignment(pos, targets, current, self.cfg.assignment_stickiness_m,
+                                     self.cfg.max_boats_per_target)[:1]
         others = pos[1:]
         gbest = None
         if assign[0] >= 0:
@@ -120,6 +147,14 @@ class SwarmPlanner:
             fit = norm_rows(cand - targets[assign[0]])
             gbest = group_best(cand, fit, np.zeros(len(cand), dtype=int))[:1]
         return self._iterate(boat, targets, assign, t_s, others=others, gbest=gbest)
+
+    def _match(self, target_ne_m: np.ndarray, targets: np.ndarray) -> int:
+        """Index of this planner's estimate a neighbour's announced target is (-1: none)."""
+        if len(targets) == 0 or not np.all(np.isfinite(target_ne_m)):
+            return -1
+        d = norm_rows(targets - target_ne_m)
+        j = int(np.argmin(d))
+        return j if d[j] < self.cfg.target_match_m else -1
 
     def _iterate(self, boats: Boats, targets_ne_m: np.ndarray, assign: np.ndarray, t_s: float,
                  others: np.ndarray | None, gbest: np.ndarray | None) -> Plan:

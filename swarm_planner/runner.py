@@ -6,8 +6,12 @@ MAVLink 2 bytes, over in-process links (the default) or over TCP on loopback (`l
 the code path a real ArduPilot endpoint takes). Neighbour state goes over the data plane
 (in-process bus by default, Zenoh when configured).
 
-Until the tracker lands, targets are known to the planner through `SensedTruth`: a target's
-true position becomes available once any boat has had it within sensing range.
+Boats publish their detections on the data plane; the planner's targets are the confirmed
+tracks of a `CentralPicture` (central mode) or of each boat's own `BoatPicture` with its
+neighbours' shared tracks fused in (per-boat mode). `targets_from: sensed_truth` replaces the
+tracker with an oracle (a target's true position, once any boat has sensed it) to study the
+planner alone. Tracking quality (GOSPA and its parts, id switches, time to the first track of
+each target) is scored against the truth every planner iteration.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 from autopilot_sim.scenario import FleetConfig
 from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from autopilot_sim.world import World, WorldConfig
+from autopilot_sim.world_publisher import WorldPublisher
 from bridge.clock import LockstepClock
 from bridge.config import bounds
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
@@ -33,6 +38,9 @@ from swarm_planner.central import CentralPlanner
 from swarm_planner.per_boat import BoatPlanner
 from swarm_planner.planner import PlannerConfig, SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
+from swarm_planner.tracking.metrics import TrackScorer
+from swarm_planner.tracking.picture import BoatPicture, CentralPicture
+from swarm_planner.tracking.tracker import TrackerConfig
 
 MAX_BOATS = 255
 
@@ -52,6 +60,12 @@ class MissionConfig:
     dataplane: DataPlaneConfig = DataPlaneConfig()
     #: Per-boat planners forget a neighbour not heard from for this long.
     neighbour_timeout_s: float = field(default=3.0, metadata=bounds(gt=0))
+    targets_from: Literal["tracks", "sensed_truth"] = "tracks"
+    tracking: TrackerConfig = TrackerConfig()
+    #: Per-boat mode: how often each boat shares its confirmed tracks.
+    track_share_hz: float = field(default=1.0, metadata=bounds(gt=0))
+    #: GOSPA cutoff c (m), order p = 2, alpha = 2.
+    gospa_cutoff_m: float = field(default=20.0, metadata=bounds(gt=0))
 
 
 class SensedTruth:
@@ -91,21 +105,31 @@ class Mission:
                                         float(self.world.sensors.radius_m[i]))
                       for i, (b, h) in enumerate(zip(boats, hulls))}
         self.sensed = SensedTruth(self.world, self.true_positions)
-        self.targets = targets if targets is not None else self.sensed
         area = cfg.world.area
-        self.dataplane: DataPlaneFactory | None = None
+        self.dataplane = DataPlaneFactory(cfg.dataplane)
+        self.world_publisher = WorldPublisher(self.host.fleet, self.world, self.dataplane.open(), None)
+        self.pictures: dict[int | None, CentralPicture | BoatPicture] = {}
         if cfg.mode == "central":
+            if targets is None and cfg.targets_from == "tracks":
+                self.pictures[None] = CentralPicture(self.dataplane.open(), cfg.tracking)
+            source = targets or self.pictures.get(None) or self.sensed
             self.central = CentralPlanner(self.links, SwarmPlanner(cfg.planner, area, self.sysids, rng),
-                                          self.specs, self.targets)
+                                          self.specs, source)
             self.boat_planners: list[BoatPlanner] = []
         else:
             self.central = None
-            self.dataplane = DataPlaneFactory(cfg.dataplane)
-            self.boat_planners = [
-                BoatPlanner(link, self.specs[s], self.dataplane.open(),
-                            SwarmPlanner(cfg.planner, area, self.sysids, rng, f"planner/{s}"), self.targets,
-                            cfg.dataplane.state_rate_hz, cfg.neighbour_timeout_s)
-                for link, s in zip(self.links, self.sysids)]
+            self.boat_planners = []
+            for link, s in zip(self.links, self.sysids):
+                plane = self.dataplane.open()
+                if targets is None and cfg.targets_from == "tracks":
+                    self.pictures[s] = BoatPicture(plane, s, cfg.tracking, cfg.track_share_hz, cfg.neighbour_timeout_s)
+                source = targets or self.pictures.get(s) or self.sensed
+                self.boat_planners.append(BoatPlanner(
+                    link, self.specs[s], plane, SwarmPlanner(cfg.planner, area, self.sysids, rng, f"planner/{s}"),
+                    source, cfg.dataplane.state_rate_hz, cfg.neighbour_timeout_s))
+        self.scorers = {k: TrackScorer(cfg.gospa_cutoff_m) for k in self.pictures}
+        self._score_period_us = int(round(cfg.planner.iteration_s * 1e6))
+        self._next_score_us = 0
         self.host.tick_hooks.append(self._tick)
         self.killed: set[int] = set()
 
@@ -127,14 +151,44 @@ class Mission:
         return np.stack([dyn.north_m, dyn.east_m], axis=1)
 
     def _tick(self, now_us: int) -> None:
-        fleet = self.host.fleet
-        self.world.step(now_us, self.true_positions(), np.stack([fleet.est_n_m, fleet.est_e_m], axis=1))
+        self.world_publisher.step(now_us)
         self.sensed.update()
+        for key, picture in self.pictures.items():
+            if key not in self.killed:
+                picture.step(now_us)
         if self.central is not None:
             self.central.step(now_us)
         for p in self.boat_planners:
             if p.sysid not in self.killed:
                 p.step(now_us)
+        if self.scorers and now_us >= self._next_score_us:
+            self._next_score_us = now_us + self._score_period_us
+            self._score(now_us)
+
+    def _score(self, now_us: int) -> None:
+        truth = self.world.truth(now_us)
+        for key, scorer in self.scorers.items():
+            if key in self.killed:
+                continue
+            picture = self.pictures[key]
+            x = picture.tracks(now_us)[1] if isinstance(picture, CentralPicture) else picture.tracks(now_us)[0]
+            ids = picture.tracks(now_us)[0] if isinstance(picture, CentralPicture) else np.arange(len(x))
+            scorer.score(now_us, truth.target_id, truth.pos_ne_m, ids, x[:, :2])
+
+    def tracking_metrics(self) -> dict:
+        """Mean GOSPA (and over boats' own pictures in per-boat mode), id switches, and the
+        sim time of each target's first track (the earliest over pictures)."""
+        if not self.scorers:
+            return {}
+        scorers = list(self.scorers.values())
+        first: dict[int, int] = {}
+        for sc in scorers:
+            for t, us in sc.first_track_us.items():
+                first[t] = min(us, first.get(t, us))
+        return {"gospa_mean_m": float(np.mean([np.mean(sc.gospa) for sc in scorers if sc.gospa])),
+                "id_switches": int(sum(sc.switches for sc in scorers)),
+                "first_track_s": {t: us / 1e6 for t, us in sorted(first.items())},
+                "targets_never_tracked": int(len(self.world.targets) - len(first))}
 
     def step(self) -> None:
         self.host.step()
@@ -162,5 +216,4 @@ class Mission:
         for link in self.links:
             link.close()
         self.host.close()
-        if self.dataplane is not None:
-            self.dataplane.close()
+        self.dataplane.close()

@@ -11,14 +11,14 @@ from swarm_planner.runner import Mission, MissionConfig
 GUIDED = 15
 
 
-def _mission(mode: str, links: str = "inprocess", targets=None, count: int = 5, **world) -> Mission:
+def _mission(mode: str, links: str = "inprocess", targets=None, count: int = 5, planner=None, **world) -> Mission:
     data = {
         "mode": mode, "links": links, "seed": 3,
         "fleet": {"count": count, "spacing_m": 10},
         "world": {"area": {"north_min_m": -100, "north_max_m": 100, "east_min_m": -100, "east_max_m": 100},
                   "targets": targets or [{"motion": "static", "north_m": 60, "east_m": 40}],
                   "sensing": {"sensor": {"radius_m": 30}}, **world},
-        "planner": {"pattern": {"kind": "lawnmower"}},
+        "planner": {"pattern": {"kind": "lawnmower"}, **(planner or {})},
     }
     return Mission(from_dict(MissionConfig, data, source="test"))
 
@@ -64,11 +64,21 @@ def test_a_killed_boat_is_dropped_and_its_target_reassigned(mode):
     targets = [{"motion": "static", "north_m": 70, "east_m": -70}, {"motion": "static", "north_m": 70, "east_m": 70}]
     m = _mission(mode, targets=targets, count=4, sensing={"sensor": {"radius_m": 200}})
     try:
+        def truth_of(pos):
+            """The true target a chosen estimate stands for (pictures number targets freely)."""
+            if not np.all(np.isfinite(pos)):
+                return -1
+            return int(np.argmin(np.linalg.norm(m.world.targets.pos_ne_m - pos, axis=1)))
+
         def assignment():
             if m.central is not None:
                 plan = m.central.last_plan
-                return {} if plan is None else dict(zip(m.central.last_ids.tolist(), plan.target_index.tolist()))
-            return {p.sysid: int(p.last_plan.target_index[0]) for p in m.boat_planners
+                if plan is None:
+                    return {}
+                est = m.central.targets.estimates(m.now_us)
+                return {s: truth_of(est[j]) if 0 <= j < len(est) else -1
+                        for s, j in zip(m.central.last_ids.tolist(), plan.target_index.tolist())}
+            return {p.sysid: truth_of(p.last_target_ne_m) for p in m.boat_planners
                     if p.last_plan is not None and p.sysid not in m.killed}
         assert m.run_until(lambda: sorted(assignment().values()) == [0, 0, 1, 1], timeout_s=60)
         m.run_for(20)
@@ -128,5 +138,40 @@ def test_per_boat_planners_share_state_over_a_real_zenoh_router():
         assert m.run_until(lambda: bool(np.all(_distances(m) < 30)), timeout_s=120)
         got = m.boat_planners[0].plane.snapshot()["state"]
         assert got["received"] > 0 and got["decode_errors"] == 0
+    finally:
+        m.close()
+
+
+@pytest.mark.parametrize("mode", ["central", "per_boat"])
+def test_the_planner_flies_on_tracks_and_the_mission_scores_them(mode):
+    from swarm_planner.tracking.metrics import gospa
+
+    targets = [{"motion": "random_heading", "north_m": 60, "east_m": -50, "speed_mps": 0.8},
+               {"motion": "static", "north_m": -60, "east_m": 60}]
+    m = _mission(mode, targets=targets, count=6, planner={"max_boats_per_target": 3},
+                 sensing={"sensor": {"radius_m": 60, "clutter_per_scan": 0.3}})
+    try:
+        m.run_for(240)
+        got = m.tracking_metrics()
+        assert got["targets_never_tracked"] == 0 and set(got["first_track_s"]) == {0, 1}
+        assert got["gospa_mean_m"] < 15.0
+        d = np.linalg.norm(m.true_positions()[:, None] - m.world.targets.pos_ne_m[None], axis=2).min(axis=1)
+        assert np.all(d < 60)
+        if mode == "per_boat":  # every boat's fused picture agrees with its neighbours'
+            pics = [p.tracks(m.now_us)[0][:, :2] for p in m.pictures.values()]
+            assert all(len(p) == 2 for p in pics)
+            assert max(gospa(pics[0], p, c=20.0).distance for p in pics[1:]) < 5.0
+    finally:
+        m.close()
+
+
+def test_sensed_truth_replaces_the_tracker_when_asked():
+    data = {"mode": "central", "targets_from": "sensed_truth", "fleet": {"count": 3},
+            "world": {"targets": [{"motion": "static", "north_m": 30, "east_m": 0}], "sensing": {"sensor": {"radius_m": 300}}}}
+    m = Mission(from_dict(MissionConfig, data, source="test"))
+    try:
+        assert m.pictures == {} and m.tracking_metrics() == {}
+        m.run_for(5)
+        assert m.central.targets is m.sensed and m.sensed.known.all()
     finally:
         m.close()

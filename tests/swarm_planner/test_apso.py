@@ -138,7 +138,7 @@ def test_per_boat_planner_agrees_with_central_on_the_same_picture():
     plan = central.plan(Boats(np.array(ids), pos, np.full(4, 2.0), np.full(4, 20.0)), targets, 0.0)
     for row, me in enumerate(ids):
         own = SwarmPlanner(cfg, AreaConfig(), ids, RngStreams(3))
-        neigh = [Neighbour(j, pos[k], -1) for k, j in enumerate(ids) if j != me]
+        neigh = [Neighbour(j, pos[k], np.full(2, np.nan)) for k, j in enumerate(ids) if j != me]
         one = own.plan_one(Boats(np.array([me]), pos[row:row + 1], np.full(1, 2.0), np.full(1, 20.0)),
                            neigh, targets, 0.0)
         assert one.target_index[0] == plan.target_index[row]
@@ -176,3 +176,20 @@ def test_large_problems_take_the_warm_path_and_stay_optimal():
     rows, cols = linear_sum_assignment(np.tile(cost, (1, 25)))
     assert cost[np.arange(300), a].sum() == pytest.approx(cost[rows, cols % 12].sum())
     assert np.bincount(a, minlength=12).max() <= 25
+
+
+def test_a_cap_per_target_leaves_the_other_boats_searching():
+    boats = np.array([[0.0, float(i)] for i in range(6)])
+    got = balanced_assignment(boats, np.array([[10.0, 0.0]]), max_per_target=2)
+    assert sorted(got.tolist()) == [-1, -1, -1, -1, 0, 0]
+    assert set(np.flatnonzero(got == 0).tolist()) == {0, 1}  # the two nearest
+
+
+@pytest.mark.parametrize("social, expect_north", [("swarm", 0.0), ("estimate", 10.0)])
+def test_the_social_term_pulls_to_the_fittest_boat_or_to_the_estimate(social, expect_north):
+    cfg = ApsoConfig(c1=0.0, c2=1.0, c3=0.0, inertia="constant", w_max=0.0, w_min=0.0, social_best=social)
+    x = np.array([[0.0, 0.0], [0.0, 40.0]])  # boat 0 is the fittest for a target at (10, 0)
+    res = apso_iteration(cfg, 0, x, np.zeros((2, 2)), x.copy(), np.array([[10.0, 0.0]] * 2), np.zeros(2, int),
+                         np.full(2, 100.0), np.ones((2, 3)))
+    assert res.v[0].tolist() == [expect_north, 0.0]
+    assert res.gbest[1].tolist() == [0.0, 0.0]  # eq. 6 is reported either way (convergence)

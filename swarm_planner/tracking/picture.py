@@ -1,0 +1,82 @@
+"""Target pictures the planner reads: the tracker fed from the data plane, centrally or on
+each boat (with its neighbours' shared tracks fused in).
+
+- `CentralPicture`: one tracker fed with every boat's detection batches.
+- `BoatPicture`: the boat's own tracker on its own detections; it shares its confirmed tracks
+  on `usv/<fleet>/<sysid>/tracks` at `share_rate_hz` and fuses the latest batch from each
+  neighbour (predicted to now) by covariance intersection. Neighbours' tracks are never fed
+  back into the own tracker, so nothing is counted twice.
+
+Both are `TargetSource`s: `estimates(now_us)` gives the confirmed targets' positions (M, 2)
+predicted to now, in track-id order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridge.dataplane import DataPlane
+from bridge.payload import TrackBatch
+from swarm_planner.tracking.fusion import fuse_pictures
+from swarm_planner.tracking.kalman import predict
+from swarm_planner.tracking.tracker import MultiTargetTracker, TrackerConfig
+
+
+class CentralPicture:
+    def __init__(self, plane: DataPlane, cfg: TrackerConfig) -> None:
+        self.tracker = MultiTargetTracker(cfg)
+        self._sub = plane.subscribe("detections")
+
+    def step(self, now_us: int) -> None:
+        for batch in self._sub.poll():
+            self.tracker.add(batch)
+        self.tracker.step(now_us)
+
+    def tracks(self, now_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ids, x, P) of the confirmed tracks at `now_us`."""
+        return self.tracker.confirmed(now_us)
+
+    def estimates(self, now_us: int, viewer_sysid: int | None = None) -> np.ndarray:
+        return self.tracks(now_us)[1][:, :2]
+
+
+class BoatPicture:
+    def __init__(self, plane: DataPlane, sysid: int, cfg: TrackerConfig, share_rate_hz: float,
+                 neighbour_timeout_s: float) -> None:
+        self.sysid = sysid
+        self.tracker = MultiTargetTracker(cfg)
+        self._own = plane.subscribe("detections", sysid)
+        self._theirs = plane.subscribe("tracks")
+        self._pub = plane.publisher("tracks", sysid)
+        self.share_period_us = int(round(1e6 / share_rate_hz))
+        self.timeout_us = int(neighbour_timeout_s * 1e6)
+        self._next_share_us = 0
+        self.neighbours: dict[int, tuple[TrackBatch, int]] = {}
+
+    def step(self, now_us: int) -> None:
+        for batch in self._own.poll():
+            self.tracker.add(batch)
+        self.tracker.step(now_us)
+        for tb in self._theirs.poll():
+            if tb.sysid != self.sysid:
+                self.neighbours[tb.sysid] = (tb, now_us)
+        self.neighbours = {k: v for k, v in self.neighbours.items() if now_us - v[1] <= self.timeout_us}
+        if now_us >= self._next_share_us:
+            self._next_share_us = now_us + self.share_period_us
+            ids, x, P = self.tracker.confirmed(now_us)
+            self._pub.put(TrackBatch(self.sysid, now_us, ids.astype(np.uint32), x[:, :4], P[:, :4, :4]))
+
+    def tracks(self, now_us: int) -> tuple[np.ndarray, np.ndarray]:
+        """(x, P) of the fused picture at `now_us` (4-state constant velocity)."""
+        _, x, P = self.tracker.confirmed(now_us)
+        x, P = x[:, :4], P[:, :4, :4]
+        model = self.tracker.model if self.tracker.model.dim == 4 else None
+        others = []
+        for tb, _ in sorted(self.neighbours.values(), key=lambda e: e[0].sysid):
+            dt = (now_us - tb.time_us) / 1e6
+            xo, Po = (predict(model, tb.x, tb.cov, dt) if model is not None and dt > 0 else (tb.x, tb.cov))
+            others.append((xo, Po))
+        return fuse_pictures(x, P, others, self.tracker.threshold)
+
+    def estimates(self, now_us: int, viewer_sysid: int | None = None) -> np.ndarray:
+        return self.tracks(now_us)[0][:, :2]
