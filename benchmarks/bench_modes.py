@@ -1,8 +1,9 @@
 """Central against per-boat planning with ideal comms, measured on one scenario.
 
 10 simulated boats, 2 moving targets (random heading, 1 m/s, new heading every 20 steps),
-lawnmower search, 300 s of sim time, lock-step in process over MAVLink; per-boat planners
-hear each other over the in-process data plane. Per mode and seed: time until every boat is
+lawnmower search, 300 s of sim time, lock-step in process over MAVLink, targets from the
+trackers (central picture, or each boat's own fused picture); per-boat planners hear each
+other over the in-process data plane. Per mode and seed: time until every boat is
 within its sensing radius of the nearest target, mean boat-target distance over the last
 100 s, and the real-time factor.
 

@@ -171,8 +171,11 @@ class Mission:
             if key in self.killed:
                 continue
             picture = self.pictures[key]
-            x = picture.tracks(now_us)[1] if isinstance(picture, CentralPicture) else picture.tracks(now_us)[0]
-            ids = picture.tracks(now_us)[0] if isinstance(picture, CentralPicture) else np.arange(len(x))
+            if isinstance(picture, CentralPicture):
+                ids, x, _ = picture.tracks(now_us)
+            else:  # a fused picture has no track ids of its own: rows stand in (no switch count)
+                x = picture.tracks(now_us)[0]
+                ids = np.arange(len(x))
             scorer.score(now_us, truth.target_id, truth.pos_ne_m, ids, x[:, :2])
 
     def tracking_metrics(self) -> dict:
