@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/usv-swarm sitl --count 3 --base-port 5760
+	$(BIN)/usv-swarm run configs/quickstart.yaml --out runs/quickstart
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

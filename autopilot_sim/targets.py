@@ -93,6 +93,8 @@ class Targets:
         self.vel_ne_mps = np.zeros((n, 2))
         self._wp_index = np.zeros(n, dtype=np.int64)
         self.steps = 0
+        #: Targets that drew a new heading at the last step (adaptability is measured from these).
+        self.turned = np.zeros(n, dtype=bool)
 
     def __len__(self) -> int:
         return len(self.configs)
@@ -105,6 +107,7 @@ class Targets:
         self.steps += 1
         alpha = self.speed_mps * self.step_s
         turn = (self.motion == 1) & (self.steps % self.turn_every == 0)
+        self.turned = turn
         for j in np.flatnonzero(turn):
             self.heading_rad[j] = self._rngs[j].uniform(0.0, 2.0 * math.pi)
         direction = np.stack([np.cos(self.heading_rad), np.sin(self.heading_rad)], axis=1)

@@ -62,3 +62,15 @@ class WallClock:
     def wall_seconds_until(self, sim_us: int) -> float:
         """Wall-clock seconds until sim time reaches `sim_us` (<= 0 if already past)."""
         return (sim_us - self.now_us()) / (self.speedup * US_PER_S)
+
+
+class Stopwatch:
+    """Wall time elapsed since creation, for reporting how fast a run went (never to drive
+    sim time)."""
+
+    def __init__(self) -> None:
+        self._start = time.monotonic()
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self._start

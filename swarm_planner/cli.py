@@ -97,6 +97,107 @@ def _with_wall_epoch(cfg, clock):
     return dataclasses.replace(cfg, epoch_unix_s=clock.unix_start_s)
 
 
+def _load_mission(path: Path, seed: int | None):
+    """The scenario at `path` as a MissionConfig (seed overridden if given)."""
+    import dataclasses
+
+    from swarm_planner.runner import MissionConfig
+
+    cfg = from_dict(MissionConfig, load_yaml_mapping(path), source=str(path))
+    return dataclasses.replace(cfg, seed=seed) if seed is not None else cfg
+
+
+class _Progress:
+    """A one-line progress bar on stderr: sim time, share done, real-time factor."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+
+    def __call__(self, sim_s: float, duration_s: float, rtf: float) -> None:
+        if not self.enabled:
+            return
+        done = min(1.0, sim_s / duration_s)
+        bar = "#" * int(done * 30)
+        sys.stderr.write(f"\r[{bar:<30}] {sim_s:7.1f}/{duration_s:.0f} s sim  {rtf:6.1f}x real time")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from swarm_planner.runner import run_mission
+
+    try:
+        cfg = _load_mission(args.scenario, args.seed)
+    except (ConfigError, ValueError) as exc:
+        print(f"usv-swarm run: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"{cfg.name}-seed{cfg.seed}"
+    stop = {"flag": False}
+
+    def _stop(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    progress = _Progress(not args.quiet and sys.stderr.isatty())
+    try:
+        summary = run_mission(cfg, out, should_stop=lambda: stop["flag"], progress=progress, source=str(args.scenario))
+    except (ConfigError, ValueError, OSError) as exc:
+        progress.close()
+        print(f"usv-swarm run: {exc}", file=sys.stderr)
+        return 2
+    progress.close()
+    m = summary["metrics"]
+    state = "interrupted at" if summary["interrupted"] else "finished"
+    print(f"usv-swarm run: {cfg.name} seed {cfg.seed} {state} {summary['sim_time_s']:.0f} s sim in "
+          f"{summary['wall']['seconds']:.1f} s ({summary['wall']['realtime_factor']:.0f}x real time)")
+    print(f"  mean distance {m.get('mean_distance_m', float('nan')):.1f} m, coverage "
+          f"{m.get('coverage_final', float('nan')):.0%}, GOSPA {m.get('gospa_mean_m', float('nan')):.1f} m")
+    print(f"  results in {out}/ (summary.json, timeseries.csv, figures/*.png)")
+    return 130 if summary["interrupted"] else 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from bridge.config import to_dict
+
+    try:
+        cfg = _load_mission(args.scenario, None)
+        _check_buildable(cfg, str(args.scenario))
+    except (ConfigError, ValueError) as exc:
+        print(f"usv-swarm validate: {exc}", file=sys.stderr)
+        return 2
+    sys.stdout.write(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    return 0
+
+
+def _check_buildable(cfg, source: str) -> None:
+    """Errors only the parts can find (per-boat lists against the fleet size, targets
+    outside the area), without starting anything."""
+    from autopilot_sim.world import World
+    from bridge.rng import RngStreams
+
+    n = len(cfg.fleet.resolved_boats())
+    World(cfg.world, list(range(1, n + 1)), RngStreams(cfg.seed), source)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from swarm_planner.figures import draw_run
+
+    try:
+        files = draw_run(args.run_dir)
+    except (FileNotFoundError, KeyError, ValueError) as exc:
+        print(f"usv-swarm plot: {exc}", file=sys.stderr)
+        return 2
+    for f in files:
+        print(f)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="usv-swarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -111,6 +212,28 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--out", default=None, help="also send all boats' telemetry to this UDP "
                                                   "endpoint, e.g. udp:127.0.0.1:14550")
     sitl.set_defaults(func=_sitl)
+
+    run = sub.add_parser("run", help="run a mission scenario and write its results",
+                         description="Run SCENARIO (YAML) to its duration: boats, world, sensors, trackers "
+                                     "and planners lock-step in one process over MAVLink; results go to --out.")
+    run.add_argument("scenario", type=Path, help="scenario YAML, e.g. configs/quickstart.yaml")
+    run.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    run.add_argument("--out", type=Path, default=None, help="run directory (default runs/<name>-seed<seed>)")
+    run.add_argument("--deploy", choices=["inprocess"], default="inprocess",
+                     help="inprocess: one process, lock-step, deterministic (default)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_run)
+
+    val = sub.add_parser("validate", help="check a scenario and print it resolved",
+                         description="Load SCENARIO, report the first error (file, field, value, expected), "
+                                     "or print the scenario with every default filled in.")
+    val.add_argument("scenario", type=Path)
+    val.set_defaults(func=_validate)
+
+    plot = sub.add_parser("plot", help="redraw the figures of a finished run",
+                          description="Redraw RUN_DIR/figures/*.png from the run's CSV and JSON files.")
+    plot.add_argument("run_dir", type=Path)
+    plot.set_defaults(func=_plot)
     return parser
 
 

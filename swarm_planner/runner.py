@@ -16,29 +16,34 @@ each target) is scored against the truth every planner iteration.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import yaml
 
 from autopilot_sim.scenario import FleetConfig
 from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from autopilot_sim.world import World, WorldConfig
 from autopilot_sim.world_publisher import WorldPublisher
-from bridge.clock import LockstepClock
-from bridge.config import bounds
+from bridge.clock import LockstepClock, Stopwatch
+from bridge.config import bounds, to_dict
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
 from bridge.net import TcpClientTransport
+from bridge.recording import RecordingLink, TlogWriter, write_atomic
 from bridge.rng import RngStreams
 from bridge.transport import InProcessTransport
 from swarm_planner.central import CentralPlanner
 from swarm_planner.per_boat import BoatPlanner
 from swarm_planner.planner import PlannerConfig, SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
-from swarm_planner.tracking.metrics import TrackScorer
+from swarm_planner.recorder import RunRecorder
+from swarm_planner.tracking.metrics import Gospa, TrackScorer
 from swarm_planner.tracking.picture import BoatPicture, CentralPicture
 from swarm_planner.tracking.tracker import TrackerConfig
 
@@ -47,8 +52,10 @@ MAX_BOATS = 255
 
 @dataclass(frozen=True)
 class MissionConfig:
-    """A mission: the boats, the world, the planner and how they are connected."""
+    """A mission: the boats, the world, the planner and how they are connected (a scenario
+    YAML's top level)."""
 
+    name: str = "mission"
     seed: int = field(default=1, metadata=bounds(ge=0))
     duration_s: float = field(default=300.0, metadata=bounds(gt=0))
     mode: Literal["central", "per_boat"] = "central"
@@ -66,6 +73,16 @@ class MissionConfig:
     track_share_hz: float = field(default=1.0, metadata=bounds(gt=0))
     #: GOSPA cutoff c (m), order p = 2, alpha = 2.
     gospa_cutoff_m: float = field(default=20.0, metadata=bounds(gt=0))
+
+
+def _mean_gospa(scores: list[Gospa]) -> Gospa | None:
+    """The mean of several pictures' GOSPA scores (per-boat mode), field by field."""
+    if not scores:
+        return None
+    if len(scores) == 1:
+        return scores[0]
+    mean = lambda f: float(np.mean([getattr(g, f) for g in scores]))  # noqa: E731
+    return Gospa(mean("distance"), mean("localisation"), mean("missed"), mean("false"), ())
 
 
 class SensedTruth:
@@ -89,8 +106,10 @@ class SensedTruth:
 class Mission:
     """Step with `step()`; sim time in `now_us`."""
 
-    def __init__(self, cfg: MissionConfig, targets: TargetSource | None = None, source: str = "mission") -> None:
+    def __init__(self, cfg: MissionConfig, targets: TargetSource | None = None, source: str = "mission",
+                 record_dir: Path | None = None) -> None:
         self.cfg = cfg
+        self.record_dir = record_dir
         rng = RngStreams(cfg.seed)
         if len(cfg.fleet.resolved_boats()) > MAX_BOATS:
             raise ValueError(f"{source}: a mission addresses boats by MAVLink sysid: at most {MAX_BOATS} boats")
@@ -128,8 +147,11 @@ class Mission:
                     link, self.specs[s], plane, SwarmPlanner(cfg.planner, area, self.sysids, rng, f"planner/{s}"),
                     source, cfg.dataplane.state_rate_hz, cfg.neighbour_timeout_s))
         self.scorers = {k: TrackScorer(cfg.gospa_cutoff_m) for k in self.pictures}
+        self.recorder = RunRecorder(area, self.sysids, self.world.sensors.radius_m) if record_dir else None
         self._score_period_us = int(round(cfg.planner.iteration_s * 1e6))
         self._next_score_us = 0
+        self._iterations = 0
+        self._turned = np.zeros(len(self.world.targets), dtype=bool)  # direction changes since the last iteration
         self.host.tick_hooks.append(self._tick)
         self.killed: set[int] = set()
 
@@ -140,7 +162,15 @@ class Mission:
         else:
             boat_end, transport = InProcessTransport.pair()
             self.host.attach(i, boat_end, SERIAL0)
-        return GcsLink(MavlinkLink(transport, f"gcs/boat{i + 1}"), self.host.plane, self.cfg.gcs)
+        link = MavlinkLink(transport, f"gcs/boat{i + 1}")
+        if self.record_dir is not None:
+            log = TlogWriter(self.record_dir / "mavlink" / f"boat{self.host.boats[i].sysid}.tlog")
+            link = RecordingLink(link, log, self.unix_us)
+        return GcsLink(link, self.host.plane, self.cfg.gcs)
+
+    def unix_us(self) -> int:
+        """The sim clock as Unix time (the fleet's epoch + sim time), for logs."""
+        return int(self.cfg.fleet.epoch_unix_s * 1e6) + self.host.now_us
 
     @property
     def now_us(self) -> int:
@@ -152,6 +182,8 @@ class Mission:
 
     def _tick(self, now_us: int) -> None:
         self.world_publisher.step(now_us)
+        if self.world.truth_changed:
+            self._turned |= self.world.targets.turned
         self.sensed.update()
         for key, picture in self.pictures.items():
             if key not in self.killed:
@@ -161,12 +193,14 @@ class Mission:
         for p in self.boat_planners:
             if p.sysid not in self.killed:
                 p.step(now_us)
-        if self.scorers and now_us >= self._next_score_us:
+        if now_us >= self._next_score_us:
             self._next_score_us = now_us + self._score_period_us
-            self._score(now_us)
+            self._iteration_end(now_us)
 
-    def _score(self, now_us: int) -> None:
+    def _iteration_end(self, now_us: int) -> None:
+        """Score the pictures against the truth and hand the iteration to the recorder."""
         truth = self.world.truth(now_us)
+        scores, tracks = [], []
         for key, scorer in self.scorers.items():
             if key in self.killed:
                 continue
@@ -176,7 +210,27 @@ class Mission:
             else:  # a fused picture has no track ids of its own: rows stand in (no switch count)
                 x = picture.tracks(now_us)[0]
                 ids = np.arange(len(x))
-            scorer.score(now_us, truth.target_id, truth.pos_ne_m, ids, x[:, :2])
+            scores.append(scorer.score(now_us, truth.target_id, truth.pos_ne_m, ids, x[:, :2]))
+            tracks.append(("central" if key is None else str(key), ids, x))
+        if self.recorder is None:
+            return
+        dyn = self.host.fleet.dyn
+        self.recorder.iteration(
+            now_us / 1e6, self._iterations, self.inertia(), self.true_positions(),
+            np.stack([dyn.vn_mps, dyn.ve_mps], axis=1), truth.target_id, truth.pos_ne_m, truth.vel_ne_mps,
+            self._turned, tracks, _mean_gospa(scores), self.message_counts())
+        self._turned = np.zeros_like(self._turned)
+        self._iterations += 1
+
+    def inertia(self) -> float:
+        if self.central is not None:
+            return float(self.central.planner.inertia)
+        return float(np.mean([p.planner.inertia for p in self.boat_planners])) if self.boat_planners else math.nan
+
+    def message_counts(self) -> tuple[int, int, int]:
+        """Data-plane samples published, received and lost, summed over every session."""
+        snaps = [plane.snapshot() for plane in self.dataplane._opened]
+        return tuple(sum(s[k][f] for s in snaps for k in s) for f in ("published", "received", "lost"))
 
     def tracking_metrics(self) -> dict:
         """Mean GOSPA (and over boats' own pictures in per-boat mode), id switches, and the
@@ -220,3 +274,64 @@ class Mission:
             link.close()
         self.host.close()
         self.dataplane.close()
+
+
+def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
+                source: str = "mission") -> dict:
+    """Run `cfg` to its duration (or until `should_stop()`), writing the run directory:
+    scenario.yaml, summary.json, timeseries.csv, tracks.csv, truth.csv, mavlink/*.tlog and
+    figures/. Returns the summary. `progress(sim_s, duration_s, realtime_factor)` is called
+    once per planner iteration."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    watch = Stopwatch()
+    m = Mission(cfg, source=source, record_dir=out)
+    interrupted = False
+    try:
+        end_us = int(cfg.duration_s * 1e6)
+        step_s = cfg.planner.iteration_s
+        while m.now_us < end_us:
+            if should_stop():
+                interrupted = True
+                break
+            m.run_for(min(step_s, (end_us - m.now_us) / 1e6))
+            if progress is not None:
+                progress(m.now_us / 1e6, cfg.duration_s, m.now_us / 1e6 / max(watch.elapsed_s, 1e-9))
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        summary = _summary(m, cfg, interrupted)
+        summary["wall"] = {"seconds": round(watch.elapsed_s, 3),
+                           "realtime_factor": round(m.now_us / 1e6 / max(watch.elapsed_s, 1e-9), 2)}
+        m.recorder.write(out, summary)
+        m.close()
+    from swarm_planner.figures import draw_run
+
+    draw_run(out)
+    return summary
+
+
+def _summary(m: Mission, cfg: MissionConfig, interrupted: bool) -> dict:
+    vehicles = m.vehicles()
+    planner = m.central.planner if m.central is not None else None
+    converged = planner.converged_at if planner is not None else None
+    if planner is None and m.boat_planners:
+        its = [p.planner.converged_at for p in m.boat_planners if p.planner.converged_at is not None]
+        converged = max(its) if len(its) == len(m.boat_planners) else None
+    published, received, lost = m.message_counts()
+    return {
+        "name": cfg.name, "seed": cfg.seed, "mode": cfg.mode, "interrupted": interrupted,
+        "sim_time_s": m.now_us / 1e6, "iterations": m._iterations,
+        "boats": [{"sysid": s, "radius_m": float(r), "max_speed_mps": m.specs[s].max_speed_mps}
+                  for s, r in zip(m.sysids, m.world.sensors.radius_m)],
+        "targets": len(m.world.targets),
+        "metrics": {**m.recorder.metrics(), **m.tracking_metrics(),
+                    "convergence_iteration": converged,
+                    "convergence_time_s": None if converged is None else converged * cfg.planner.iteration_s},
+        "messages": {"dataplane_published": published, "dataplane_received": received, "dataplane_lost": lost,
+                     "mavlink_frames_out": sum(lk.link.counters.frames_out for lk in m.links),
+                     "mavlink_frames_in": sum(lk.link.counters.frames_in for lk in m.links),
+                     "setpoints_sent": sum(v.counters.setpoints_sent for v in vehicles.values()),
+                     "target_not_received": sum(v.counters.target_not_received for v in vehicles.values())},
+    }

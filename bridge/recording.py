@@ -1,0 +1,97 @@
+"""Recording a run: files that are complete or absent, and MAVLink telemetry logs.
+
+Every output file is written to a temporary name beside its destination and renamed into
+place (`os.replace` is atomic on POSIX), so an interrupted run leaves complete files or none.
+MAVLink logs use the `.tlog` format of MAVProxy and QGroundControl: each frame preceded by
+its time as 8 bytes, big-endian microseconds since the Unix epoch, readable by pymavlink's
+`mavutil.mavlink_connection(path)` and `mavlogdump.py`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import struct
+from pathlib import Path
+
+from bridge.mavlink_codec import Frame
+from bridge.mavlink_link import MavlinkLink
+from bridge.transport import PeerId
+
+TLOG_STAMP = struct.Struct(">Q")
+
+
+def write_atomic(path: str | Path, data: bytes | str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data.encode("utf-8") if isinstance(data, str) else data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_json(path: str | Path, obj) -> None:
+    write_atomic(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n")
+
+
+def write_csv(path: str | Path, header: list[str], rows: list[list]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
+
+
+class TlogWriter:
+    """Frames appended to a temporary file, renamed into place by `close()`."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self._f = open(self._tmp, "wb")
+        self.frames = 0
+
+    def write(self, unix_us: int, data: bytes) -> None:
+        self._f.write(TLOG_STAMP.pack(unix_us) + data)
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._f.closed:
+            return
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        os.replace(self._tmp, self.path)
+
+
+class RecordingLink:
+    """A `MavlinkLink` wrapper that logs every frame of both directions to a `TlogWriter`,
+    stamped with the Unix time the run's clock gives (`unix_us()`)."""
+
+    def __init__(self, link: MavlinkLink, log: TlogWriter, unix_us) -> None:
+        self.link = link
+        self.log = log
+        self.name = link.name
+        self.counters = link.counters
+        self._unix_us = unix_us
+
+    def send(self, frame: bytes, peer: PeerId | None = None) -> None:
+        self.log.write(self._unix_us(), frame)
+        self.link.send(frame, peer)
+
+    def poll(self) -> list[tuple[PeerId, Frame]]:
+        got = self.link.poll()
+        if got:
+            now = self._unix_us()
+            for _peer, frame in got:
+                self.log.write(now, frame.raw)
+        return got
+
+    def close(self) -> None:
+        self.link.close()
+        self.log.close()
