@@ -1,0 +1,130 @@
+"""`usv-swarm run` end to end: the run directory, determinism, errors, interruption."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from pymavlink import mavutil
+
+from bridge.config import from_dict
+from swarm_planner.runner import MissionConfig, run_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+CLI = Path(sys.executable).parent / "usv-swarm"
+SMALL = {
+    "name": "small", "seed": 4, "duration_s": 60,
+    "fleet": {"count": 4, "spacing_m": 10},
+    "world": {"area": {"north_min_m": -80, "north_max_m": 80, "east_min_m": -80, "east_max_m": 80},
+              "target_count": 2, "target_defaults": {"motion": "random_heading", "speed_mps": 0.8},
+              "sensing": {"sensor": {"radius_m": 40, "clutter_per_scan": 0.2}}},
+    "planner": {"max_boats_per_target": 2},
+}
+
+
+def _run(tmp_path: Path, name: str, **over) -> tuple[Path, dict]:
+    cfg = from_dict(MissionConfig, {**SMALL, **over}, source="test")
+    out = tmp_path / name
+    return out, run_mission(cfg, out)
+
+
+def _without_wall(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k != "wall"}
+
+
+def test_a_run_writes_a_complete_well_formed_directory(tmp_path):
+    out, summary = _run(tmp_path, "a")
+    for name in ("scenario.yaml", "summary.json", "timeseries.csv", "tracks.csv", "truth.csv"):
+        assert (out / name).stat().st_size > 0
+    assert not list(out.rglob(".*.tmp"))
+    rows = list(csv.DictReader(open(out / "timeseries.csv")))
+    assert len(rows) == 60 and float(rows[-1]["time_s"]) > 58
+    assert {"inertia", "mean_distance_m", "coverage", "gospa_m", "exploration_m", "messages_lost"} <= set(rows[0])
+    back = from_dict(MissionConfig, yaml.safe_load((out / "scenario.yaml").read_text()), source="resolved")
+    assert back.seed == 4 and back.world.target_count == 2
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["metrics"]["coverage_final"] == summary["metrics"]["coverage_final"] > 0
+    assert saved["wall"]["realtime_factor"] > 1
+    log = mavutil.mavlink_connection(str(out / "mavlink" / "boat1.tlog"))
+    kinds = set()
+    while (m := log.recv_match()) is not None:
+        kinds.add(m.get_type())
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK"} <= kinds
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figs == ["coverage_map.png", "gospa.png", "inertia.png", "swarm_snapshots.png", "velocity_distance.png"]
+
+
+def test_same_seed_is_bit_identical_and_another_seed_differs(tmp_path):
+    a, sa = _run(tmp_path, "a")
+    b, sb = _run(tmp_path, "b")
+    c, sc = _run(tmp_path, "c", seed=5)
+    assert _without_wall(sa) == _without_wall(sb)
+    assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
+    assert (a / "truth.csv").read_bytes() == (b / "truth.csv").read_bytes()
+    assert (a / "timeseries.csv").read_bytes() != (c / "timeseries.csv").read_bytes()
+
+
+def test_mean_distance_falls_over_the_mission(tmp_path):
+    _, s = _run(tmp_path, "a", duration_s=120)
+    m = s["metrics"]
+    assert m["mean_distance_last_quarter_m"] < 0.6 * m["mean_distance_first_quarter_m"]
+
+
+def test_plot_redraws_the_figures(tmp_path):
+    out, _ = _run(tmp_path, "a", duration_s=20)
+    for f in (out / "figures").glob("*.png"):
+        f.unlink()
+    res = subprocess.run([str(CLI), "plot", str(out)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and len(list((out / "figures").glob("*.png"))) == 5
+
+
+@pytest.mark.parametrize("body, message", [
+    ("fleet: {count: -1}\n", "fleet.count: must be >= 0, got -1"),
+    ("world: {target_defaults: {motion: teleport}}\n", "world.target_defaults.motion: must be one of"),
+    ("planner: {apso: {c4: 1}}\n", "planner.apso.c4: unknown"),
+    ("fleet: {count: 3}\nworld: {sensing: {radii_m: [10, 20]}}\n", "world.sensing.radii_m: needs one radius per boat (3), got 2"),
+])
+def test_broken_scenarios_give_the_documented_errors(tmp_path, body, message):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(body)
+    for cmd in ("validate", "run"):
+        res = subprocess.run([str(CLI), cmd, str(bad), "--quiet"] if cmd == "run" else [str(CLI), cmd, str(bad)],
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 2, res.stderr
+        assert str(bad) in res.stderr and message in res.stderr, res.stderr
+
+
+def test_validate_prints_the_resolved_scenario():
+    res = subprocess.run([str(CLI), "validate", str(ROOT / "configs" / "quickstart.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0
+    resolved = yaml.safe_load(res.stdout)
+    assert resolved["planner"]["apso"]["c1"] == 1.5 and resolved["fleet"]["count"] == 6
+
+
+def test_sigint_mid_run_leaves_complete_files(tmp_path):
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump({**SMALL, "duration_s": 3600}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(CLI), "run", str(scenario), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (out / "mavlink" / ".boat1.tlog.tmp").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # let it fly a little
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and 0 < summary["sim_time_s"] < 3600
+    rows = list(csv.DictReader(open(out / "timeseries.csv")))
+    assert len(rows) >= 1
+    assert (out / "mavlink" / "boat1.tlog").exists() and not list(out.rglob(".*.tmp"))
+    assert "interrupted at" in stdout
