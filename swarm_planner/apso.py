@@ -43,6 +43,8 @@ class ApsoConfig:
     iterations: int = field(default=300, metadata=bounds(ge=1))
     #: epsilon of eq. 7, m: converged when the best position moves less than this.
     epsilon_m: float = field(default=0.5, metadata=bounds(gt=0))
+    #: Eq. 7 must hold this many iterations in a row (one still iteration is not convergence).
+    convergence_window: int = field(default=3, metadata=bounds(ge=1))
     #: What the social term c2 pulls to. `swarm`: eq. 6 literally, the fittest boat's
     #: position on the same target. `estimate`: the target estimate itself - the position
     #: the swarm knows with the best fitness (0). With moving targets `swarm` stagnates once

@@ -160,6 +160,24 @@ def _run(args: argparse.Namespace) -> int:
     return 130 if summary["interrupted"] else 0
 
 
+def _compare(args: argparse.Namespace) -> int:
+    import os
+
+    from swarm_planner.runner import compare
+
+    try:
+        cfg = _load_mission(args.scenario, None)
+    except (ConfigError, ValueError) as exc:
+        print(f"usv-swarm compare: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"{cfg.name}-compare"
+    workers = args.workers or max(1, (os.cpu_count() or 1))
+    table = compare(cfg, args.seeds, out, workers, source=str(args.scenario))
+    print((out / "comparison.md").read_text(), end="")
+    print(f"usv-swarm compare: {len(table)} strategies x {args.seeds} seeds in {out}/")
+    return 0
+
+
 def _validate(args: argparse.Namespace) -> int:
     import yaml
 
@@ -223,6 +241,16 @@ def build_parser() -> argparse.ArgumentParser:
                      help="inprocess: one process, lock-step, deterministic (default)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+
+    cmp_ = sub.add_parser("compare", help="the pattern comparison: every pattern and mixed over seeds",
+                          description="Run SCENARIO with each search pattern (random_walk, spiral, lawnmower, "
+                                      "cluster) and mixed, over --seeds seeds in parallel processes; write "
+                                      "comparison.csv/.md (mean +- 95%% CI) and the per-pattern figure.")
+    cmp_.add_argument("scenario", type=Path)
+    cmp_.add_argument("--seeds", type=int, default=5, help="seeds per strategy (default 5)")
+    cmp_.add_argument("--out", type=Path, default=None, help="directory (default runs/<name>-compare)")
+    cmp_.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPU count)")
+    cmp_.set_defaults(func=_compare)
 
     val = sub.add_parser("validate", help="check a scenario and print it resolved",
                          description="Load SCENARIO, report the first error (file, field, value, expected), "

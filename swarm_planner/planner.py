@@ -103,6 +103,7 @@ class SwarmPlanner:
         self.inertia = cfg.apso.w_max
         self._last_g = np.zeros((0, 2))
         self._last_targets: np.ndarray | None = None
+        self._still = 0  # iterations in a row satisfying eq. 7
         #: First iteration at which every target's best position moved less than epsilon
         #: (eq. 7), or T; None until then.
         self.converged_at: int | None = None
@@ -200,5 +201,6 @@ class SwarmPlanner:
             last = self._last_g = grown
         moved = norm_rows(g - last[targets])  # NaN (never seen) compares as not converged
         last[targets] = g
-        if self.converged_at is None and np.all(moved < self.cfg.apso.epsilon_m):
+        self._still = self._still + 1 if np.all(moved < self.cfg.apso.epsilon_m) else 0
+        if self.converged_at is None and self._still >= self.cfg.apso.convergence_window:
             self.converged_at = self.iteration

@@ -29,7 +29,7 @@ from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from autopilot_sim.world import World, WorldConfig
 from autopilot_sim.world_publisher import WorldPublisher
 from bridge.clock import LockstepClock, Stopwatch
-from bridge.config import bounds, to_dict
+from bridge.config import bounds, from_dict, to_dict
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
 from bridge.mavlink_link import MavlinkLink
@@ -277,7 +277,7 @@ class Mission:
 
 
 def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
-                source: str = "mission") -> dict:
+                source: str = "mission", figures: bool = True) -> dict:
     """Run `cfg` to its duration (or until `should_stop()`), writing the run directory:
     scenario.yaml, summary.json, timeseries.csv, tracks.csv, truth.csv, mavlink/*.tlog and
     figures/. Returns the summary. `progress(sim_s, duration_s, realtime_factor)` is called
@@ -306,10 +306,78 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
                            "realtime_factor": round(m.now_us / 1e6 / max(watch.elapsed_s, 1e-9), 2)}
         m.recorder.write(out, summary)
         m.close()
-    from swarm_planner.figures import draw_run
+    if figures:
+        from swarm_planner.figures import draw_run
 
-    draw_run(out)
+        draw_run(out)
     return summary
+
+
+PATTERNS = ("random_walk", "spiral", "lawnmower", "cluster", "mixed")
+COMPARED = ("coverage_final", "gospa_mean_m", "mean_distance_m", "mean_distance_last_quarter_m",
+            "exploitation_mean", "convergence_time_s")
+
+
+def _compare_one(job: tuple[dict, str, str]) -> dict:
+    data, out, source = job
+    cfg = from_dict(MissionConfig, data, source=source)
+    summary = run_mission(cfg, Path(out), source=source, figures=False)
+    return {"pattern": cfg.planner.pattern.kind, "seed": cfg.seed, "dir": out, **summary["metrics"]}
+
+
+def compare(cfg: MissionConfig, seeds: int, out: Path, workers: int, source: str = "compare") -> list[dict]:
+    """Each search pattern (and mixed) over `seeds` seeds, runs in parallel processes; writes
+    runs.csv (one row per run), comparison.csv and comparison.md (mean +- 95 % CI per pattern)
+    and figures/patterns_distance.png. Returns the per-pattern rows."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from bridge.recording import write_csv
+    from swarm_planner.figures import draw_comparison, read_csv
+
+    out = Path(out)
+    base = to_dict(cfg)
+    jobs = []
+    for kind in PATTERNS:
+        for k in range(seeds):
+            data = {**base, "seed": cfg.seed + k, "name": f"{cfg.name}-{kind}",
+                    "planner": {**base["planner"], "pattern": {**base["planner"]["pattern"], "kind": kind}}}
+            jobs.append((data, str(out / kind / f"seed{cfg.seed + k}"), source))
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        runs = list(pool.map(_compare_one, jobs))
+    keys = ["pattern", "seed", *COMPARED]
+    write_csv(out / "runs.csv", keys, [[r.get(k) for k in keys] for r in runs])
+    table, series = [], {}
+    for kind in PATTERNS:
+        mine = [r for r in runs if r["pattern"] == kind]
+        row = {"pattern": kind, "runs": len(mine)}
+        for k in COMPARED:
+            row[k], row[k + "_ci95"] = _mean_ci([r.get(k) for r in mine])
+        table.append(row)
+        series[kind] = [(ts["time_s"], ts["mean_distance_m"]) for ts in (read_csv(Path(r["dir"]) / "timeseries.csv") for r in mine)]
+    head = ["pattern", "runs", *[c for k in COMPARED for c in (k, k + "_ci95")]]
+    write_csv(out / "comparison.csv", head, [[row[h] for h in head] for row in table])
+    lines = ["| pattern | coverage | GOSPA (m) | mean distance (m) | last-quarter distance (m) | exploitation | convergence (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for row in table:
+        cells = [f"{row[k]:.3g} ± {row[k + '_ci95']:.2g}" if row[k] == row[k] else "n/a" for k in COMPARED]
+        lines.append(f"| {row['pattern']} | " + " | ".join(cells) + " |")
+    write_atomic(out / "comparison.md", "\n".join(lines) + "\n")
+    draw_comparison(table, series, out / "figures" / "patterns_distance.png")
+    return table
+
+
+def _mean_ci(values) -> tuple[float, float]:
+    """Mean and half-width of the 95 % confidence interval (Student t) of the finite values."""
+    from scipy import stats
+
+    a = np.array([v for v in values if v is not None and np.isfinite(v)], dtype=float)
+    if a.size == 0:
+        return math.nan, math.nan
+    if a.size == 1:
+        return float(a[0]), math.nan
+    half = stats.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size)
+    return float(a.mean()), float(half)
 
 
 def _summary(m: Mission, cfg: MissionConfig, interrupted: bool) -> dict:
