@@ -9,6 +9,7 @@ drawing from its own named RNG stream so adding a boat leaves the others' noise 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -16,6 +17,17 @@ from autopilot_sim.control import FleetController
 from autopilot_sim.hull import FleetDynamics, HullParams
 from autopilot_sim.scenario import EnvironmentConfig, GpsConfig
 from bridge.rng import RngStreams
+
+
+@dataclass(frozen=True)
+class FleetSnapshot:
+    """Where the boats are: truth (simulation only) and what they report (their GPS estimate),
+    (N, 2) m north-east; reported velocity (N, 2) m/s; heading (N,) rad."""
+
+    true_ne_m: np.ndarray
+    reported_ne_m: np.ndarray
+    velocity_ne_mps: np.ndarray
+    yaw_rad: np.ndarray
 
 
 class Fleet:
@@ -68,6 +80,11 @@ class Fleet:
             self._gps_due_us[i] = now_us + self.gps_period_us[i]
         self.est_n_m[idx] = dyn.north_m[idx] + self._err_n[idx]
         self.est_e_m[idx] = dyn.east_m[idx] + self._err_e[idx]
+
+    def snapshot(self) -> FleetSnapshot:
+        d = self.dyn
+        return FleetSnapshot(np.stack([d.north_m, d.east_m], axis=1), np.stack([self.est_n_m, self.est_e_m], axis=1),
+                             np.stack([self.est_vn_mps, self.est_ve_mps], axis=1), d.yaw_rad.copy())
 
     def set_gps(self, i: int, sigma_m: float | None = None, rate_hz: float | None = None) -> None:
         if sigma_m is not None:

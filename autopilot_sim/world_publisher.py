@@ -10,22 +10,24 @@ Data-plane ids are boat index + 1: the MAVLink sysid for fleets of up to 255 boa
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable
 
-from autopilot_sim.fleet import Fleet
+from autopilot_sim.fleet import FleetSnapshot
 from autopilot_sim.world import World
 from bridge.dataplane import DataPlane
 from bridge.payload import NeighbourState
 
 
 class WorldPublisher:
-    """Call `step(now_us)` after every physics tick."""
+    """Call `step(now_us)` after every physics tick. `snapshot()` gives the boats' positions:
+    a simulated `Fleet.snapshot`, or real boats' reports (where truth and report coincide)."""
 
-    def __init__(self, fleet: Fleet, world: World | None, plane: DataPlane, state_rate_hz: float | None) -> None:
-        self.fleet = fleet
+    def __init__(self, n_boats: int, snapshot: Callable[[], FleetSnapshot], world: World | None,
+                 plane: DataPlane, state_rate_hz: float | None) -> None:
+        self.snapshot = snapshot
         self.world = world
         self.plane = plane
-        self.ids = list(range(1, fleet.n + 1))
+        self.ids = list(range(1, n_boats + 1))
         speaks = state_rate_hz is not None
         self._tokens = [plane.announce(i) for i in self.ids] if speaks else []
         self._state = [plane.publisher("state", i) for i in self.ids] if speaks else []
@@ -35,17 +37,15 @@ class WorldPublisher:
         self._next_state_us = 0
 
     def step(self, now_us: int) -> None:
-        f = self.fleet
+        f = self.snapshot()
         if self.world is not None:
-            true_ne = np.stack([f.dyn.north_m, f.dyn.east_m], axis=1)
-            est_ne = np.stack([f.est_n_m, f.est_e_m], axis=1)
-            for batch in self.world.step(now_us, true_ne, est_ne):
+            for batch in self.world.step(now_us, f.true_ne_m, f.reported_ne_m):
                 self._det[batch.sysid].put(batch)
             if self.world.truth_changed:
                 self._truth.put(self.world.truth(now_us))
         if self._state and now_us >= self._next_state_us:
             self._next_state_us = now_us + self.state_period_us
-            yaw = f.dyn.yaw_rad
             for i, pub in enumerate(self._state):
-                pub.put(NeighbourState(self.ids[i], now_us, float(f.est_n_m[i]), float(f.est_e_m[i]),
-                                       float(f.est_vn_mps[i]), float(f.est_ve_mps[i]), float(yaw[i])))
+                (n, e), (vn, ve) = f.reported_ne_m[i], f.velocity_ne_mps[i]
+                pub.put(NeighbourState(self.ids[i], now_us, float(n), float(e), float(vn), float(ve),
+                                       float(f.yaw_rad[i])))

@@ -85,7 +85,7 @@ def _sitl_dataplane(host, data: dict, seed: int, source: str):
         wcfg = from_dict(WorldConfig, data["world"], source=source, path="world")
         world = World(wcfg, list(range(1, len(host.boats) + 1)), RngStreams(seed), source)
     factory = DataPlaneFactory(dp)
-    publisher = WorldPublisher(host.fleet, world, factory.open(), dp.state_rate_hz)
+    publisher = WorldPublisher(host.fleet.n, host.fleet.snapshot, world, factory.open(), dp.state_rate_hz)
     host.tick_hooks.append(publisher.step)
     return factory
 

@@ -16,6 +16,7 @@ each target) is scored against the truth every planner iteration.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,13 +33,15 @@ from bridge.clock import LockstepClock, Stopwatch
 from bridge.config import bounds, from_dict, to_dict
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
+from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
-from bridge.net import TcpClientTransport
+from bridge.net import TcpClientTransport, open_transport
 from bridge.recording import RecordingLink, TlogWriter, write_atomic
 from bridge.rng import RngStreams
 from bridge.transport import InProcessTransport
 from swarm_planner.central import CentralPlanner
+from swarm_planner.external import ExternalBoat, ExternalFleet
 from swarm_planner.per_boat import BoatPlanner
 from swarm_planner.planner import PlannerConfig, SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
@@ -73,6 +76,10 @@ class MissionConfig:
     track_share_hz: float = field(default=1.0, metadata=bounds(gt=0))
     #: GOSPA cutoff c (m), order p = 2, alpha = 2.
     gospa_cutoff_m: float = field(default=20.0, metadata=bounds(gt=0))
+    #: Real boats instead of simulated ones (then `fleet` only gives the frame's origin).
+    external: tuple[ExternalBoat, ...] = ()
+    #: External boats: how long to wait for GUIDED, armed and placed before starting, s.
+    ready_timeout_s: float = field(default=120.0, metadata=bounds(gt=0))
 
 
 def _mean_gospa(scores: list[Gospa]) -> Gospa | None:
@@ -113,20 +120,33 @@ class Mission:
         rng = RngStreams(cfg.seed)
         if len(cfg.fleet.resolved_boats()) > MAX_BOATS:
             raise ValueError(f"{source}: a mission addresses boats by MAVLink sysid: at most {MAX_BOATS} boats")
-        self.host = SitlHost(cfg.fleet, cfg.seed, LockstepClock(), base_port=0 if cfg.links == "tcp" else None,
-                             source=f"{source}: fleet")
-        boats = self.host.boats
-        self.sysids = [b.sysid for b in boats]
-        self.world = World(cfg.world, self.sysids, rng, source)
-        self.links = [self._link(i) for i in range(len(boats))]
-        hulls = [b.hull_params() for b in cfg.fleet.resolved_boats()]
-        self.specs = {b.sysid: BoatSpec(b.sysid, min(h.max_speed_mps, b.speed_default_mps()),
-                                        float(self.world.sensors.radius_m[i]))
-                      for i, (b, h) in enumerate(zip(boats, hulls))}
+        if cfg.external:
+            plane = LocalTangentPlane(cfg.fleet.origin_lat_deg, cfg.fleet.origin_lon_deg, cfg.fleet.origin_alt_m)
+            self.host = ExternalFleet(cfg.external, plane)
+            self.sysids = list(self.host.sysids)
+            world_cfg = dataclasses.replace(cfg.world, sensing=dataclasses.replace(
+                cfg.world.sensing, radii_m=tuple(b.radius_m for b in cfg.external), radius_range_m=None))
+            self.world = World(world_cfg, self.sysids, rng, source)
+            self.links = [self._link(i) for i in range(len(self.sysids))]
+            self.specs = {s: BoatSpec(s, b.max_speed_mps, b.radius_m) for s, b in zip(self.sysids, cfg.external)}
+            self.host.vehicles = self.vehicles
+        else:
+            self.host = SitlHost(cfg.fleet, cfg.seed, LockstepClock(), base_port=0 if cfg.links == "tcp" else None,
+                                 source=f"{source}: fleet")
+            boats = self.host.boats
+            self.sysids = [b.sysid for b in boats]
+            self.world = World(cfg.world, self.sysids, rng, source)
+            self.links = [self._link(i) for i in range(len(boats))]
+            hulls = [b.hull_params() for b in cfg.fleet.resolved_boats()]
+            self.specs = {b.sysid: BoatSpec(b.sysid, min(h.max_speed_mps, b.speed_default_mps()),
+                                            float(self.world.sensors.radius_m[i]))
+                          for i, (b, h) in enumerate(zip(boats, hulls))}
+        fleet_snapshot = self.host.snapshot if cfg.external else self.host.fleet.snapshot
         self.sensed = SensedTruth(self.world, self.true_positions)
         area = cfg.world.area
         self.dataplane = DataPlaneFactory(cfg.dataplane)
-        self.world_publisher = WorldPublisher(self.host.fleet, self.world, self.dataplane.open(), None)
+        self.world_publisher = WorldPublisher(len(self.sysids), fleet_snapshot, self.world, self.dataplane.open(), None)
+        self._snapshot = fleet_snapshot
         self.pictures: dict[int | None, CentralPicture | BoatPicture] = {}
         if cfg.mode == "central":
             if targets is None and cfg.targets_from == "tracks":
@@ -156,7 +176,9 @@ class Mission:
         self.killed: set[int] = set()
 
     def _link(self, i: int) -> GcsLink:
-        if self.cfg.links == "tcp":
+        if self.cfg.external:
+            transport = open_transport(parse_endpoint(self.cfg.external[i].url))
+        elif self.cfg.links == "tcp":
             _, url = self.host.endpoints[i]
             transport = TcpClientTransport(parse_endpoint(url))
         else:
@@ -164,21 +186,42 @@ class Mission:
             self.host.attach(i, boat_end, SERIAL0)
         link = MavlinkLink(transport, f"gcs/boat{i + 1}")
         if self.record_dir is not None:
-            log = TlogWriter(self.record_dir / "mavlink" / f"boat{self.host.boats[i].sysid}.tlog")
+            log = TlogWriter(self.record_dir / "mavlink" / f"boat{self.sysids[i]}.tlog")
             link = RecordingLink(link, log, self.unix_us)
         return GcsLink(link, self.host.plane, self.cfg.gcs)
 
     def unix_us(self) -> int:
-        """The sim clock as Unix time (the fleet's epoch + sim time), for logs."""
-        return int(self.cfg.fleet.epoch_unix_s * 1e6) + self.host.now_us
+        """The sim clock as Unix time (the fleet's epoch + sim time; external runs: the wall
+        clock's start + elapsed), for logs."""
+        epoch = self.host.clock.unix_start_s if self.cfg.external else self.cfg.fleet.epoch_unix_s
+        return int(epoch * 1e6) + self.host.now_us
+
+    def wait_ready(self, timeout_s: float, log=print) -> list[int]:
+        """External boats: step (wall time) until every boat is GUIDED, armed and placed, or
+        the timeout; returns the sysids that never got ready."""
+        def missing():
+            v = self.vehicles()
+            return [s for s in self.sysids if s not in v or not v[s].ready]
+        log(f"waiting up to {timeout_s:g} s for {len(self.sysids)} boats to be GUIDED, armed and placed")
+        hooks, self.host.tick_hooks = self.host.tick_hooks, [link.step for link in self.links]
+        try:  # nothing plans yet: only the GCS side runs (heartbeats, streams, GUIDED, arming)
+            self.host.run_until(lambda: not missing(), timeout_s)
+        finally:
+            self.host.tick_hooks = hooks
+        never = missing()
+        for s in never:
+            v = self.vehicles().get(s)
+            why = "no heartbeat" if v is None else (v.last_refusal or f"mode {v.mode}, armed {v.armed}, "
+                                                    f"position {'yes' if v.has_position else 'no'}")
+            log(f"boat sysid {s} never got ready: {why}")
+        return never
 
     @property
     def now_us(self) -> int:
         return self.host.now_us
 
     def true_positions(self) -> np.ndarray:
-        dyn = self.host.fleet.dyn
-        return np.stack([dyn.north_m, dyn.east_m], axis=1)
+        return self._snapshot().true_ne_m
 
     def _tick(self, now_us: int) -> None:
         self.world_publisher.step(now_us)
@@ -214,10 +257,9 @@ class Mission:
             tracks.append(("central" if key is None else str(key), ids, x))
         if self.recorder is None:
             return
-        dyn = self.host.fleet.dyn
+        snap = self._snapshot()
         self.recorder.iteration(
-            now_us / 1e6, self._iterations, self.inertia(), self.true_positions(),
-            np.stack([dyn.vn_mps, dyn.ve_mps], axis=1), truth.target_id, truth.pos_ne_m, truth.vel_ne_mps,
+            now_us / 1e6, self._iterations, self.inertia(), snap.true_ne_m, snap.velocity_ne_mps, truth.target_id, truth.pos_ne_m, truth.vel_ne_mps,
             self._turned, tracks, _mean_gospa(scores), self.message_counts())
         self._turned = np.zeros_like(self._turned)
         self._iterations += 1
@@ -288,8 +330,11 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     watch = Stopwatch()
     m = Mission(cfg, source=source, record_dir=out)
     interrupted = False
+    never_ready: list[int] = []
     try:
-        end_us = int(cfg.duration_s * 1e6)
+        if cfg.external:
+            never_ready = m.wait_ready(cfg.ready_timeout_s)
+        end_us = m.now_us + int(cfg.duration_s * 1e6)
         step_s = cfg.planner.iteration_s
         while m.now_us < end_us:
             if should_stop():
@@ -302,6 +347,7 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
         interrupted = True
     finally:
         summary = _summary(m, cfg, interrupted)
+        summary["never_ready"] = never_ready
         summary["wall"] = {"seconds": round(watch.elapsed_s, 3),
                            "realtime_factor": round(m.now_us / 1e6 / max(watch.elapsed_s, 1e-9), 2)}
         m.recorder.write(out, summary)

@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-COMPOSITION_ROOTS = {"swarm_planner/cli.py", "swarm_planner/runner.py"}
+COMPOSITION_ROOTS = {"swarm_planner/cli.py", "swarm_planner/runner.py", "swarm_planner/external.py"}
 FORBIDDEN = {
     "bridge": {"autopilot_sim", "swarm_planner"},
     "autopilot_sim": {"swarm_planner"},

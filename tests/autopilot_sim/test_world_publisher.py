@@ -36,7 +36,7 @@ def test_host_publishes_state_detections_truth_and_liveliness(zenoh_router):
         members = listener.membership()
         host = SitlHost(FleetConfig(count=3), 1, LockstepClock(), base_port=None)
         world = World(from_dict(WorldConfig, WORLD, "t"), [1, 2, 3], RngStreams(1))
-        pub = WorldPublisher(host.fleet, world, factory.open(), state_rate_hz=5.0)
+        pub = WorldPublisher(host.fleet.n, host.fleet.snapshot, world, factory.open(), state_rate_hz=5.0)
         host.tick_hooks.append(pub.step)
         assert pub._state[0]._pub.wait_matched(WAIT_S) and pub._truth._pub.wait_matched(WAIT_S)
         host.run_for(2.0)  # 10 state rounds, 5 scans (t = 0.02, 0.5, 1, 1.5, 2 s), 2 target steps
@@ -97,7 +97,7 @@ def _inprocess_run(seed: int) -> list[bytes]:
     host = SitlHost(FleetConfig(count=3), seed, LockstepClock(), base_port=None)
     cfg = from_dict(WorldConfig, {**WORLD, "target_defaults": {"motion": "random_heading", "speed_mps": 3.0},
                                   "sensing": {"sensor": {"radius_m": 400, "clutter_per_scan": 1.0}}}, "t")
-    pub = WorldPublisher(host.fleet, World(cfg, [1, 2, 3], RngStreams(seed)), factory.open(), 5.0)
+    pub = WorldPublisher(host.fleet.n, host.fleet.snapshot, World(cfg, [1, 2, 3], RngStreams(seed)), factory.open(), 5.0)
     host.tick_hooks.append(pub.step)
     host.run_for(5.0)
     factory.close()

@@ -128,3 +128,27 @@ def test_sigint_mid_run_leaves_complete_files(tmp_path):
     assert len(rows) >= 1
     assert (out / "mavlink" / "boat1.tlog").exists() and not list(out.rglob(".*.tmp"))
     assert "interrupted at" in stdout
+
+
+def test_an_external_endpoints_run_flies_usv_swarm_sitl_over_tcp(tmp_path):
+    sitl = subprocess.Popen([str(CLI), "sitl", "--count", "3", "--base-port", "0"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        urls = [sitl.stdout.readline().split("mavlink=")[1].strip() for _ in range(3)]
+        scenario = yaml.safe_load((ROOT / "configs" / "external_endpoints.yaml").read_text())
+        scenario["external"] = [{"url": u, "sysid": i + 1, "radius_m": 60, "max_speed_mps": 2.0}
+                                for i, u in enumerate(urls)]
+        scenario["duration_s"] = 12
+        scenario["ready_timeout_s"] = 20
+        scenario["world"]["target_count"] = 1
+        scenario["world"]["target_defaults"] = {"motion": "static", "north_m": 30, "east_m": 10}
+        cfg = from_dict(MissionConfig, scenario, source="external")
+        summary = run_mission(cfg, tmp_path / "ext", figures=False)
+    finally:
+        sitl.terminate()
+        sitl.communicate(timeout=30)
+    assert summary["never_ready"] == [] and not summary["interrupted"]
+    assert summary["messages"]["setpoints_sent"] > 3 * 12
+    assert summary["metrics"]["targets_never_tracked"] == 0
+    rows = list(csv.DictReader(open(tmp_path / "ext" / "timeseries.csv")))
+    assert float(rows[-1]["mean_distance_m"]) < float(rows[0]["mean_distance_m"])  # they close in, for real
