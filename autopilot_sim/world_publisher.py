@@ -41,7 +41,7 @@ class WorldPublisher:
         if self.world is not None:
             for batch in self.world.step(now_us, f.true_ne_m, f.reported_ne_m):
                 self._det[batch.sysid].put(batch)
-            if self.world.truth_changed:
+            if self.world.truth_changed or self._truth.seq == 0:  # and once at the start
                 self._truth.put(self.world.truth(now_us))
         if self._state and now_us >= self._next_state_us:
             self._next_state_us = now_us + self.state_period_us

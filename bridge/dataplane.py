@@ -109,8 +109,20 @@ class StreamSubscription:
         self._stream = stream
         self._type = STREAM_TYPE[stream]
         self._sub = plane.pubsub.subscribe(keyexpr)
+        self._staged: list = []
+        #: Messages received per source sysid (decoded, kept), for lock-step waits.
+        self.received_from: dict[int, int] = {}
+
+    def prefetch(self) -> None:
+        """Decode what has arrived and keep it for the next `poll`."""
+        self._staged.extend(self._read())
 
     def poll(self) -> list:
+        out, self._staged = self._staged, []
+        out.extend(self._read())
+        return out
+
+    def _read(self) -> list:
         counters = self._plane.counters[self._stream]
         trackers = self._plane._seq[self._stream]
         out = []
@@ -129,6 +141,7 @@ class StreamSubscription:
                 trackers[sample.key] = _SeqTracker(seq)
             elif not tracker.see(seq):
                 counters.late += 1
+            self.received_from[msg.sysid] = self.received_from.get(msg.sysid, 0) + 1
             out.append(msg)
         return out
 

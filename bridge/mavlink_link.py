@@ -41,13 +41,25 @@ class MavlinkLink:
         self.counters = LinkCounters()
         self._parsers: dict[PeerId, FrameParser] = {}
         self._retired = ParserCounters()
+        self._staged: list[tuple[PeerId, Frame]] = []
 
     def send(self, frame: bytes, peer: PeerId | None = None) -> None:
         self.transport.send(frame, peer)
         self.counters.frames_out += 1
         self.counters.bytes_out += len(frame)
 
+    def prefetch(self) -> None:
+        """Read and parse what has arrived, keeping the frames for the next `poll` (so a
+        lock-step participant can wait for an announced number of frames without
+        consuming them early); `counters.frames_in` counts them at once."""
+        self._staged.extend(self._read())
+
     def poll(self) -> list[tuple[PeerId, Frame]]:
+        out, self._staged = self._staged, []
+        out.extend(self._read())
+        return out
+
+    def _read(self) -> list[tuple[PeerId, Frame]]:
         out: list[tuple[PeerId, Frame]] = []
         for peer, data in self.transport.poll():
             if not data:

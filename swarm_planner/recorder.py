@@ -27,65 +27,99 @@ TIMESERIES = ["time_s", "iteration", "inertia", "mean_speed_mps", "mean_distance
               "exploitation", "messages_sent", "messages_received", "messages_lost"]
 
 
-class RunRecorder:
+TRUTH_COLUMNS = ("mean_speed_mps", "mean_distance_m", "coverage", "exploration_m", "exploitation")
+PLANNER_COLUMNS = ("inertia", "gospa_m", "gospa_localisation", "gospa_missed", "gospa_false",
+                   "messages_sent", "messages_received", "messages_lost")
+
+
+class TruthRecorder:
+    """The boats' side of each iteration: what the truth says (coverage, distances, spread,
+    speed, adaptability) and truth.csv."""
+
     def __init__(self, area: AreaConfig, sysids: list[int], radius_m: np.ndarray) -> None:
         self.sysids = list(sysids)
         self.radius_m = np.asarray(radius_m, dtype=float)
         self.coverage = CoverageGrid(area, max(1.0, float(self.radius_m.min()) / 4))
         self.adapt = Adaptability()
-        self.rows: list[list] = []
-        self.track_rows: list[list] = []
+        self.rows: list[dict] = []
         self.truth_rows: list[list] = []
 
-    def iteration(self, t_s: float, iteration: int, inertia: float, boats_ne: np.ndarray, boats_vel: np.ndarray,
-                  target_ids: np.ndarray, targets_ne: np.ndarray, targets_vel: np.ndarray, turned: np.ndarray,
-                  tracks: list[tuple[str, np.ndarray, np.ndarray]], score: Gospa | None,
-                  messages: tuple[int, int, int]) -> None:
+    def iteration(self, t_s: float, boats_ne: np.ndarray, boats_vel: np.ndarray, target_ids: np.ndarray,
+                  targets_ne: np.ndarray, targets_vel: np.ndarray, turned: np.ndarray) -> None:
         self.coverage.mark(boats_ne, self.radius_m)
         self.adapt.update(t_s, turned, boats_ne, targets_ne)
         dist = nearest_target_distance(boats_ne, targets_ne)
-        g = score
-        self.rows.append([
-            round(t_s, 6), iteration, inertia, float(np.linalg.norm(boats_vel, axis=1).mean()),
-            float(dist.mean()) if len(targets_ne) else math.nan, self.coverage.coverage,
-            g.distance if g else math.nan, g.localisation if g else math.nan, g.missed if g else 0,
-            g.false if g else 0, exploration_m(boats_ne), exploitation(boats_ne, self.radius_m, targets_ne),
-            *messages])
-        for label, ids, x in tracks:
-            for k, row in zip(ids.tolist(), x):
-                self.track_rows.append([round(t_s, 6), label, k, *map(float, row[:4])])
+        self.rows.append({
+            "time_s": round(t_s, 6), "iteration": len(self.rows),
+            "mean_speed_mps": float(np.linalg.norm(boats_vel, axis=1).mean()),
+            "mean_distance_m": float(dist.mean()) if len(targets_ne) else math.nan,
+            "coverage": self.coverage.coverage, "exploration_m": exploration_m(boats_ne),
+            "exploitation": exploitation(boats_ne, self.radius_m, targets_ne)})
         for s, p, v in zip(self.sysids, boats_ne, boats_vel):
             self.truth_rows.append([round(t_s, 6), "boat", s, float(p[0]), float(p[1]), float(v[0]), float(v[1])])
         for j, p, v in zip(target_ids.tolist(), targets_ne, targets_vel):
             self.truth_rows.append([round(t_s, 6), "target", j, float(p[0]), float(p[1]), float(v[0]), float(v[1])])
 
-    def column(self, name: str) -> np.ndarray:
-        i = TIMESERIES.index(name)
-        return np.array([r[i] for r in self.rows], dtype=float)
-
     def metrics(self) -> dict:
         if not self.rows:
             return {}
-        dist = self.column("mean_distance_m")
+        col = lambda k: np.array([r[k] for r in self.rows], dtype=float)  # noqa: E731
+        dist = col("mean_distance_m")
+        q = max(1, len(dist) // 4)
         return {
             "coverage_final": float(self.coverage.coverage),
             "mean_distance_m": _nanmean(dist),
-            "mean_distance_first_quarter_m": _nanmean(dist[: max(1, len(dist) // 4)]),
-            "mean_distance_last_quarter_m": _nanmean(dist[-max(1, len(dist) // 4):]),
-            "gospa_mean_m": _nanmean(self.column("gospa_m")),
-            "average_velocity_mps": _nanmean(self.column("mean_speed_mps")),
-            "exploration_mean_m": _nanmean(self.column("exploration_m")),
-            "exploitation_mean": _nanmean(self.column("exploitation")),
+            "mean_distance_first_quarter_m": _nanmean(dist[:q]),
+            "mean_distance_last_quarter_m": _nanmean(dist[-q:]),
+            "average_velocity_mps": _nanmean(col("mean_speed_mps")),
+            "exploration_mean_m": _nanmean(col("exploration_m")),
+            "exploitation_mean": _nanmean(col("exploitation")),
             "adaptability_s": self.adapt.mean_s,
             "direction_changes": len(self.adapt.recoveries),
         }
 
-    def write(self, out: Path, summary: dict) -> None:
-        write_csv(out / "timeseries.csv", TIMESERIES, self.rows)
-        write_csv(out / "tracks.csv", ["time_s", "picture", "track", "north_m", "east_m", "vn_mps", "ve_mps"],
-                  self.track_rows)
-        write_csv(out / "truth.csv", ["time_s", "kind", "id", "north_m", "east_m", "vn_mps", "ve_mps"], self.truth_rows)
-        write_json(out / "summary.json", summary)
+
+class PlannerRecorder:
+    """The planner's side of each iteration: inertia, tracking score, messages, tracks.csv."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict] = []
+        self.track_rows: list[list] = []
+
+    def iteration(self, t_s: float, inertia: float, tracks: list[tuple[str, np.ndarray, np.ndarray]],
+                  score: Gospa | None, messages: tuple[int, int, int]) -> None:
+        g = score
+        self.rows.append({
+            "inertia": inertia, "gospa_m": g.distance if g else math.nan,
+            "gospa_localisation": g.localisation if g else math.nan, "gospa_missed": g.missed if g else 0,
+            "gospa_false": g.false if g else 0, "messages_sent": messages[0], "messages_received": messages[1],
+            "messages_lost": messages[2]})
+        for label, ids, x in tracks:
+            for k, row in zip(ids.tolist(), x):
+                self.track_rows.append([round(t_s, 6), label, k, *map(float, row[:4])])
+
+
+def merge_planner_rows(parts: list[list[dict]]) -> list[dict]:
+    """Rows of several planner processes (per-boat deployment) as one: inertia and GOSPA
+    averaged, messages summed, iteration by iteration."""
+    if len(parts) == 1:
+        return parts[0]
+    out = []
+    for rows in zip(*parts):
+        merged = {}
+        for k in PLANNER_COLUMNS:
+            vals = [r[k] for r in rows]
+            merged[k] = int(sum(vals)) if k.startswith("messages") else _nanmean(np.array(vals, dtype=float))
+        out.append(merged)
+    return out
+
+
+def write_run(out: Path, truth: TruthRecorder, planner_rows: list[dict], track_rows: list[list], summary: dict) -> None:
+    rows = [[{**t, **p}[c] for c in TIMESERIES] for t, p in zip(truth.rows, planner_rows)]
+    write_csv(out / "timeseries.csv", TIMESERIES, rows)
+    write_csv(out / "tracks.csv", ["time_s", "picture", "track", "north_m", "east_m", "vn_mps", "ve_mps"], track_rows)
+    write_csv(out / "truth.csv", ["time_s", "kind", "id", "north_m", "east_m", "vn_mps", "ve_mps"], truth.truth_rows)
+    write_json(out / "summary.json", summary)
 
 
 def _nanmean(a: np.ndarray) -> float:

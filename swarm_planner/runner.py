@@ -37,6 +37,7 @@ from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
 from bridge.net import TcpClientTransport, open_transport
+from bridge.payload import TruthBatch
 from bridge.recording import RecordingLink, TlogWriter, write_atomic
 from bridge.rng import RngStreams
 from bridge.transport import InProcessTransport
@@ -45,7 +46,7 @@ from swarm_planner.external import ExternalBoat, ExternalFleet
 from swarm_planner.per_boat import BoatPlanner
 from swarm_planner.planner import PlannerConfig, SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
-from swarm_planner.recorder import RunRecorder
+from swarm_planner.recorder import PlannerRecorder, TruthRecorder, merge_planner_rows, write_run
 from swarm_planner.tracking.metrics import Gospa, TrackScorer
 from swarm_planner.tracking.picture import BoatPicture, CentralPicture
 from swarm_planner.tracking.tracker import TrackerConfig
@@ -110,8 +111,193 @@ class SensedTruth:
         return self.world.targets.pos_ne_m[self.known]
 
 
+class BoatsSide:
+    """Everything that is the boats': the SITL host (or the real boats), the world and its
+    sensors publishing on the data plane, and the truth-based part of the record."""
+
+    def __init__(self, cfg: MissionConfig, rng: RngStreams, factory: DataPlaneFactory, source: str,
+                 base_port: int | None, record: bool) -> None:
+        self.cfg = cfg
+        if cfg.external:
+            plane = LocalTangentPlane(cfg.fleet.origin_lat_deg, cfg.fleet.origin_lon_deg, cfg.fleet.origin_alt_m)
+            self.host = ExternalFleet(cfg.external, plane)
+            self.sysids = list(self.host.sysids)
+            world_cfg = dataclasses.replace(cfg.world, sensing=dataclasses.replace(
+                cfg.world.sensing, radii_m=tuple(b.radius_m for b in cfg.external), radius_range_m=None))
+            self.world = World(world_cfg, self.sysids, rng, source)
+            self.specs = {s: BoatSpec(s, b.max_speed_mps, b.radius_m) for s, b in zip(self.sysids, cfg.external)}
+            self.snapshot = self.host.snapshot
+        else:
+            self.host = SitlHost(cfg.fleet, cfg.seed, LockstepClock(), base_port=base_port, source=f"{source}: fleet")
+            boats = self.host.boats
+            self.sysids = [b.sysid for b in boats]
+            self.world = World(cfg.world, self.sysids, rng, source)
+            hulls = [b.hull_params() for b in cfg.fleet.resolved_boats()]
+            self.specs = {b.sysid: BoatSpec(b.sysid, min(h.max_speed_mps, b.speed_default_mps()),
+                                            float(self.world.sensors.radius_m[i]))
+                          for i, (b, h) in enumerate(zip(boats, hulls))}
+            self.snapshot = self.host.fleet.snapshot
+        self.plane = factory.open()
+        self.publisher = WorldPublisher(len(self.sysids), self.snapshot, self.world, self.plane, None)
+        self.recorder = TruthRecorder(cfg.world.area, self.sysids, self.world.sensors.radius_m) if record else None
+        self.period_us = int(round(cfg.planner.iteration_s * 1e6))
+        self._next_us = 0
+        self._turned = np.zeros(len(self.world.targets), dtype=bool)  # heading changes since the last iteration
+
+    def after_step(self, now_us: int) -> None:
+        self.publisher.step(now_us)
+        if self.world.truth_changed:
+            self._turned |= self.world.targets.turned
+        if now_us >= self._next_us:
+            self._next_us = now_us + self.period_us
+            if self.recorder is not None:
+                snap, truth = self.snapshot(), self.world.truth(now_us)
+                self.recorder.iteration(now_us / 1e6, snap.true_ne_m, snap.velocity_ne_mps, truth.target_id,
+                                        truth.pos_ne_m, truth.vel_ne_mps, self._turned)
+            self._turned = np.zeros_like(self._turned)
+
+
+class PlannerSide:
+    """Everything that is the planner's: MAVLink links to the boats (GCS), the target
+    pictures, the central planner or per-boat planners for `own` sysids, and the planner's
+    part of the record. It knows the boats only through its links and the data plane."""
+
+    def __init__(self, cfg: MissionConfig, rng: RngStreams, factory: DataPlaneFactory, sysids: list[int],
+                 specs: dict[int, BoatSpec], links: list[GcsLink], own: list[int] | None = None,
+                 targets: TargetSource | None = None, record: bool = False) -> None:
+        self.cfg = cfg
+        self.sysids = list(sysids)
+        self.specs = specs
+        self.links = links
+        self.own = list(sysids if own is None else own)
+        area = cfg.world.area
+        self.planes = []
+        self.pictures: dict[int | None, CentralPicture | BoatPicture] = {}
+        self.killed: set[int] = set()
+        if cfg.mode == "central":
+            plane = self._plane(factory)
+            if targets is None:
+                self.pictures[None] = CentralPicture(plane, cfg.tracking)
+            self.central = CentralPlanner(links, SwarmPlanner(cfg.planner, area, self.sysids, rng), specs,
+                                          targets or self.pictures[None])
+            self.boat_planners: list[BoatPlanner] = []
+        else:
+            self.central = None
+            self.boat_planners = []
+            for link, s in zip(links, self.own):
+                plane = self._plane(factory)
+                if targets is None:
+                    self.pictures[s] = BoatPicture(plane, s, cfg.tracking, cfg.track_share_hz, cfg.neighbour_timeout_s)
+                self.boat_planners.append(BoatPlanner(
+                    link, specs[s], plane, SwarmPlanner(cfg.planner, area, self.sysids, rng, f"planner/{s}"),
+                    targets or self.pictures[s], cfg.dataplane.state_rate_hz, cfg.neighbour_timeout_s))
+        self.truth_sub = self.planes[0].subscribe("truth")
+        self.truth: TruthBatch | None = None
+        self.scorers = {k: TrackScorer(cfg.gospa_cutoff_m) for k in self.pictures}
+        self.recorder = PlannerRecorder() if record else None
+        self.period_us = int(round(cfg.planner.iteration_s * 1e6))
+        self._next_us = 0
+
+    def _plane(self, factory: DataPlaneFactory):
+        plane = factory.open()
+        self.planes.append(plane)
+        return plane
+
+    def subscriptions(self) -> list:
+        """Every data-plane subscription this side reads (for lock-step waits)."""
+        subs = [self.truth_sub]
+        for p in self.pictures.values():
+            subs.extend(p.subscriptions())
+        for bp in self.boat_planners:
+            subs.append(bp._sub)
+        return subs
+
+    def step(self, now_us: int) -> None:
+        for batch in self.truth_sub.poll():
+            self.truth = batch
+        for key, picture in self.pictures.items():
+            if key not in self.killed:
+                picture.step(now_us)
+        if self.central is not None:
+            self.central.step(now_us)
+        for p in self.boat_planners:
+            if p.sysid not in self.killed:
+                p.step(now_us)
+        if now_us >= self._next_us:
+            self._next_us = now_us + self.period_us
+            self._iteration_end(now_us)
+
+    def _iteration_end(self, now_us: int) -> None:
+        """Score the pictures against the latest truth and record the iteration."""
+        scores, tracks = [], []
+        for key, scorer in self.scorers.items():
+            if key in self.killed or self.truth is None:
+                continue
+            picture = self.pictures[key]
+            if isinstance(picture, CentralPicture):
+                ids, x, _ = picture.tracks(now_us)
+            else:  # a fused picture has no track ids of its own: rows stand in (no switch count)
+                x = picture.tracks(now_us)[0]
+                ids = np.arange(len(x))
+            scores.append(scorer.score(now_us, self.truth.target_id, self.truth.pos_ne_m, ids, x[:, :2]))
+            tracks.append(("central" if key is None else str(key), ids, x))
+        if self.recorder is not None:
+            self.recorder.iteration(now_us / 1e6, self.inertia(), tracks, _mean_gospa(scores), self.message_counts())
+
+    def inertia(self) -> float:
+        if self.central is not None:
+            return float(self.central.planner.inertia)
+        return float(np.mean([p.planner.inertia for p in self.boat_planners])) if self.boat_planners else math.nan
+
+    def message_counts(self) -> tuple[int, int, int]:
+        """Data-plane samples published, received and lost, summed over this side's sessions."""
+        snaps = [plane.snapshot() for plane in self.planes]
+        return tuple(sum(s[k][f] for s in snaps for k in s) for f in ("published", "received", "lost"))
+
+    def vehicles(self) -> dict:
+        return {v.sysid: v for link in self.links for v in link.vehicles.values()}
+
+    def report(self) -> dict:
+        """What the run's summary needs from this side (plain data: it crosses processes)."""
+        vehicles = self.vehicles()
+        planners = [self.central.planner] if self.central is not None else [p.planner for p in self.boat_planners]
+        return {
+            "converged_at": [p.converged_at for p in planners],
+            "scorers": [(sc.gospa, sc.switches, sc.first_track_us) for sc in self.scorers.values()],
+            "messages": self.message_counts(),
+            "frames_out": sum(lk.link.counters.frames_out for lk in self.links),
+            "frames_in": sum(lk.link.counters.frames_in for lk in self.links),
+            "setpoints_sent": sum(v.counters.setpoints_sent for v in vehicles.values()),
+            "target_not_received": sum(v.counters.target_not_received for v in vehicles.values()),
+            "rows": self.recorder.rows if self.recorder else [],
+            "track_rows": self.recorder.track_rows if self.recorder else [],
+        }
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+
+def tracking_metrics(reports: list[dict], n_targets: int) -> dict:
+    """Mean GOSPA over the pictures, id switches, and each target's first track time (the
+    earliest over pictures) from planner reports."""
+    scorers = [sc for r in reports for sc in r["scorers"]]
+    if not scorers:
+        return {}
+    first: dict[int, int] = {}
+    for _, _, firsts in scorers:
+        for t, us in firsts.items():
+            first[t] = min(us, first.get(t, us))
+    return {"gospa_mean_m": float(np.mean([np.mean(g) for g, _, _ in scorers if g])),
+            "id_switches": int(sum(sw for _, sw, _ in scorers)),
+            "first_track_s": {t: us / 1e6 for t, us in sorted(first.items())},
+            "targets_never_tracked": int(n_targets - len(first))}
+
+
 class Mission:
-    """Step with `step()`; sim time in `now_us`."""
+    """The in-process deployment: boats side and planner side in one lock-step process, real
+    MAVLink 2 bytes between them (in-process links, or TCP with `links: tcp`) and the data
+    plane between everyone. Step with `step()`; sim time in `now_us`."""
 
     def __init__(self, cfg: MissionConfig, targets: TargetSource | None = None, source: str = "mission",
                  record_dir: Path | None = None) -> None:
@@ -120,60 +306,19 @@ class Mission:
         rng = RngStreams(cfg.seed)
         if len(cfg.fleet.resolved_boats()) > MAX_BOATS:
             raise ValueError(f"{source}: a mission addresses boats by MAVLink sysid: at most {MAX_BOATS} boats")
-        if cfg.external:
-            plane = LocalTangentPlane(cfg.fleet.origin_lat_deg, cfg.fleet.origin_lon_deg, cfg.fleet.origin_alt_m)
-            self.host = ExternalFleet(cfg.external, plane)
-            self.sysids = list(self.host.sysids)
-            world_cfg = dataclasses.replace(cfg.world, sensing=dataclasses.replace(
-                cfg.world.sensing, radii_m=tuple(b.radius_m for b in cfg.external), radius_range_m=None))
-            self.world = World(world_cfg, self.sysids, rng, source)
-            self.links = [self._link(i) for i in range(len(self.sysids))]
-            self.specs = {s: BoatSpec(s, b.max_speed_mps, b.radius_m) for s, b in zip(self.sysids, cfg.external)}
-            self.host.vehicles = self.vehicles
-        else:
-            self.host = SitlHost(cfg.fleet, cfg.seed, LockstepClock(), base_port=0 if cfg.links == "tcp" else None,
-                                 source=f"{source}: fleet")
-            boats = self.host.boats
-            self.sysids = [b.sysid for b in boats]
-            self.world = World(cfg.world, self.sysids, rng, source)
-            self.links = [self._link(i) for i in range(len(boats))]
-            hulls = [b.hull_params() for b in cfg.fleet.resolved_boats()]
-            self.specs = {b.sysid: BoatSpec(b.sysid, min(h.max_speed_mps, b.speed_default_mps()),
-                                            float(self.world.sensors.radius_m[i]))
-                          for i, (b, h) in enumerate(zip(boats, hulls))}
-        fleet_snapshot = self.host.snapshot if cfg.external else self.host.fleet.snapshot
-        self.sensed = SensedTruth(self.world, self.true_positions)
-        area = cfg.world.area
         self.dataplane = DataPlaneFactory(cfg.dataplane)
-        self.world_publisher = WorldPublisher(len(self.sysids), fleet_snapshot, self.world, self.dataplane.open(), None)
-        self._snapshot = fleet_snapshot
-        self.pictures: dict[int | None, CentralPicture | BoatPicture] = {}
-        if cfg.mode == "central":
-            if targets is None and cfg.targets_from == "tracks":
-                self.pictures[None] = CentralPicture(self.dataplane.open(), cfg.tracking)
-            source = targets or self.pictures.get(None) or self.sensed
-            self.central = CentralPlanner(self.links, SwarmPlanner(cfg.planner, area, self.sysids, rng),
-                                          self.specs, source)
-            self.boat_planners: list[BoatPlanner] = []
-        else:
-            self.central = None
-            self.boat_planners = []
-            for link, s in zip(self.links, self.sysids):
-                plane = self.dataplane.open()
-                if targets is None and cfg.targets_from == "tracks":
-                    self.pictures[s] = BoatPicture(plane, s, cfg.tracking, cfg.track_share_hz, cfg.neighbour_timeout_s)
-                source = targets or self.pictures.get(s) or self.sensed
-                self.boat_planners.append(BoatPlanner(
-                    link, self.specs[s], plane, SwarmPlanner(cfg.planner, area, self.sysids, rng, f"planner/{s}"),
-                    source, cfg.dataplane.state_rate_hz, cfg.neighbour_timeout_s))
-        self.scorers = {k: TrackScorer(cfg.gospa_cutoff_m) for k in self.pictures}
-        self.recorder = RunRecorder(area, self.sysids, self.world.sensors.radius_m) if record_dir else None
-        self._score_period_us = int(round(cfg.planner.iteration_s * 1e6))
-        self._next_score_us = 0
-        self._iterations = 0
-        self._turned = np.zeros(len(self.world.targets), dtype=bool)  # direction changes since the last iteration
+        self.boats = BoatsSide(cfg, rng, self.dataplane, source, 0 if cfg.links == "tcp" else None, record_dir is not None)
+        self.host, self.world, self.sysids, self.specs = self.boats.host, self.boats.world, self.boats.sysids, self.boats.specs
+        if cfg.external:
+            self.host.vehicles = self.vehicles
+        self.links = [self._link(i) for i in range(len(self.sysids))]
+        self.sensed = SensedTruth(self.world, self.true_positions)
+        oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
+        self.planner = PlannerSide(cfg, rng, self.dataplane, self.sysids, self.specs, self.links, targets=oracle,
+                                   record=record_dir is not None)
+        self.central, self.boat_planners, self.pictures = self.planner.central, self.planner.boat_planners, self.planner.pictures
+        self.killed = self.planner.killed
         self.host.tick_hooks.append(self._tick)
-        self.killed: set[int] = set()
 
     def _link(self, i: int) -> GcsLink:
         if self.cfg.external:
@@ -184,11 +329,7 @@ class Mission:
         else:
             boat_end, transport = InProcessTransport.pair()
             self.host.attach(i, boat_end, SERIAL0)
-        link = MavlinkLink(transport, f"gcs/boat{i + 1}")
-        if self.record_dir is not None:
-            log = TlogWriter(self.record_dir / "mavlink" / f"boat{self.sysids[i]}.tlog")
-            link = RecordingLink(link, log, self.unix_us)
-        return GcsLink(link, self.host.plane, self.cfg.gcs)
+        return gcs_link(self.cfg, transport, self.sysids[i], self.host.plane, self.record_dir, self.unix_us)
 
     def unix_us(self) -> int:
         """The sim clock as Unix time (the fleet's epoch + sim time; external runs: the wall
@@ -221,73 +362,15 @@ class Mission:
         return self.host.now_us
 
     def true_positions(self) -> np.ndarray:
-        return self._snapshot().true_ne_m
+        return self.boats.snapshot().true_ne_m
 
     def _tick(self, now_us: int) -> None:
-        self.world_publisher.step(now_us)
-        if self.world.truth_changed:
-            self._turned |= self.world.targets.turned
+        self.boats.after_step(now_us)
         self.sensed.update()
-        for key, picture in self.pictures.items():
-            if key not in self.killed:
-                picture.step(now_us)
-        if self.central is not None:
-            self.central.step(now_us)
-        for p in self.boat_planners:
-            if p.sysid not in self.killed:
-                p.step(now_us)
-        if now_us >= self._next_score_us:
-            self._next_score_us = now_us + self._score_period_us
-            self._iteration_end(now_us)
-
-    def _iteration_end(self, now_us: int) -> None:
-        """Score the pictures against the truth and hand the iteration to the recorder."""
-        truth = self.world.truth(now_us)
-        scores, tracks = [], []
-        for key, scorer in self.scorers.items():
-            if key in self.killed:
-                continue
-            picture = self.pictures[key]
-            if isinstance(picture, CentralPicture):
-                ids, x, _ = picture.tracks(now_us)
-            else:  # a fused picture has no track ids of its own: rows stand in (no switch count)
-                x = picture.tracks(now_us)[0]
-                ids = np.arange(len(x))
-            scores.append(scorer.score(now_us, truth.target_id, truth.pos_ne_m, ids, x[:, :2]))
-            tracks.append(("central" if key is None else str(key), ids, x))
-        if self.recorder is None:
-            return
-        snap = self._snapshot()
-        self.recorder.iteration(
-            now_us / 1e6, self._iterations, self.inertia(), snap.true_ne_m, snap.velocity_ne_mps, truth.target_id, truth.pos_ne_m, truth.vel_ne_mps,
-            self._turned, tracks, _mean_gospa(scores), self.message_counts())
-        self._turned = np.zeros_like(self._turned)
-        self._iterations += 1
-
-    def inertia(self) -> float:
-        if self.central is not None:
-            return float(self.central.planner.inertia)
-        return float(np.mean([p.planner.inertia for p in self.boat_planners])) if self.boat_planners else math.nan
-
-    def message_counts(self) -> tuple[int, int, int]:
-        """Data-plane samples published, received and lost, summed over every session."""
-        snaps = [plane.snapshot() for plane in self.dataplane._opened]
-        return tuple(sum(s[k][f] for s in snaps for k in s) for f in ("published", "received", "lost"))
+        self.planner.step(now_us)
 
     def tracking_metrics(self) -> dict:
-        """Mean GOSPA (and over boats' own pictures in per-boat mode), id switches, and the
-        sim time of each target's first track (the earliest over pictures)."""
-        if not self.scorers:
-            return {}
-        scorers = list(self.scorers.values())
-        first: dict[int, int] = {}
-        for sc in scorers:
-            for t, us in sc.first_track_us.items():
-                first[t] = min(us, first.get(t, us))
-        return {"gospa_mean_m": float(np.mean([np.mean(sc.gospa) for sc in scorers if sc.gospa])),
-                "id_switches": int(sum(sc.switches for sc in scorers)),
-                "first_track_s": {t: us / 1e6 for t, us in sorted(first.items())},
-                "targets_never_tracked": int(len(self.world.targets) - len(first))}
+        return tracking_metrics([self.planner.report()], len(self.world.targets))
 
     def step(self) -> None:
         self.host.step()
@@ -309,13 +392,21 @@ class Mission:
 
     def vehicles(self):
         """The planner side's view of every boat (MavlinkVehicle), by sysid."""
-        return {v.sysid: v for link in self.links for v in link.vehicles.values()}
+        return self.planner.vehicles()
 
     def close(self) -> None:
-        for link in self.links:
-            link.close()
+        self.planner.close()
         self.host.close()
         self.dataplane.close()
+
+
+def gcs_link(cfg: MissionConfig, transport, sysid: int, plane: LocalTangentPlane, record_dir: Path | None,
+             unix_us) -> GcsLink:
+    """The planner's end of boat `sysid`'s MAVLink link, logged to a tlog when recording."""
+    link = MavlinkLink(transport, f"gcs/boat{sysid}")
+    if record_dir is not None:
+        link = RecordingLink(link, TlogWriter(Path(record_dir) / "mavlink" / f"boat{sysid}.tlog"), unix_us)
+    return GcsLink(link, plane, cfg.gcs)
 
 
 def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
@@ -346,11 +437,8 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        summary = _summary(m, cfg, interrupted)
-        summary["never_ready"] = never_ready
-        summary["wall"] = {"seconds": round(watch.elapsed_s, 3),
-                           "realtime_factor": round(m.now_us / 1e6 / max(watch.elapsed_s, 1e-9), 2)}
-        m.recorder.write(out, summary)
+        summary = write_results(out, cfg, m.boats, [m.planner.report()], m.now_us / 1e6, interrupted,
+                                watch.elapsed_s, {"never_ready": never_ready})
         m.close()
     if figures:
         from swarm_planner.figures import draw_run
@@ -426,26 +514,35 @@ def _mean_ci(values) -> tuple[float, float]:
     return float(a.mean()), float(half)
 
 
-def _summary(m: Mission, cfg: MissionConfig, interrupted: bool) -> dict:
-    vehicles = m.vehicles()
-    planner = m.central.planner if m.central is not None else None
-    converged = planner.converged_at if planner is not None else None
-    if planner is None and m.boat_planners:
-        its = [p.planner.converged_at for p in m.boat_planners if p.planner.converged_at is not None]
-        converged = max(its) if len(its) == len(m.boat_planners) else None
-    published, received, lost = m.message_counts()
+def summarise(cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: float, interrupted: bool) -> dict:
+    """summary.json from the boats side and the planner reports (one, or one per process)."""
+    conv = [c for r in reports for c in r["converged_at"]]
+    converged = None if (not conv or any(c is None for c in conv)) else max(conv)
+    msgs = [r["messages"] for r in reports]
     return {
         "name": cfg.name, "seed": cfg.seed, "mode": cfg.mode, "interrupted": interrupted,
-        "sim_time_s": m.now_us / 1e6, "iterations": m._iterations,
-        "boats": [{"sysid": s, "radius_m": float(r), "max_speed_mps": m.specs[s].max_speed_mps}
-                  for s, r in zip(m.sysids, m.world.sensors.radius_m)],
-        "targets": len(m.world.targets),
-        "metrics": {**m.recorder.metrics(), **m.tracking_metrics(),
+        "sim_time_s": sim_s, "iterations": len(boats.recorder.rows),
+        "boats": [{"sysid": s, "radius_m": float(r), "max_speed_mps": boats.specs[s].max_speed_mps}
+                  for s, r in zip(boats.sysids, boats.world.sensors.radius_m)],
+        "targets": len(boats.world.targets),
+        "metrics": {**boats.recorder.metrics(), **tracking_metrics(reports, len(boats.world.targets)),
                     "convergence_iteration": converged,
                     "convergence_time_s": None if converged is None else converged * cfg.planner.iteration_s},
-        "messages": {"dataplane_published": published, "dataplane_received": received, "dataplane_lost": lost,
-                     "mavlink_frames_out": sum(lk.link.counters.frames_out for lk in m.links),
-                     "mavlink_frames_in": sum(lk.link.counters.frames_in for lk in m.links),
-                     "setpoints_sent": sum(v.counters.setpoints_sent for v in vehicles.values()),
-                     "target_not_received": sum(v.counters.target_not_received for v in vehicles.values())},
+        "messages": {"dataplane_published": sum(m[0] for m in msgs), "dataplane_received": sum(m[1] for m in msgs),
+                     "dataplane_lost": sum(m[2] for m in msgs),
+                     "mavlink_frames_out": sum(r["frames_out"] for r in reports),
+                     "mavlink_frames_in": sum(r["frames_in"] for r in reports),
+                     "setpoints_sent": sum(r["setpoints_sent"] for r in reports),
+                     "target_not_received": sum(r["target_not_received"] for r in reports)},
     }
+
+
+def write_results(out: Path, cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: float,
+                  interrupted: bool, wall_s: float, extra: dict) -> dict:
+    summary = summarise(cfg, boats, reports, sim_s, interrupted)
+    summary.update(extra)
+    summary["wall"] = {"seconds": round(wall_s, 3), "realtime_factor": round(sim_s / max(wall_s, 1e-9), 2)}
+    rows = merge_planner_rows([r["rows"] for r in reports])
+    tracks = sorted((row for r in reports for row in r["track_rows"]), key=lambda row: (row[0], row[1], row[2]))
+    write_run(out, boats.recorder, rows, tracks, summary)
+    return summary

@@ -107,6 +107,7 @@ class MultiTargetTracker:
             scan = []
             while self._buffer and self._buffer[0][0] == t:
                 scan.append(heapq.heappop(self._buffer)[2])
+            scan.sort(key=lambda b: b.sysid)  # arrival order across boats must not matter
             self.process(t, scan)
 
     # ------------------------------------------------------------ one scan
