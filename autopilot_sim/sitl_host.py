@@ -62,7 +62,8 @@ class SitlHost:
         self._own_links: list[tuple[MavlinkLink, Port, RoverAutopilot]] = []
         self._shared_links: list[tuple[MavlinkLink, dict[int, Port]]] = []
         self.endpoints: list[tuple[int, str]] = []
-        #: Called with the new sim time after every physics tick (world, data plane, recorders).
+        #: Called with the new sim time after every tick's physics and telemetry (world, data
+        #: plane, planners in process, recorders).
         self.tick_hooks: list[Callable[[int], None]] = []
         if base_port is not None:
             for i, boat in enumerate(self.boats):
@@ -93,6 +94,10 @@ class SitlHost:
         ports = {i: b.add_port(link, channel) for i, b in enumerate(self.boats)}
         self._shared_links.append((link, ports))
         return link
+
+    def own_link(self, index: int) -> MavlinkLink:
+        """Boat `index`'s own link (its TCP port or in-process pair)."""
+        return next(link for link, _port, boat in self._own_links if boat.index == index)
 
     def detach(self, index: int) -> None:
         """Close and drop boat `index`'s own links: it goes silent, as a boat lost at sea."""
@@ -135,10 +140,10 @@ class SitlHost:
         self.now_us = now + self.dt_us
         if isinstance(self.clock, LockstepClock):
             self.clock.advance_us(self.dt_us)
-        for hook in self.tick_hooks:
-            hook(self.now_us)
         for boat in self.boats:
             boat.send_telemetry(self.now_us)
+        for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it
+            hook(self.now_us)
 
     @staticmethod
     def _decode(link: MavlinkLink, frame):

@@ -26,9 +26,9 @@ from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, open_zenoh
 Stream = Literal["state", "detections", "tracks", "truth"]
 STREAM_QOS: dict[str, QoS] = {
     "state": QoS(congestion="drop", priority="data_high", express=False),
-    "detections": QoS(congestion="block", priority="data", express=False),
-    "tracks": QoS(congestion="block", priority="data", express=False),
-    "truth": QoS(congestion="block", priority="data_low", express=False),
+    "detections": QoS(congestion="block", priority="data", express=True),
+    "tracks": QoS(congestion="block", priority="data", express=True),
+    "truth": QoS(congestion="block", priority="data_low", express=True),
 }
 STREAM_TYPE = {"state": codec.NeighbourState, "detections": codec.DetectionBatch,
                "tracks": codec.TrackBatch, "truth": codec.TruthBatch}
@@ -104,9 +104,11 @@ class StreamPublisher:
 class StreamSubscription:
     """Decoded messages of one stream from every matching source, in arrival order."""
 
-    def __init__(self, plane: DataPlane, stream: str, keyexpr: str) -> None:
+    def __init__(self, plane: DataPlane, stream: str, keyexpr: str, source: int | str = "*") -> None:
         self._plane = plane
         self._stream = stream
+        self.stream = stream
+        self.source = source
         self._type = STREAM_TYPE[stream]
         self._sub = plane.pubsub.subscribe(keyexpr)
         self._staged: list = []
@@ -114,12 +116,21 @@ class StreamSubscription:
         self.received_from: dict[int, int] = {}
 
     def prefetch(self) -> None:
-        """Decode what has arrived and keep it for the next `poll`."""
+        """Decode what has arrived and keep it for the next `poll` (`received_from` counts
+        it at once, for lock-step waits)."""
         self._staged.extend(self._read())
 
-    def poll(self) -> list:
-        out, self._staged = self._staged, []
-        out.extend(self._read())
+    def poll(self, before_us: int | None = None) -> list:
+        """Messages that arrived, in arrival order. With `before_us`, only those stamped
+        earlier; the rest wait for a later poll (lock-step consumers read what was said in
+        earlier ticks, whatever the delivery timing). `received` counts what is handed out."""
+        staged = self._staged + self._read()
+        if before_us is None:
+            out, self._staged = staged, []
+        else:
+            out = [m for m in staged if m.time_us < before_us]
+            self._staged = [m for m in staged if m.time_us >= before_us]
+        self._plane.counters[self._stream].received += len(out)
         return out
 
     def _read(self) -> list:
@@ -135,7 +146,6 @@ class StreamSubscription:
             if not isinstance(msg, self._type) or not _sysid_matches(sample.key, msg.sysid):
                 counters.decode_errors += 1
                 continue
-            counters.received += 1
             tracker = trackers.get(sample.key)
             if tracker is None:
                 trackers[sample.key] = _SeqTracker(seq)
@@ -207,7 +217,7 @@ class DataPlane:
 
     def subscribe(self, stream: Stream, sysid: int | str = "*") -> StreamSubscription:
         """Messages of `stream` from boat `sysid`, or every boat with "*"."""
-        return StreamSubscription(self, stream, self._key(stream, sysid))
+        return StreamSubscription(self, stream, self._key(stream, sysid), sysid)
 
     def announce(self, sysid: int):
         """Declare boat `sysid` alive for as long as this session (or the token) lives."""

@@ -84,6 +84,10 @@ class RecordingLink:
         self.log.write(self._unix_us(), frame)
         self.link.send(frame, peer)
 
+    def prefetch(self) -> None:
+        """Staged frames are logged when polled, as if they had arrived then."""
+        self.link.prefetch()
+
     def poll(self) -> list[tuple[PeerId, Frame]]:
         got = self.link.poll()
         if got:

@@ -129,6 +129,8 @@ class _Progress:
 def _run(args: argparse.Namespace) -> int:
     from swarm_planner.runner import run_mission
 
+    if args.deploy == "processes":
+        from swarm_planner.deploy_processes import run_processes as run_mission  # noqa: F811
     try:
         cfg = _load_mission(args.scenario, args.seed)
     except (ConfigError, ValueError) as exc:
@@ -237,8 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", type=Path, help="scenario YAML, e.g. configs/quickstart.yaml")
     run.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     run.add_argument("--out", type=Path, default=None, help="run directory (default runs/<name>-seed<seed>)")
-    run.add_argument("--deploy", choices=["inprocess"], default="inprocess",
-                     help="inprocess: one process, lock-step, deterministic (default)")
+    run.add_argument("--deploy", choices=["inprocess", "processes"], default="inprocess",
+                     help="inprocess: one process, lock-step (default); processes: SITL host here, "
+                          "planner process(es) apart, MAVLink over TCP, data plane over Zenoh, same results")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
 

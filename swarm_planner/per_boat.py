@@ -33,7 +33,6 @@ class BoatPlanner:
         self._pub = plane.publisher("state", spec.sysid)
         self._sub = plane.subscribe("state")
         self.neighbours: dict[int, tuple[NeighbourState, int]] = {}
-        self._inbox: list[NeighbourState] = []
         self.timeout_us = int(neighbour_timeout_s * 1e6)
         self.iteration_us = int(round(planner.cfg.iteration_s * 1e6))
         self.state_period_us = int(round(1e6 / state_rate_hz))
@@ -48,16 +47,11 @@ class BoatPlanner:
 
     def step(self, now_us: int) -> None:
         self.link.step(now_us)
-        self._inbox.extend(m for m in self._sub.poll() if m.sysid != self.sysid)
         # Only what neighbours said in earlier ticks: then planners of one tick never see each
         # other's current output, and the order they step in (or their process) cannot matter.
-        keep = []
-        for msg in self._inbox:
-            if msg.time_us < now_us:
+        for msg in self._sub.poll(before_us=now_us):
+            if msg.sysid != self.sysid:
                 self.neighbours[msg.sysid] = (msg, now_us)
-            else:
-                keep.append(msg)
-        self._inbox = keep
         self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
         v = self.vehicle
         if v is None or not v.alive(now_us):

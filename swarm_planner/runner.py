@@ -250,9 +250,10 @@ class PlannerSide:
         return float(np.mean([p.planner.inertia for p in self.boat_planners])) if self.boat_planners else math.nan
 
     def message_counts(self) -> tuple[int, int, int]:
-        """Data-plane samples published, received and lost, summed over this side's sessions."""
+        """Data-plane samples published, received and lost, summed over this side's sessions;
+        the simulation-only truth stream is not the swarm's traffic and is left out."""
         snaps = [plane.snapshot() for plane in self.planes]
-        return tuple(sum(s[k][f] for s in snaps for k in s) for f in ("published", "received", "lost"))
+        return tuple(sum(s[k][f] for s in snaps for k in s if k != "truth") for f in ("published", "received", "lost"))
 
     def vehicles(self) -> dict:
         return {v.sysid: v for link in self.links for v in link.vehicles.values()}

@@ -55,7 +55,6 @@ class BoatPicture:
         self.timeout_us = int(neighbour_timeout_s * 1e6)
         self._next_share_us = 0
         self.neighbours: dict[int, tuple[TrackBatch, int]] = {}
-        self._inbox: list[TrackBatch] = []
 
     def subscriptions(self) -> list:
         return [self._own, self._theirs]
@@ -64,14 +63,9 @@ class BoatPicture:
         for batch in self._own.poll():
             self.tracker.add(batch)
         self.tracker.step(now_us)
-        self._inbox.extend(tb for tb in self._theirs.poll() if tb.sysid != self.sysid)
-        keep = []
-        for tb in self._inbox:  # earlier ticks only, as for neighbour state (per_boat.py)
-            if tb.time_us < now_us:
+        for tb in self._theirs.poll(before_us=now_us):  # earlier ticks only, as for neighbour state
+            if tb.sysid != self.sysid:
                 self.neighbours[tb.sysid] = (tb, now_us)
-            else:
-                keep.append(tb)
-        self._inbox = keep
         self.neighbours = {k: v for k, v in self.neighbours.items() if now_us - v[1] <= self.timeout_us}
         if now_us >= self._next_share_us:
             self._next_share_us = now_us + self.share_period_us

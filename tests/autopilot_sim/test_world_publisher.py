@@ -47,8 +47,8 @@ def test_host_publishes_state_detections_truth_and_liveliness(zenoh_router):
         batches = collect(dets, 15)
         assert len(batches) == 15 and all(len(b) == 2 for b in batches)
         assert np.allclose(batches[0].z, 5.0, atol=10.0)
-        t = collect(truth, 2)
-        assert len(t) == 2 and t[0].pos_ne_m.tolist() == [[5.0, 5.0], [5.0, 5.0]]
+        t = collect(truth, 3)  # once at the start, then at each of the 2 target steps
+        assert len(t) == 3 and t[0].pos_ne_m.tolist() == [[5.0, 5.0], [5.0, 5.0]]
         deadline = time.monotonic() + WAIT_S
         while members.alive != {1, 2, 3} and time.monotonic() < deadline:
             members.wait(0.1)

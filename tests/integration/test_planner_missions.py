@@ -155,8 +155,9 @@ def test_the_planner_flies_on_tracks_and_the_mission_scores_them(mode):
         got = m.tracking_metrics()
         assert got["targets_never_tracked"] == 0 and set(got["first_track_s"]) == {0, 1}
         assert got["gospa_mean_m"] < 15.0
-        d = np.linalg.norm(m.true_positions()[:, None] - m.world.targets.pos_ne_m[None], axis=2).min(axis=1)
-        assert np.all(d < 60)
+        d = np.linalg.norm(m.true_positions()[:, None] - m.world.targets.pos_ne_m[None], axis=2)
+        assert np.all(d.min(axis=0) < 30)  # every target has a boat on it
+        assert np.sum(d.min(axis=1) < 60) >= 4
         if mode == "per_boat":  # every boat's fused picture agrees with its neighbours'
             pics = [p.tracks(m.now_us)[0][:, :2] for p in m.pictures.values()]
             assert all(len(p) == 2 for p in pics)

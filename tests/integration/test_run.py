@@ -152,3 +152,25 @@ def test_an_external_endpoints_run_flies_usv_swarm_sitl_over_tcp(tmp_path):
     assert summary["metrics"]["targets_never_tracked"] == 0
     rows = list(csv.DictReader(open(tmp_path / "ext" / "timeseries.csv")))
     assert float(rows[-1]["mean_distance_m"]) < float(rows[0]["mean_distance_m"])  # they close in, for real
+
+
+@pytest.mark.parametrize("mode", ["central", "per_boat"])
+def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode):
+    from swarm_planner.deploy_processes import run_processes
+
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20}, source="test")
+    a = run_mission(cfg, tmp_path / "a", figures=False)
+    b = run_processes(cfg, tmp_path / "b", figures=False)
+    assert _without_wall(a) == _without_wall(b)
+    for name in ("timeseries.csv", "tracks.csv", "truth.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    assert sorted(p.name for p in (tmp_path / "b" / "mavlink").glob("*.tlog")) == [f"boat{i}.tlog" for i in (1, 2, 3, 4)]
+
+
+def test_the_cli_runs_the_processes_deployment(tmp_path):
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(yaml.safe_dump({**SMALL, "duration_s": 5}))
+    res = subprocess.run([str(CLI), "run", str(scenario), "--deploy", "processes", "--out", str(tmp_path / "r"),
+                          "--quiet"], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["sim_time_s"] == pytest.approx(5.0)

@@ -1,0 +1,218 @@
+"""The `processes` deployment: the boats side in this process (SITL host, world, the embedded
+Zenoh router), the planner side in other processes (one central, or one per boat), MAVLink
+over TCP on loopback and the data plane over Zenoh, stepped lock-step by a clock protocol.
+
+Clock protocol (JSON on Zenoh, keys `usv/<fleet>/clock/go` and `usv/<fleet>/clock/ack/<n>`):
+each tick the coordinator waits until the boats hold every command frame the planners
+reported sending, steps the boats, then announces `go` with the sim time and what the boats
+side has sent so far - MAVLink frames per boat link, data-plane samples per stream and source
+(plus what the planners reported publishing). Each planner waits until its links and
+subscriptions hold all of that, steps, and acknowledges with what it sent. The next tick
+starts only when everything of the last has arrived, so a run is the same run as in-process:
+the same seed gives the same summary.json and timeseries.csv.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+from bridge.clock import Stopwatch
+from bridge.config import from_dict, to_dict
+from bridge.dataplane import DataPlaneFactory
+from bridge.endpoint import parse_endpoint
+from bridge.geodesy import LocalTangentPlane
+from bridge.net import TcpClientTransport
+from bridge.pubsub import QoS
+from bridge.rng import RngStreams
+from swarm_planner.ports import BoatSpec
+from swarm_planner.runner import BoatsSide, MissionConfig, PlannerSide, gcs_link, write_results
+
+CLOCK_QOS = QoS(congestion="block", priority="real_time", express=True)
+WAIT_STEP_S = 0.0  # yield, not sleep: a sleep costs ~0.4 ms here, several per tick
+START_TIMEOUT_S = 30.0
+
+
+def _keys(fleet: str) -> tuple[str, str]:
+    return f"usv/{fleet}/clock/go", f"usv/{fleet}/clock/ack"
+
+
+def _wait(cond, what: str, timeout_s: float = 60.0) -> None:
+    """Spin (short sleeps) until `cond()`; a participant that stays silent is an error."""
+    watch = Stopwatch()
+    while not cond():
+        if watch.elapsed_s > timeout_s:
+            raise TimeoutError(f"processes deployment: timed out waiting for {what}")
+        time.sleep(WAIT_STEP_S)
+
+
+def _expected(sub, published: dict[str, int]) -> int:
+    prefix = f"{sub.stream}/"
+    if sub.source == "*":
+        return sum(n for k, n in published.items() if k.startswith(prefix))
+    return published.get(f"{sub.stream}/{sub.source}", 0)
+
+
+def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, record_dir: str,
+                  index: int, conn) -> None:
+    """A planner process: its links, pictures and planners, stepped on the coordinator's go."""
+    cfg = from_dict(MissionConfig, cfg_data, source="processes")
+    z = dataclasses.replace(cfg.dataplane.zenoh, connect=(router,))
+    factory = DataPlaneFactory(dataclasses.replace(cfg.dataplane, transport="zenoh", zenoh=z))
+    plane = LocalTangentPlane(cfg.fleet.origin_lat_deg, cfg.fleet.origin_lon_deg, cfg.fleet.origin_alt_m)
+    now = {"us": 0}
+    epoch_us = int(cfg.fleet.epoch_unix_s * 1e6)
+    sysids = sorted(int(s) for s in specs)
+    mine = own if cfg.mode == "per_boat" else sysids
+    links = [gcs_link(cfg, TcpClientTransport(parse_endpoint(urls[str(s)])), s, plane, Path(record_dir),
+                      lambda: epoch_us + now["us"]) for s in mine]
+    side = PlannerSide(cfg, RngStreams(cfg.seed), factory, sysids,
+                       {int(s): BoatSpec(**v) for s, v in specs.items()}, links, own=mine, record=True)
+    clock = factory.open().pubsub
+    go_key, ack_key = _keys(cfg.dataplane.fleet)
+    go_sub = clock.subscribe(go_key)
+    ack = clock.publisher(f"{ack_key}/{index}", CLOCK_QOS)
+    subs = side.subscriptions()
+    pubs = {f"state/{p.sysid}": p._pub for p in side.boat_planners}
+    pubs.update({f"tracks/{s}": pic._pub for s, pic in side.pictures.items() if s is not None})
+    ack.wait_matched(START_TIMEOUT_S)
+    ack.put(json.dumps({"k": -1}).encode())
+    try:
+        pending: list = []
+        while True:
+            _wait(lambda: pending.extend(go_sub.poll()) or bool(pending), "the coordinator's next tick", 120.0)
+            stop = False
+            batch, pending[:] = list(pending), []
+            for sample in batch:
+                go = json.loads(sample.payload)
+                if go.get("stop"):
+                    stop = True
+                    break
+                frames, published = go["frames"], go["published"]
+
+                def ready(frames=frames, published=published):
+                    for link in links:
+                        link.link.prefetch()
+                    for sub in subs:
+                        sub.prefetch()
+                    return (all(lk.link.counters.frames_in >= frames[str(s)] for lk, s in zip(links, mine))
+                            and all(sub_count(sub) >= _expected(sub, published) for sub in subs))
+
+                def sub_count(sub):
+                    if sub.source == "*":
+                        return sum(sub.received_from.values())
+                    return sub.received_from.get(sub.source, 0)
+
+                _wait(ready, f"tick {go['k']} data")
+                now["us"] = go["now_us"]
+                side.step(go["now_us"])
+                ack.put(json.dumps({"k": go["k"], "frames": {str(s): lk.link.counters.frames_out
+                                                             for lk, s in zip(links, mine)},
+                                    "published": {k: p.seq for k, p in pubs.items()}}).encode())
+            if stop:
+                break
+        conn.send(side.report())
+    finally:
+        side.close()
+        factory.close()
+
+
+def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
+                  source: str = "mission", figures: bool = True) -> dict:
+    """Run `cfg` as a multi-process co-simulation; writes the same run directory as
+    `run_mission` and returns the summary."""
+    if cfg.external or cfg.targets_from != "tracks":
+        raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
+                         "(external endpoints and sensed_truth run in process)")
+    out = Path(out)
+    (out / "mavlink").mkdir(parents=True, exist_ok=True)
+    watch = Stopwatch()
+    zcfg = dataclasses.replace(cfg, dataplane=dataclasses.replace(cfg.dataplane, transport="zenoh"))
+    factory = DataPlaneFactory(zcfg.dataplane)
+    boats = BoatsSide(zcfg, RngStreams(cfg.seed), factory, source, base_port=0, record=True)
+    host = boats.host
+    host.tick_hooks.append(boats.after_step)
+    urls = {str(s): url for s, url in host.endpoints}
+    specs = {str(s): dataclasses.asdict(sp) for s, sp in boats.specs.items()}
+    groups = [[s] for s in boats.sysids] if cfg.mode == "per_boat" else [list(boats.sysids)]
+    clock = factory.open().pubsub
+    go_key, ack_key = _keys(cfg.dataplane.fleet)
+    ack_sub = clock.subscribe(f"{ack_key}/*")
+    go_pub = clock.publisher(go_key, CLOCK_QOS)
+    ctx = mp.get_context("spawn")
+    pipes, procs = [], []
+    for n, own in enumerate(groups):
+        parent, child = ctx.Pipe()
+        p = ctx.Process(target=_planner_main, args=(to_dict(zcfg), factory.router_endpoint, urls, own, specs,
+                                                    str(out), n, child), daemon=True)
+        p.start()
+        pipes.append(parent)
+        procs.append(p)
+    latest: dict[int, dict] = {}
+
+    def collect():
+        for sample in ack_sub.poll():
+            n = int(sample.key.rsplit("/", 1)[1])
+            latest[n] = json.loads(sample.payload)
+
+    interrupted = False
+    try:
+        _wait(lambda: collect() or len(latest) == len(groups), "the planner processes to start", START_TIMEOUT_S * 2)
+        time.sleep(0.3)  # let every session's declarations reach the router
+        for pub in [*boats.publisher._det.values(), boats.publisher._truth]:
+            pub._pub.wait_matched(START_TIMEOUT_S)
+        end_us = int(cfg.duration_s * 1e6)
+        k = 0
+        while host.now_us < end_us:
+            if should_stop():
+                interrupted = True
+                break
+            sent = {}
+            published_by_planners = {}
+            for n in range(len(groups)):
+                a = latest.get(n, {})
+                sent.update({int(s): c for s, c in a.get("frames", {}).items()})
+                published_by_planners.update(a.get("published", {}))
+            for i, s in enumerate(boats.sysids):
+                link, want = host.own_link(i), sent.get(s, 0)
+                # read ahead only while frames are missing: the host's own poll must see the
+                # link exactly as in process (a client's arrival included)
+                _wait(lambda link=link, want=want: link.counters.frames_in >= want
+                      or link.prefetch() or link.counters.frames_in >= want,
+                      f"boat {s}'s commands")
+            host.step()
+            published = {f"detections/{s}": p.seq for s, p in boats.publisher._det.items()}
+            published["truth/0"] = boats.publisher._truth.seq
+            published.update(published_by_planners)
+            go_pub.put(json.dumps({"k": k, "now_us": host.now_us, "published": published,
+                                   "frames": {str(s): host.own_link(i).counters.frames_out
+                                              for i, s in enumerate(boats.sysids)}}).encode())
+            _wait(lambda k=k: collect() or all(latest.get(n, {}).get("k") == k for n in range(len(groups))),
+                  f"tick {k} acknowledgements")
+            k += 1
+            if progress is not None and k % 50 == 0:
+                progress(host.now_us / 1e6, cfg.duration_s, host.now_us / 1e6 / max(watch.elapsed_s, 1e-9))
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        go_pub.put(json.dumps({"stop": True}).encode())
+        reports = [pipe.recv() for pipe in pipes]
+        for p in procs:
+            p.join(timeout=30)
+        import yaml
+
+        from bridge.recording import write_atomic
+
+        write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, interrupted, watch.elapsed_s,
+                                {"never_ready": []})
+        host.close()
+        factory.close()
+    if figures:
+        from swarm_planner.figures import draw_run
+
+        draw_run(out)
+    return summary
