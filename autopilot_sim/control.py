@@ -31,6 +31,15 @@ class TargetKind(IntEnum):
     LOITER = 5          # hold within LOIT_RADIUS of a point
 
 
+# Plain ints for the vectorised comparisons (IntEnum attribute lookups cost in a 50 Hz loop).
+_HEADING_SPEED = int(TargetKind.HEADING_SPEED)
+_LOITER = int(TargetKind.LOITER)
+_MOTORS_OFF = int(TargetKind.MOTORS_OFF)
+_STOP = int(TargetKind.STOP)
+_TURN_RATE_SPEED = int(TargetKind.TURN_RATE_SPEED)
+_WAYPOINT = int(TargetKind.WAYPOINT)
+
+
 class FleetController:
     """Per-boat navigation targets and controller state, as arrays of length N."""
 
@@ -57,14 +66,14 @@ class FleetController:
     def step(self, dyn: FleetDynamics, est_n_m, est_e_m, dt_s: float, armed=None) -> None:
         """Write `dyn.throttle_cmd` and `dyn.yaw_rate_cmd_rps` for every boat; a disarmed
         boat (`armed` False) gets no thrust whatever its target."""
-        kind = self.kind if armed is None else np.where(armed, self.kind, TargetKind.MOTORS_OFF)
+        kind = self.kind if armed is None else np.where(armed, self.kind, _MOTORS_OFF)
         dn = self.point_n_m - est_n_m
         de = self.point_e_m - est_e_m
         dist = np.hypot(dn, de)
         bearing = np.arctan2(de, dn)
         yaw = dyn.yaw_rad
 
-        to_point = (kind == TargetKind.WAYPOINT) | (kind == TargetKind.LOITER)
+        to_point = (kind == _WAYPOINT) | (kind == _LOITER)
         heading = np.where(to_point, bearing, self.heading_rad)
         # Stop-at-the-point speed profile, and slowing for large heading errors.
         stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
@@ -74,11 +83,11 @@ class FleetController:
         loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
                                                        0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)
         speed = np.select(
-            [kind == TargetKind.WAYPOINT, kind == TargetKind.LOITER,
-             (kind == TargetKind.HEADING_SPEED) | (kind == TargetKind.TURN_RATE_SPEED)],
+            [kind == _WAYPOINT, kind == _LOITER,
+             (kind == _HEADING_SPEED) | (kind == _TURN_RATE_SPEED)],
             [wp_speed, loiter_speed, np.clip(self.speed_mps, -self.speed_max_mps, self.speed_max_mps)],
             0.0)
-        self.arrived = (kind == TargetKind.WAYPOINT) & (dist <= self.wp_radius_m)
+        self.arrived = (kind == _WAYPOINT) & (dist <= self.wp_radius_m)
 
         step_max = self.accel_max_mps2 * dt_s
         self.speed_slewed_mps += np.clip(speed - self.speed_slewed_mps, -step_max, step_max)
@@ -89,15 +98,15 @@ class FleetController:
         ff = np.where(ratio >= 0, ratio * ratio, -ratio * ratio / np.maximum(dyn.reverse_ratio, 1e-3))
         thr = ff + self.speed_p * err + self.speed_i * self.speed_integral
 
-        hold_heading = np.where(kind == TargetKind.STOP, yaw, heading)
+        hold_heading = np.where(kind == _STOP, yaw, heading)
         rate = np.clip(self.heading_p * wrap_pi(hold_heading - yaw),
                        -self.turn_rate_max_rps, self.turn_rate_max_rps)
-        rate = np.where(kind == TargetKind.TURN_RATE_SPEED,
+        rate = np.where(kind == _TURN_RATE_SPEED,
                         np.clip(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
-        loiter_in = (kind == TargetKind.LOITER) & ~loiter_out
+        loiter_in = (kind == _LOITER) & ~loiter_out
         rate = np.where(loiter_in, 0.0, rate)
 
-        off = kind == TargetKind.MOTORS_OFF
+        off = kind == _MOTORS_OFF
         self.speed_integral[off] = 0.0
         self.speed_slewed_mps[off] = dyn.surge_mps[off]
         dyn.throttle_cmd = np.where(off, 0.0, np.clip(thr, -1.0, 1.0))

@@ -315,6 +315,7 @@ class Mission:
         self.links = [self._link(i) for i in range(len(self.sysids))]
         self.sensed = SensedTruth(self.world, self.true_positions)
         oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
+        self._oracle = oracle is self.sensed
         self.planner = PlannerSide(cfg, rng, self.dataplane, self.sysids, self.specs, self.links, targets=oracle,
                                    record=record_dir is not None)
         self.central, self.boat_planners, self.pictures = self.planner.central, self.planner.boat_planners, self.planner.pictures
@@ -367,7 +368,8 @@ class Mission:
 
     def _tick(self, now_us: int) -> None:
         self.boats.after_step(now_us)
-        self.sensed.update()
+        if self._oracle:
+            self.sensed.update()
         self.planner.step(now_us)
 
     def tracking_metrics(self) -> dict:

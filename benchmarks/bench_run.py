@@ -1,0 +1,40 @@
+"""Wall time and real-time factor of `configs/paper_20_targets.yaml` (20 boats, 20 moving
+targets, 600 s), in process and as separate processes. Targets: in process <= 15 s wall
+(>= 40x real time); processes within 3x of in process.
+
+    python benchmarks/bench_run.py [--duration-s S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+
+from bridge.config import load_yaml
+from swarm_planner.deploy_processes import run_processes
+from swarm_planner.runner import MissionConfig, run_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration-s", type=float, default=None, help="override the 600 s")
+    args = ap.parse_args()
+    cfg = load_yaml(ROOT / "configs" / "paper_20_targets.yaml", MissionConfig)
+    if args.duration_s:
+        cfg = dataclasses.replace(cfg, duration_s=args.duration_s)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, run in (("inprocess", run_mission), ("processes", run_processes)):
+            s = run(cfg, Path(tmp) / name, figures=False)
+            rows.append({"deploy": name, "sim_s": s["sim_time_s"], **s["wall"]})
+            print(json.dumps(rows[-1]), flush=True)
+    print(json.dumps({"processes_over_inprocess": round(rows[1]["seconds"] / rows[0]["seconds"], 2)}))
+
+
+if __name__ == "__main__":
+    main()
