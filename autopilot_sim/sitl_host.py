@@ -97,7 +97,10 @@ class SitlHost:
 
     def own_link(self, index: int) -> MavlinkLink:
         """Boat `index`'s own link (its TCP port or in-process pair)."""
-        return next(link for link, _port, boat in self._own_links if boat.index == index)
+        for link, _port, boat in self._own_links:
+            if boat.index == index:
+                return link
+        raise KeyError(f"boat {index} has no own link")
 
     def detach(self, index: int) -> None:
         """Close and drop boat `index`'s own links: it goes silent, as a boat lost at sea."""

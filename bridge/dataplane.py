@@ -21,7 +21,7 @@ from bridge import payload as codec
 from bridge.config import bounds
 from bridge.keyspace import boat_key, check_fleet, parse_boat_key, truth_key
 from bridge.pubsub import InProcessBus, PubSub, QoS
-from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, open_zenoh
+from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, ZenohPubSub, open_zenoh
 
 Stream = Literal["state", "detections", "tracks", "truth"]
 STREAM_QOS: dict[str, QoS] = {
@@ -262,6 +262,15 @@ class DataPlaneFactory:
             plane = DataPlane(self.bus.session(), self.cfg.fleet)
         else:
             plane = DataPlane(open_zenoh(self.cfg.zenoh, self.router_endpoint), self.cfg.fleet)
+        self._opened.append(plane)
+        return plane
+
+    def open_local(self) -> DataPlane:
+        """A session for a participant in this process: over the embedded router's own
+        session when there is one (no network hop), else as `open`."""
+        if self.bus is not None or self.router_endpoint is None:
+            return self.open()
+        plane = DataPlane(ZenohPubSub.over(self.router.session), self.cfg.fleet)
         self._opened.append(plane)
         return plane
 

@@ -187,10 +187,25 @@ class ZenohPubSub:
             self.session = zenoh.open(_config(mode, connect, listen, multicast_scouting, open_timeout_s))
         except zenoh.ZError as exc:
             raise OSError(f"cannot open a Zenoh {mode} session to {list(connect)}: {exc}") from None
+        self._init_state(queue_capacity)
+
+    @classmethod
+    def over(cls, session, queue_capacity: int = 65536) -> ZenohPubSub:
+        """The contract over an already open session (the embedded router's own: a
+        participant in the router's process then reaches it without a network hop). Closing
+        this undeclares what it declared and leaves the session open."""
+        self = cls.__new__(cls)
+        self.session = session
+        self._init_state(queue_capacity)
+        self._owns_session = False
+        return self
+
+    def _init_state(self, queue_capacity: int) -> None:
         self.closed = False
         self.queue_capacity = queue_capacity
         self._subs: list = []
         self._keep: list = []
+        self._owns_session = True
 
     def publisher(self, key: str, qos: QoS = DEFAULT_QOS) -> _ZenohPublisher:
         pub = self.session.declare_publisher(key_expr(key), congestion_control=_CONGESTION[qos.congestion],
@@ -224,7 +239,14 @@ class ZenohPubSub:
         self.closed = True
         for sub in self._subs:
             sub.close()
-        self.session.close()
+        if self._owns_session:
+            self.session.close()
+            return
+        for entity in self._keep:  # a borrowed session lives on: withdraw what we declared
+            try:
+                entity.undeclare()
+            except zenoh.ZError:  # already undeclared by its owner
+                pass
 
 
 def open_zenoh(cfg: ZenohConfig, router_endpoint: str | None = None) -> ZenohPubSub:

@@ -138,7 +138,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     urls = {str(s): url for s, url in host.endpoints}
     specs = {str(s): dataclasses.asdict(sp) for s, sp in boats.specs.items()}
     groups = [[s] for s in boats.sysids] if cfg.mode == "per_boat" else [list(boats.sysids)]
-    clock = factory.open().pubsub
+    clock = factory.open_local().pubsub
     go_key, ack_key = _keys(cfg.dataplane.fleet)
     ack_sub = clock.subscribe(f"{ack_key}/*")
     go_pub = clock.publisher(go_key, CLOCK_QOS)

@@ -137,7 +137,7 @@ class BoatsSide:
                                             float(self.world.sensors.radius_m[i]))
                           for i, (b, h) in enumerate(zip(boats, hulls))}
             self.snapshot = self.host.fleet.snapshot
-        self.plane = factory.open()
+        self.plane = factory.open_local()
         self.publisher = WorldPublisher(len(self.sysids), self.snapshot, self.world, self.plane, None)
         self.recorder = TruthRecorder(cfg.world.area, self.sysids, self.world.sensors.radius_m) if record else None
         self.period_us = int(round(cfg.planner.iteration_s * 1e6))
