@@ -146,7 +146,8 @@ def _run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _stop)
     progress = _Progress(not args.quiet and sys.stderr.isatty())
     try:
-        summary = run_mission(cfg, out, should_stop=lambda: stop["flag"], progress=progress, source=str(args.scenario))
+        summary = run_mission(cfg, out, should_stop=lambda: stop["flag"], progress=progress, source=str(args.scenario),
+                              speedup=args.speedup)
     except (ConfigError, ValueError, OSError) as exc:
         progress.close()
         print(f"usv-swarm run: {exc}", file=sys.stderr)
@@ -242,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--deploy", choices=["inprocess", "processes"], default="inprocess",
                      help="inprocess: one process, lock-step (default); processes: SITL host here, "
                           "planner process(es) apart, MAVLink over TCP, data plane over Zenoh, same results")
+    run.add_argument("--speedup", type=float, default=None,
+                     help="pace sim time to the wall clock at this factor (default: lock-step, as fast as it goes)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
 

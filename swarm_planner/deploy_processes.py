@@ -29,7 +29,14 @@ from bridge.net import TcpClientTransport
 from bridge.pubsub import QoS
 from bridge.rng import RngStreams
 from swarm_planner.ports import BoatSpec
-from swarm_planner.runner import BoatsSide, MissionConfig, PlannerSide, gcs_link, write_results
+from swarm_planner.runner import (
+    BoatsSide,
+    MissionConfig,
+    PlannerSide,
+    gcs_link,
+    pace,
+    write_results,
+)
 
 CLOCK_QOS = QoS(congestion="block", priority="real_time", express=True)
 WAIT_STEP_S = 0.0  # yield, not sleep: a sleep costs ~0.4 ms here, several per tick
@@ -121,7 +128,7 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
 
 
 def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
-                  source: str = "mission", figures: bool = True) -> dict:
+                  source: str = "mission", figures: bool = True, speedup: float | None = None) -> dict:
     """Run `cfg` as a multi-process co-simulation; writes the same run directory as
     `run_mission` and returns the summary."""
     if cfg.external or cfg.targets_from != "tracks":
@@ -134,6 +141,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     factory = DataPlaneFactory(zcfg.dataplane)
     boats = BoatsSide(zcfg, RngStreams(cfg.seed), factory, source, base_port=0, record=True)
     host = boats.host
+    if speedup is not None:  # real time: the coordinator paces every tick to the wall clock
+        host.tick_hooks.append(pace(speedup))
     host.tick_hooks.append(boats.after_step)
     urls = {str(s): url for s, url in host.endpoints}
     specs = {str(s): dataclasses.asdict(sp) for s, sp in boats.specs.items()}

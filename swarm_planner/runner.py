@@ -29,7 +29,7 @@ from autopilot_sim.scenario import FleetConfig
 from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from autopilot_sim.world import World, WorldConfig
 from autopilot_sim.world_publisher import WorldPublisher
-from bridge.clock import LockstepClock, Stopwatch
+from bridge.clock import LockstepClock, Stopwatch, WallClock
 from bridge.config import bounds, from_dict, to_dict
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
@@ -412,8 +412,23 @@ def gcs_link(cfg: MissionConfig, transport, sysid: int, plane: LocalTangentPlane
     return GcsLink(link, plane, cfg.gcs)
 
 
+def pace(speedup: float | None):
+    """None for lock-step as fast as it goes; else a function that sleeps until sim time
+    `now_us` is due on a wall clock running `speedup` times real time."""
+    if speedup is None:
+        return None
+    import time
+
+    clock = WallClock(speedup)
+
+    def wait(now_us: int) -> None:
+        while (s := clock.wall_seconds_until(now_us)) > 0:
+            time.sleep(min(s, 0.05))
+    return wait
+
+
 def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
-                source: str = "mission", figures: bool = True) -> dict:
+                source: str = "mission", figures: bool = True, speedup: float | None = None) -> dict:
     """Run `cfg` to its duration (or until `should_stop()`), writing the run directory:
     scenario.yaml, summary.json, timeseries.csv, tracks.csv, truth.csv, mavlink/*.tlog and
     figures/. Returns the summary. `progress(sim_s, duration_s, realtime_factor)` is called
@@ -423,6 +438,8 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     watch = Stopwatch()
     m = Mission(cfg, source=source, record_dir=out)
+    if speedup is not None and not cfg.external:
+        m.host.tick_hooks.insert(0, pace(speedup))
     interrupted = False
     never_ready: list[int] = []
     try:

@@ -174,3 +174,14 @@ def test_the_cli_runs_the_processes_deployment(tmp_path):
                           "--quiet"], capture_output=True, text=True, timeout=180)
     assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["sim_time_s"] == pytest.approx(5.0)
+
+
+def test_speedup_paces_the_run_to_the_wall_clock_and_keeps_the_results(tmp_path):
+    from bridge.clock import Stopwatch
+
+    cfg = from_dict(MissionConfig, {**SMALL, "duration_s": 4}, source="test")
+    fast = run_mission(cfg, tmp_path / "fast", figures=False)
+    watch = Stopwatch()
+    paced = run_mission(cfg, tmp_path / "paced", figures=False, speedup=2.0)
+    assert watch.elapsed_s >= 1.9  # 4 s of sim time at twice real time
+    assert _without_wall(fast) == _without_wall(paced)
