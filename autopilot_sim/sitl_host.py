@@ -23,6 +23,7 @@ from autopilot_sim.scenario import FleetConfig
 from bridge.clock import LockstepClock, WallClock
 from bridge.endpoint import Endpoint, parse_endpoint
 from bridge.geodesy import LocalTangentPlane
+from bridge.loop import TickLoop
 from bridge.mavlink_codec import decode
 from bridge.mavlink_link import MavlinkLink
 from bridge.net import TcpServerTransport, open_transport
@@ -41,7 +42,7 @@ SERIAL0 = 0
 OUT_CHANNEL = 1
 
 
-class SitlHost:
+class SitlHost(TickLoop):
     """The boats of `cfg`, their links and the loop that drives them."""
 
     def __init__(self, cfg: FleetConfig, seed: int, clock: LockstepClock | WallClock,
@@ -155,20 +156,6 @@ class SitlHost:
         except Exception:  # a checked frame pymavlink still cannot build: count, drop
             link.counters.decode_errors += 1
             return None
-
-    def run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
-        """Step until `done()` or `timeout_s` of sim time passed; True if done."""
-        end = self.now_us + int(timeout_s * 1e6)
-        while self.now_us < end:
-            if done():
-                return True
-            self.step()
-        return done()
-
-    def run_for(self, duration_s: float) -> None:
-        end = self.now_us + int(duration_s * 1e6)
-        while self.now_us < end:
-            self.step()
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Run paced to a `WallClock` until `should_stop()` (checked at least every 50 ms)."""

@@ -25,6 +25,7 @@ from bridge.clock import WallClock
 from bridge.config import bounds
 from bridge.endpoint import parse_endpoint
 from bridge.geodesy import LocalTangentPlane
+from bridge.loop import TickLoop
 
 UNPLACED_M = 1e9  # a boat that has not reported a position yet is "far away" for the world
 TICK_US = 20_000
@@ -44,7 +45,7 @@ class ExternalBoat:
         parse_endpoint(self.url)
 
 
-class ExternalFleet:
+class ExternalFleet(TickLoop):
     def __init__(self, boats: tuple[ExternalBoat, ...], plane: LocalTangentPlane) -> None:
         self.cfg = boats
         self.plane = plane
@@ -76,19 +77,6 @@ class ExternalFleet:
         self.now_us = nxt
         for hook in self.tick_hooks:
             hook(self.now_us)
-
-    def run_for(self, seconds: float) -> None:
-        end = self.now_us + int(seconds * 1e6)
-        while self.now_us < end:
-            self.step()
-
-    def run_until(self, done, timeout_s: float) -> bool:
-        end = self.now_us + int(timeout_s * 1e6)
-        while self.now_us < end:
-            if done():
-                return True
-            self.step()
-        return done()
 
     def detach(self, index: int) -> None:
         raise ValueError("a real boat cannot be killed from the planner")
