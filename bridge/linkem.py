@@ -1,0 +1,254 @@
+"""Link emulation on the simulation clock: delay, jitter, loss, duplication, reordering,
+bandwidth with a bounded queue, corruption, outages and range-dependent loss.
+
+`LinkModel` describes one direction of a link; `LinkEmulator` applies it to the packets
+(datagrams, or MAVLink frames) submitted to it, drawing from one named RNG stream, and hands
+them out when they are due in sim time - deterministic in lock-step, paced by whoever
+advances the clock in real time. Per packet, in order:
+
+1. outage: dropped while `now` is inside a scheduled outage window;
+2. range: beyond `comm_range_m` nothing is delivered; inside, loss grows linearly from 0 at
+   `range_loss_start_m` to `range_loss_at_range` at the range (distance given per packet);
+3. loss: Bernoulli(`loss_prob`), or Gilbert-Elliott with a good and a bad state (transition
+   probabilities per packet, a loss probability in each state) for bursts;
+4. bandwidth: with `bandwidth_bps` > 0 the packet queues behind the ones before it and takes
+   len * 8 / bps to serialise; a packet that would make the queue exceed `queue_bytes` is
+   dropped (tail drop);
+5. delay: `delay_s` + jitter (normal, uniform or Pareto, optionally correlated with the last
+   draw as netem does); order is kept unless the packet is picked for reordering
+   (`reorder_prob`: it is held `reorder_gap_s` longer, so later packets overtake it);
+6. corruption: with `corrupt_prob` one random bit is flipped (a MAVLink receiver sees a CRC
+   error);
+7. duplication: with `duplicate_prob` a second copy follows.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from bridge.config import bounds
+
+
+@dataclass(frozen=True)
+class LinkModel:
+    """One direction of a link (the `link:` sections of a scenario, and `usv-swarm linkem`)."""
+
+    delay_s: float = field(default=0.0, metadata=bounds(ge=0))
+    jitter: Literal["none", "normal", "uniform", "pareto"] = "none"
+    jitter_s: float = field(default=0.0, metadata=bounds(ge=0))
+    jitter_correlation: float = field(default=0.0, metadata=bounds(ge=0, lt=1))
+    pareto_shape: float = field(default=2.5, metadata=bounds(gt=1))
+    loss: Literal["none", "bernoulli", "gilbert_elliott"] = "none"
+    loss_prob: float = field(default=0.0, metadata=bounds(ge=0, le=1))
+    ge_good_to_bad: float = field(default=0.01, metadata=bounds(ge=0, le=1))
+    ge_bad_to_good: float = field(default=0.3, metadata=bounds(gt=0, le=1))
+    ge_loss_good: float = field(default=0.0, metadata=bounds(ge=0, le=1))
+    ge_loss_bad: float = field(default=1.0, metadata=bounds(ge=0, le=1))
+    duplicate_prob: float = field(default=0.0, metadata=bounds(ge=0, le=1))
+    reorder_prob: float = field(default=0.0, metadata=bounds(ge=0, le=1))
+    reorder_gap_s: float = field(default=0.05, metadata=bounds(ge=0))
+    bandwidth_bps: float = field(default=0.0, metadata=bounds(ge=0))
+    queue_bytes: int = field(default=65536, metadata=bounds(ge=1))
+    corrupt_prob: float = field(default=0.0, metadata=bounds(ge=0, le=1))
+    outages_s: tuple[tuple[float, float], ...] = ()
+    comm_range_m: float = field(default=0.0, metadata=bounds(ge=0))  # 0: unlimited
+    range_loss_start_m: float = field(default=0.0, metadata=bounds(ge=0))
+    range_loss_at_range: float = field(default=0.0, metadata=bounds(ge=0, le=1))
+
+    def __post_init__(self) -> None:
+        for a, b in self.outages_s:
+            if not 0 <= a < b:
+                raise ValueError(f"outage windows must be [start, end) with 0 <= start < end, got [{a}, {b}]")
+
+
+@dataclass
+class LinkCounters:
+    sent: int = 0
+    delivered: int = 0
+    lost: int = 0
+    queue_drops: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    corrupted: int = 0
+    out_of_range: int = 0
+    outage_drops: int = 0
+
+
+class LinkEmulator:
+    """Packets in (`submit`), due packets out (`due`), on integer-microsecond sim time."""
+
+    def __init__(self, model: LinkModel, rng: np.random.Generator) -> None:
+        self.model = model
+        self.rng = rng
+        self.counters = LinkCounters()
+        self.latencies_us: list[int] = []
+        self._heap: list[tuple] = []  # (due_us, order, seq, data, sent_us, tag)
+        self._order = 0
+        self._seq = 0
+        self._bad = False
+        self._last_jitter_s = 0.0
+        self._last_due_us = 0
+        self._busy_until_us = 0
+        self._queued: list[tuple[int, int]] = []  # (start of serialisation, bytes) still waiting
+        self._max_delivered_seq = -1
+
+    # ------------------------------------------------------------ in
+
+    def submit(self, data: bytes, now_us: int, distance_m: float | None = None, tag=None) -> None:
+        """Offer a packet at `now_us`; `distance_m` between the ends (range models), `tag`
+        travels with it (a transport's peer)."""
+        m, c = self.model, self.counters
+        c.sent += 1
+        seq = self._seq
+        self._seq += 1
+        if any(a * 1e6 <= now_us < b * 1e6 for a, b in m.outages_s):
+            c.outage_drops += 1
+            return
+        if distance_m is not None and m.comm_range_m > 0:
+            if distance_m > m.comm_range_m:
+                c.out_of_range += 1
+                return
+            span = m.comm_range_m - m.range_loss_start_m
+            if span > 0 and distance_m > m.range_loss_start_m:
+                p = m.range_loss_at_range * (distance_m - m.range_loss_start_m) / span
+                if self.rng.random() < p:
+                    c.lost += 1
+                    return
+        if self._lose():
+            c.lost += 1
+            return
+        start_us = now_us
+        if m.bandwidth_bps > 0:
+            self._queued = [(s, n) for s, n in self._queued if s > now_us]
+            if sum(n for _, n in self._queued) + len(data) > m.queue_bytes:
+                c.queue_drops += 1
+                return
+            start_us = max(now_us, self._busy_until_us)
+            self._busy_until_us = start_us + int(round(len(data) * 8 / m.bandwidth_bps * 1e6))
+            if start_us > now_us:
+                self._queued.append((start_us, len(data)))
+            start_us = self._busy_until_us
+        due = start_us + int(round((m.delay_s + self._jitter()) * 1e6))
+        if m.reorder_prob > 0 and self.rng.random() < m.reorder_prob:
+            due += int(round(m.reorder_gap_s * 1e6))
+        else:
+            due = max(due, self._last_due_us)  # order kept unless picked for reordering
+            self._last_due_us = due
+        if m.corrupt_prob > 0 and self.rng.random() < m.corrupt_prob and data:
+            buf = bytearray(data)
+            bit = int(self.rng.integers(len(buf) * 8))
+            buf[bit // 8] ^= 1 << (bit % 8)
+            data = bytes(buf)
+            c.corrupted += 1
+        self._push(due, seq, data, now_us, tag)
+        if m.duplicate_prob > 0 and self.rng.random() < m.duplicate_prob:
+            c.duplicated += 1
+            self._push(due, seq, data, now_us, tag)
+
+    def _push(self, due_us: int, seq: int, data: bytes, sent_us: int, tag) -> None:
+        heapq.heappush(self._heap, (due_us, self._order, seq, data, sent_us, tag))
+        self._order += 1
+
+    def _lose(self) -> bool:
+        m = self.model
+        if m.loss == "bernoulli":
+            return self.rng.random() < m.loss_prob
+        if m.loss == "gilbert_elliott":
+            flip = m.ge_bad_to_good if self._bad else m.ge_good_to_bad
+            if self.rng.random() < flip:
+                self._bad = not self._bad
+            return self.rng.random() < (m.ge_loss_bad if self._bad else m.ge_loss_good)
+        return False
+
+    def _jitter(self) -> float:
+        m = self.model
+        if m.jitter == "none" or m.jitter_s == 0:
+            return 0.0
+        if m.jitter == "normal":
+            fresh = self.rng.normal(0.0, m.jitter_s)
+        elif m.jitter == "uniform":
+            fresh = self.rng.uniform(-m.jitter_s, m.jitter_s)
+        else:  # Pareto: heavy right tail, scale jitter_s (netem's "pareto" is similar in spirit)
+            fresh = m.jitter_s * self.rng.pareto(m.pareto_shape)
+        j = m.jitter_correlation * self._last_jitter_s + (1.0 - m.jitter_correlation) * fresh
+        self._last_jitter_s = j
+        return max(j, -m.delay_s)  # never before it was sent
+
+    # ------------------------------------------------------------ out
+
+    def due(self, now_us: int) -> list[tuple]:
+        """(tag, data) of the packets whose delivery time has come, in delivery order."""
+        out = []
+        heap = self._heap
+        while heap and heap[0][0] <= now_us:
+            due, _, seq, data, sent_us, tag = heapq.heappop(heap)
+            if seq < self._max_delivered_seq:
+                self.counters.reordered += 1
+            self._max_delivered_seq = max(self._max_delivered_seq, seq)
+            self.counters.delivered += 1
+            self.latencies_us.append(due - sent_us)
+            out.append((tag, data))
+        return out
+
+    @property
+    def in_flight(self) -> int:
+        return len(self._heap)
+
+    def latency_percentiles_ms(self, qs=(50, 90, 99)) -> dict[str, float]:
+        if not self.latencies_us:
+            return {}
+        a = np.asarray(self.latencies_us) / 1000.0
+        return {f"p{q}": float(np.percentile(a, q)) for q in qs}
+
+
+class EmulatedTransport:
+    """Any `Transport` behind a link model, each direction on its own emulator (None: that
+    direction passes untouched). `now_us()` is the sim clock; `distance_m()` the distance
+    between the ends for range models. Packets due are sent (out) or returned (in) whenever
+    the transport is polled, so poll at least once per tick."""
+
+    def __init__(self, inner, outbound: LinkEmulator | None, inbound: LinkEmulator | None, now_us,
+                 distance_m=None) -> None:
+        self.inner = inner
+        self.outbound = outbound
+        self.inbound = inbound
+        self._now_us = now_us
+        self._distance_m = distance_m or (lambda: None)
+
+    def send(self, data: bytes, peer=None) -> None:
+        if self.outbound is None:
+            self.inner.send(data, peer)
+            return
+        now = self._now_us()
+        self.outbound.submit(data, now, self._distance_m(), tag=peer)
+        self._flush(now)
+
+    def _flush(self, now: int) -> None:
+        if self.outbound is not None:
+            for peer, data in self.outbound.due(now):
+                self.inner.send(data, peer)
+
+    def poll(self):
+        now = self._now_us()
+        self._flush(now)
+        got = self.inner.poll()
+        if self.inbound is None:
+            return got
+        out = []
+        for peer, data in got:
+            if not data:  # a peer leaving is not a packet
+                out.append((peer, data))
+            else:
+                self.inbound.submit(data, now, self._distance_m(), tag=peer)
+        out.extend(self.inbound.due(now))
+        return out
+
+    def peers(self):
+        return self.inner.peers()
+
+    def close(self) -> None:
+        self.inner.close()

@@ -1,0 +1,137 @@
+"""Link emulation against its model: statistics over many packets, determinism, MAVLink."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from bridge.config import ConfigError, from_dict
+from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
+from bridge.mavlink_codec import FrameParser, MavlinkEncoder
+from bridge.rng import RngStreams
+from bridge.transport import InProcessTransport
+
+N = 20000
+
+
+def _run(model: LinkModel, n: int = N, period_us: int = 1000, size: int = 40, seed: int = 1, distance=None):
+    em = LinkEmulator(model, RngStreams(seed).stream("link/test"))
+    out = []
+    for k in range(n):
+        em.submit(k.to_bytes(4, "big") + bytes(size - 4), k * period_us, distance)
+        out.extend(em.due(k * period_us))
+    out.extend(em.due(10**15))
+    return em, [int.from_bytes(d[:4], "big") for _, d in out]
+
+
+def test_bernoulli_loss_rate_matches():
+    em, got = _run(LinkModel(loss="bernoulli", loss_prob=0.2))
+    rate = 1 - len(got) / N
+    assert abs(rate - 0.2) < 4 * math.sqrt(0.2 * 0.8 / N)
+    assert em.counters.lost == N - len(got)
+
+
+def test_gilbert_elliott_bursts_have_the_configured_mean_length_and_rate():
+    model = LinkModel(loss="gilbert_elliott", ge_good_to_bad=0.02, ge_bad_to_good=0.25, ge_loss_bad=1.0)
+    _, got = _run(model, n=100000)
+    delivered = np.zeros(100000, dtype=bool)
+    delivered[got] = True
+    lost = ~delivered
+    edges = np.diff(np.r_[0, lost.astype(int), 0])
+    bursts = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+    assert bursts.mean() == pytest.approx(1 / 0.25, rel=0.08)  # geometric, mean 1 / p(bad->good)
+    stationary_bad = 0.02 / (0.02 + 0.25)
+    assert lost.mean() == pytest.approx(stationary_bad, rel=0.1)
+
+
+def test_delay_and_normal_jitter_percentiles():
+    em, _ = _run(LinkModel(delay_s=0.1, jitter="normal", jitter_s=0.01), period_us=50_000, n=5000)
+    lat = np.asarray(em.latencies_us) / 1e6
+    # order is kept, which can only push packets later; with 50 ms spacing it never binds
+    assert np.median(lat) == pytest.approx(0.1, abs=0.001)
+    assert np.percentile(lat, 84.13) - np.median(lat) == pytest.approx(0.01, rel=0.08)
+
+
+def test_correlated_pareto_jitter_has_a_heavy_right_tail():
+    em, _ = _run(LinkModel(delay_s=0.05, jitter="pareto", jitter_s=0.005, jitter_correlation=0.5),
+                 period_us=100_000, n=5000)
+    lat = np.asarray(em.latencies_us) / 1e6
+    assert lat.min() >= 0.05 and np.percentile(lat, 99) - np.median(lat) > 3 * (np.median(lat) - 0.05)
+
+
+def test_bandwidth_limits_throughput_and_queues_then_drops_at_the_tail():
+    model = LinkModel(bandwidth_bps=80_000, queue_bytes=2000)  # 10 kB/s; 100 B packets every 5 ms = 20 kB/s offered
+    em, got = _run(model, n=4000, period_us=5000, size=100)
+    seconds = 4000 * 0.005
+    assert len(got) * 100 / seconds == pytest.approx(10_000, rel=0.05)
+    assert em.counters.queue_drops == pytest.approx(2000, rel=0.05)
+    lat = np.asarray(em.latencies_us) / 1e6
+    assert lat.min() == pytest.approx(0.01, abs=1e-6)  # 100 B at 80 kbit/s
+    assert lat.max() <= (2000 + 100) * 8 / 80_000 + 1e-3  # never more than a full queue
+
+
+def test_duplication_and_reordering_rates():
+    em, got = _run(LinkModel(duplicate_prob=0.1, reorder_prob=0.05, reorder_gap_s=0.01))
+    assert em.counters.duplicated / N == pytest.approx(0.1, abs=4 * math.sqrt(0.09 / N))
+    assert len(got) == N + em.counters.duplicated
+    inversions = sum(1 for a, b in zip(got, got[1:]) if b < a)
+    assert inversions > 0 and em.counters.reordered > 0.04 * N
+
+
+def test_corruption_flips_a_bit_that_mavlink_reports_as_a_crc_error():
+    a, b = InProcessTransport.pair()
+    clock = {"us": 0}
+    em = LinkEmulator(LinkModel(corrupt_prob=1.0), RngStreams(3).stream("link/corrupt"))
+    tx = EmulatedTransport(a, em, None, lambda: clock["us"])
+    enc = MavlinkEncoder(1, 1)
+    for _ in range(200):
+        tx.send(enc.encode(M.MAVLink_heartbeat_message(11, 3, 0, 0, 4, 3)))
+    parser = FrameParser()
+    frames = [f for _, data in b.poll() for f in parser.feed(data)]
+    bad = parser.counters.crc_errors + parser.counters.bad_flags + parser.counters.unknown_ids
+    assert em.counters.corrupted == 200 and len(frames) < 200 and bad > 100
+
+
+def test_outages_and_range_cut_the_link():
+    em, got = _run(LinkModel(outages_s=((5.0, 8.0),)), n=10000)
+    assert em.counters.outage_drops == 3000 and all(not 5000 <= k < 8000 for k in got)
+    far, g1 = _run(LinkModel(comm_range_m=500.0), n=1000, distance=600.0)
+    assert g1 == [] and far.counters.out_of_range == 1000
+    mid, g2 = _run(LinkModel(comm_range_m=500.0, range_loss_start_m=100.0, range_loss_at_range=0.8),
+                   n=20000, distance=300.0)
+    assert 1 - len(g2) / 20000 == pytest.approx(0.4, abs=0.02)  # linear: halfway to the range
+
+
+def test_same_seed_same_deliveries_and_another_seed_differs():
+    model = LinkModel(delay_s=0.02, jitter="uniform", jitter_s=0.01, loss="bernoulli", loss_prob=0.1,
+                      duplicate_prob=0.05, reorder_prob=0.05)
+    a, ga = _run(model, n=3000, seed=7)
+    b, gb = _run(model, n=3000, seed=7)
+    c, gc = _run(model, n=3000, seed=8)
+    assert ga == gb and a.latencies_us == b.latencies_us
+    assert ga != gc
+
+
+def test_emulated_transport_delays_delivery_in_sim_time():
+    a, b = InProcessTransport.pair()
+    clock = {"us": 0}
+    tx = EmulatedTransport(a, LinkEmulator(LinkModel(delay_s=0.25), RngStreams(1).stream("x")), None,
+                           lambda: clock["us"])
+    tx.send(b"hello")
+    assert b.poll() == []
+    clock["us"] = 249_999
+    tx.poll()
+    assert b.poll() == []
+    clock["us"] = 250_000
+    tx.poll()
+    assert [d for _, d in b.poll()] == [b"hello"]
+
+
+def test_bad_link_config_is_named():
+    with pytest.raises(ConfigError, match=r"link\.loss_prob: must be <= 1, got 1.5"):
+        from_dict(LinkModel, {"loss_prob": 1.5}, source="s.yaml", path="link")
+    with pytest.raises(ConfigError, match="outage windows"):
+        from_dict(LinkModel, {"outages_s": [[5, 2]]}, source="s.yaml", path="link")
