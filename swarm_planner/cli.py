@@ -219,6 +219,48 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _linkem(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from bridge.linkem import LinkModel
+    from bridge.linkem_proxy import LinkemProxy
+
+    try:
+        base: dict = {}
+        if args.link:
+            base = load_yaml_mapping(args.link)
+        up = from_dict(LinkModel, base.get("up", base.get("both", {})) or {}, source=str(args.link or "<cli>"), path="up")
+        down = from_dict(LinkModel, base.get("down", base.get("both", {})) or {}, source=str(args.link or "<cli>"),
+                         path="down")
+        over = {k: v for k, v in (("delay_s", args.delay_s), ("jitter_s", args.jitter_s)) if v is not None}
+        if args.jitter_s:
+            over["jitter"] = "normal"
+        if args.loss_prob is not None:
+            over.update(loss="bernoulli", loss_prob=args.loss_prob)
+        if over:
+            up, down = dataclasses.replace(up, **over), dataclasses.replace(down, **over)
+        proxy = LinkemProxy(args.listen, args.forward, up, down, args.seed)
+    except (ConfigError, EndpointError, ValueError, OSError) as exc:
+        print(f"usv-swarm linkem: {exc}", file=sys.stderr)
+        return 2
+    stop = {"flag": False}
+
+    def _stop(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    addr = proxy.listen_address
+    print(f"usv-swarm linkem: {args.listen} -> {args.forward}" + (f" (listening on {addr[0]}:{addr[1]})" if addr else ""),
+          flush=True)
+    try:
+        proxy.run(lambda: stop["flag"])
+    finally:
+        print(proxy.report(), flush=True)
+        proxy.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="usv-swarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -257,6 +299,19 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", type=Path, default=None, help="directory (default runs/<name>-compare)")
     cmp_.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPU count)")
     cmp_.set_defaults(func=_compare)
+
+    lk = sub.add_parser("linkem", help="a link emulator between two MAVLink endpoints, in real time",
+                        description="Forward --listen <-> --forward (UDP or TCP, both directions) through the "
+                                    "link model: delay, jitter, loss... Prints per-direction counters when stopped.")
+    lk.add_argument("--listen", required=True, help="e.g. udpin:127.0.0.1:14550 or tcpin:127.0.0.1:5770")
+    lk.add_argument("--forward", required=True, help="e.g. udpout:127.0.0.1:14551 or tcp:127.0.0.1:5760")
+    lk.add_argument("--delay-s", type=float, default=None, help="one-way delay, each direction")
+    lk.add_argument("--jitter-s", type=float, default=None, help="normal jitter sigma")
+    lk.add_argument("--loss-prob", type=float, default=None, help="Bernoulli loss probability")
+    lk.add_argument("--seed", type=int, default=1)
+    lk.add_argument("--link", type=Path, default=None,
+                    help="YAML with `both:` or `up:`/`down:` link models (every LinkModel field)")
+    lk.set_defaults(func=_linkem)
 
     val = sub.add_parser("validate", help="check a scenario and print it resolved",
                          description="Load SCENARIO, report the first error (file, field, value, expected), "

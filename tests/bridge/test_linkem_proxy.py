@@ -1,0 +1,68 @@
+"""`usv-swarm linkem` between two real UDP sockets on loopback: delay and loss."""
+
+from __future__ import annotations
+
+import select
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+CLI = Path(sys.executable).parent / "usv-swarm"
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_proxy_adds_the_configured_delay_and_loss_over_udp():
+    server = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    server.bind(("127.0.0.1", 0))
+    listen_port = _free_udp_port()
+    proc = subprocess.Popen([str(CLI), "linkem", "--listen", f"udpin:127.0.0.1:{listen_port}",
+                             "--forward", f"udpout:127.0.0.1:{server.getsockname()[1]}",
+                             "--delay-s", "0.05", "--loss-prob", "0.2", "--seed", "3"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert "listening on" in proc.stdout.readline()
+        warm = time.monotonic() + 10.0  # until the proxy forwards (its first loop can lag)
+        while time.monotonic() < warm:
+            client.sendto(b"\xff\xff\xff\xff", ("127.0.0.1", listen_port))
+            if select.select([server], [], [], 0.2)[0]:
+                break
+        time.sleep(0.3)
+        while select.select([server], [], [], 0.0)[0]:
+            server.recvfrom(64)
+        sent_at, delays, got = {}, [], set()
+        n = 300
+
+        def drain(timeout_s: float) -> None:
+            while select.select([server], [], [], timeout_s)[0]:
+                data, _ = server.recvfrom(64)
+                k = int.from_bytes(data, "big")
+                if k in sent_at:  # not a late warm-up packet
+                    got.add(k)
+                    delays.append(time.monotonic() - sent_at[k])
+                timeout_s = 0.0
+
+        for k in range(n):
+            sent_at[k] = time.monotonic()
+            client.sendto(k.to_bytes(4, "big"), ("127.0.0.1", listen_port))
+            drain(0.005)  # read while sending: arrival times are real
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            drain(0.05)
+        loss = 1 - len(got) / n
+        assert 0.13 < loss < 0.27
+        delays.sort()
+        assert 0.048 < delays[len(delays) // 2] < 0.06  # within a few ms of 50 ms
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=20)
+        client.close()
+        server.close()
+    assert "listen->forward: sent" in out and "lost" in out and "forward->listen" in out, (out, err)
