@@ -34,6 +34,7 @@ from bridge.config import bounds, from_dict, to_dict
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
 from bridge.geodesy import LocalTangentPlane
+from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
 from bridge.net import TcpClientTransport, open_transport
@@ -52,6 +53,12 @@ from swarm_planner.tracking.picture import BoatPicture, CentralPicture
 from swarm_planner.tracking.tracker import TrackerConfig
 
 MAX_BOATS = 255
+
+
+@dataclass(frozen=True)
+class MavlinkLinkConfig:
+    up: LinkModel | None = None
+    down: LinkModel | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +88,9 @@ class MissionConfig:
     external: tuple[ExternalBoat, ...] = ()
     #: External boats: how long to wait for GUIDED, armed and placed before starting, s.
     ready_timeout_s: float = field(default=120.0, metadata=bounds(gt=0))
+    #: Emulated planner-boat MAVLink links: `up` (planner to boat) and `down`, each boat its
+    #: own pair of emulators (streams `link/mavlink/<sysid>/up|down`); empty: ideal links.
+    mavlink_link: MavlinkLinkConfig = MavlinkLinkConfig()
 
 
 def _mean_gospa(scores: list[Gospa]) -> Gospa | None:
@@ -312,6 +322,7 @@ class Mission:
         self.host, self.world, self.sysids, self.specs = self.boats.host, self.boats.world, self.boats.sysids, self.boats.specs
         if cfg.external:
             self.host.vehicles = self.vehicles
+        self.emulators: list[LinkEmulator] = []
         self.links = [self._link(i) for i in range(len(self.sysids))]
         self.sensed = SensedTruth(self.world, self.true_positions)
         oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
@@ -331,7 +342,27 @@ class Mission:
         else:
             boat_end, transport = InProcessTransport.pair()
             self.host.attach(i, boat_end, SERIAL0)
+        em = self.cfg.mavlink_link
+        if em.up is not None or em.down is not None:
+            rng, s = RngStreams(self.cfg.seed), self.sysids[i]
+            up = LinkEmulator(em.up, rng.stream(f"link/mavlink/{s}/up")) if em.up else None
+            down = LinkEmulator(em.down, rng.stream(f"link/mavlink/{s}/down")) if em.down else None
+            transport = EmulatedTransport(transport, up, down, lambda: self.host.now_us)
+            self.emulators.extend(e for e in (up, down) if e is not None)
         return gcs_link(self.cfg, transport, self.sysids[i], self.host.plane, self.record_dir, self.unix_us)
+
+    def link_counters(self) -> dict:
+        """Emulated MAVLink links, summed over boats and directions, with latency p50/p99."""
+        if not self.emulators:
+            return {}
+        total: dict = {}
+        for em in self.emulators:
+            for k, v in vars(em.counters).items():
+                total[k] = total.get(k, 0) + v
+        lat = np.concatenate([np.asarray(em.latencies_us, dtype=float) for em in self.emulators]) / 1000.0
+        if lat.size:
+            total["latency_p50_ms"], total["latency_p99_ms"] = (float(np.percentile(lat, q)) for q in (50, 99))
+        return total
 
     def unix_us(self) -> int:
         """The sim clock as Unix time (the fleet's epoch + sim time; external runs: the wall
@@ -458,7 +489,8 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
         interrupted = True
     finally:
         summary = write_results(out, cfg, m.boats, [m.planner.report()], m.now_us / 1e6, interrupted,
-                                watch.elapsed_s, {"never_ready": never_ready})
+                                watch.elapsed_s, {"never_ready": never_ready,
+                                                  "links": {"mavlink": m.link_counters()}})
         m.close()
     if figures:
         from swarm_planner.figures import draw_run

@@ -185,3 +185,19 @@ def test_speedup_paces_the_run_to_the_wall_clock_and_keeps_the_results(tmp_path)
     paced = run_mission(cfg, tmp_path / "paced", figures=False, speedup=2.0)
     assert watch.elapsed_s >= 1.9  # 4 s of sim time at twice real time
     assert _without_wall(fast) == _without_wall(paced)
+
+
+def test_emulated_mavlink_links_delay_and_lose_deterministically_and_are_counted(tmp_path):
+    link = {"up": {"delay_s": 0.3, "loss": "bernoulli", "loss_prob": 0.2},
+            "down": {"delay_s": 0.1, "jitter": "uniform", "jitter_s": 0.02, "loss": "bernoulli", "loss_prob": 0.1}}
+    cfg = from_dict(MissionConfig, {**SMALL, "duration_s": 40, "mavlink_link": link}, source="test")
+    a = run_mission(cfg, tmp_path / "a", figures=False)
+    b = run_mission(cfg, tmp_path / "b", figures=False)
+    ideal = run_mission(from_dict(MissionConfig, {**SMALL, "duration_s": 40}, source="test"), tmp_path / "c", figures=False)
+    assert _without_wall(a) == _without_wall(b)
+    counters = a["links"]["mavlink"]
+    assert counters["sent"] > 0 and 0.1 < counters["lost"] / counters["sent"] < 0.2
+    assert 95 < counters["latency_p50_ms"] < 320
+    assert ideal["links"]["mavlink"] == {}
+    assert a["messages"]["mavlink_frames_in"] < ideal["messages"]["mavlink_frames_in"]
+    assert a["messages"]["setpoints_sent"] > 0
