@@ -88,17 +88,17 @@ class _SeqTracker:
 class StreamPublisher:
     def __init__(self, plane: DataPlane, stream: str, key: str) -> None:
         self._plane = plane
-        self._stream = stream
+        self.stream = stream
         self._pub = plane.pubsub.publisher(key, STREAM_QOS[stream])
         self._type = STREAM_TYPE[stream]
         self.seq = 0
 
     def put(self, msg: codec.Message) -> None:
         if not isinstance(msg, self._type):
-            raise TypeError(f"{self._stream} stream carries {self._type.__name__}, got {type(msg).__name__}")
+            raise TypeError(f"{self.stream} stream carries {self._type.__name__}, got {type(msg).__name__}")
         self._pub.put(codec.encode(msg, self.seq))
         self.seq += 1
-        self._plane.counters[self._stream].published += 1
+        self._plane.counters[self.stream].published += 1
 
 
 class StreamSubscription:
@@ -106,7 +106,6 @@ class StreamSubscription:
 
     def __init__(self, plane: DataPlane, stream: str, keyexpr: str, source: int | str = "*") -> None:
         self._plane = plane
-        self._stream = stream
         self.stream = stream
         self.source = source
         self._type = STREAM_TYPE[stream]
@@ -130,12 +129,12 @@ class StreamSubscription:
         else:
             out = [m for m in staged if m.time_us < before_us]
             self._staged = [m for m in staged if m.time_us >= before_us]
-        self._plane.counters[self._stream].received += len(out)
+        self._plane.counters[self.stream].received += len(out)
         return out
 
     def _read(self) -> list:
-        counters = self._plane.counters[self._stream]
-        trackers = self._plane._seq[self._stream]
+        counters = self._plane.counters[self.stream]
+        trackers = self._plane._seq[self.stream]
         out = []
         for sample in self._sub.poll():
             try:

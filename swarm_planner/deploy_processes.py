@@ -56,6 +56,13 @@ def _wait(cond, what: str, timeout_s: float = 60.0) -> None:
         time.sleep(WAIT_STEP_S)
 
 
+def _received(sub) -> int:
+    """What a subscription holds from the sources it listens to (decoded, kept or handed out)."""
+    if sub.source == "*":
+        return sum(sub.received_from.values())
+    return sub.received_from.get(sub.source, 0)
+
+
 def _expected(sub, published: dict[str, int]) -> int:
     prefix = f"{sub.stream}/"
     if sub.source == "*":
@@ -106,12 +113,7 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
                     for sub in subs:
                         sub.prefetch()
                     return (all(lk.link.counters.frames_in >= frames[str(s)] for lk, s in zip(links, mine))
-                            and all(sub_count(sub) >= _expected(sub, published) for sub in subs))
-
-                def sub_count(sub):
-                    if sub.source == "*":
-                        return sum(sub.received_from.values())
-                    return sub.received_from.get(sub.source, 0)
+                            and all(_received(sub) >= _expected(sub, published) for sub in subs))
 
                 _wait(ready, f"tick {go['k']} data")
                 now["us"] = go["now_us"]
