@@ -40,13 +40,7 @@ def _sitl(args: argparse.Namespace) -> int:
     except (ConfigError, EndpointError, ValueError, OSError) as exc:
         print(f"usv-swarm sitl: {exc}", file=sys.stderr)
         return 2
-    stop = {"flag": False}
-
-    def _stop(signum, frame):
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop_requested = _stop_on_signals()
     for sysid, url in host.endpoints:
         print(f"boat sysid={sysid} mavlink={url}", flush=True)
     if args.out:
@@ -57,7 +51,7 @@ def _sitl(args: argparse.Namespace) -> int:
         where = factory.cfg.zenoh.connect or (factory.router_endpoint,)
         print(f"data plane: zenoh {', '.join(where)} fleet={factory.cfg.fleet}", flush=True)
     try:
-        host.run(lambda: stop["flag"])
+        host.run(stop_requested)
     finally:
         host.close()
         if factory is not None:
@@ -88,6 +82,19 @@ def _sitl_dataplane(host, data: dict, seed: int, source: str):
     publisher = WorldPublisher(host.fleet.n, host.fleet.snapshot, world, factory.open(), dp.state_rate_hz)
     host.tick_hooks.append(publisher.step)
     return factory
+
+
+def _stop_on_signals():
+    """SIGINT/SIGTERM set a flag instead of raising; returns the function that reads it, so
+    loops stop cleanly and keep what they wrote."""
+    stop = {"flag": False}
+
+    def _stop(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    return lambda: stop["flag"]
 
 
 def _with_wall_epoch(cfg, clock):
@@ -137,16 +144,10 @@ def _run(args: argparse.Namespace) -> int:
         print(f"usv-swarm run: {exc}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"{cfg.name}-seed{cfg.seed}"
-    stop = {"flag": False}
-
-    def _stop(signum, frame):
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop_requested = _stop_on_signals()
     progress = _Progress(not args.quiet and sys.stderr.isatty())
     try:
-        summary = run_mission(cfg, out, should_stop=lambda: stop["flag"], progress=progress, source=str(args.scenario),
+        summary = run_mission(cfg, out, should_stop=stop_requested, progress=progress, source=str(args.scenario),
                               speedup=args.speedup)
     except (ConfigError, ValueError, OSError) as exc:
         progress.close()
@@ -243,18 +244,12 @@ def _linkem(args: argparse.Namespace) -> int:
     except (ConfigError, EndpointError, ValueError, OSError) as exc:
         print(f"usv-swarm linkem: {exc}", file=sys.stderr)
         return 2
-    stop = {"flag": False}
-
-    def _stop(signum, frame):
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop_requested = _stop_on_signals()
     addr = proxy.listen_address
     print(f"usv-swarm linkem: {args.listen} -> {args.forward}" + (f" (listening on {addr[0]}:{addr[1]})" if addr else ""),
           flush=True)
     try:
-        proxy.run(lambda: stop["flag"])
+        proxy.run(stop_requested)
     finally:
         print(proxy.report(), flush=True)
         proxy.close()

@@ -34,8 +34,7 @@ def test_the_proxy_adds_the_configured_delay_and_loss_over_udp():
             client.sendto(b"\xff\xff\xff\xff", ("127.0.0.1", listen_port))
             if select.select([server], [], [], 0.2)[0]:
                 break
-        time.sleep(0.3)
-        while select.select([server], [], [], 0.0)[0]:
+        while select.select([server], [], [], 0.3)[0]:  # until the warm-up packets stop coming
             server.recvfrom(64)
         sent_at, delays, got = {}, [], set()
         n = 300

@@ -109,6 +109,17 @@ def test_validate_prints_the_resolved_scenario():
     assert resolved["planner"]["apso"]["c1"] == 1.5 and resolved["fleet"]["count"] == 6
 
 
+def _logged_sim_s(tlog: Path) -> float:
+    """Sim time of the last frame a run has logged so far (0 before the log exists)."""
+    if not tlog.exists():
+        return 0.0
+    log = mavutil.mavlink_connection(str(tlog))
+    last = None
+    while (m := log.recv_match()) is not None:
+        last = m._timestamp
+    return 0.0 if last is None else last - MissionConfig().fleet.epoch_unix_s
+
+
 def test_sigint_mid_run_leaves_complete_files(tmp_path):
     scenario = tmp_path / "long.yaml"
     scenario.write_text(yaml.safe_dump({**SMALL, "duration_s": 3600}))
@@ -116,9 +127,10 @@ def test_sigint_mid_run_leaves_complete_files(tmp_path):
     proc = subprocess.Popen([str(CLI), "run", str(scenario), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while not (out / "mavlink" / ".boat1.tlog.tmp").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(1.0)  # let it fly a little
+    while _logged_sim_s(out / "mavlink" / ".boat1.tlog.tmp") < 5.0:  # let it fly 5 s of sim time
+        assert time.monotonic() < deadline, "the run never got going"
+        with pytest.raises(subprocess.TimeoutExpired):  # waits on the process, fails if it ended
+            proc.wait(timeout=0.05)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
