@@ -21,6 +21,7 @@ from bridge import payload as codec
 from bridge.config import bounds
 from bridge.keyspace import boat_key, check_fleet, parse_boat_key, truth_key
 from bridge.pubsub import InProcessBus, PubSub, QoS
+from bridge.stream_links import StreamLinks
 from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, ZenohPubSub, open_zenoh
 
 Stream = Literal["state", "detections", "tracks", "truth"]
@@ -110,6 +111,7 @@ class StreamSubscription:
         self.source = source
         self._type = STREAM_TYPE[stream]
         self._sub = plane.pubsub.subscribe(keyexpr)
+        self._links = plane.links.for_stream(stream) if plane.links is not None else None
         self._staged: list = []
         #: Messages received per source sysid (decoded, kept), for lock-step waits.
         self.received_from: dict[int, int] = {}
@@ -133,26 +135,40 @@ class StreamSubscription:
         return out
 
     def _read(self) -> list:
-        counters = self._plane.counters[self.stream]
-        trackers = self._plane._seq[self.stream]
-        out = []
+        out: list = []
+        links = self._links
         for sample in self._sub.poll():
-            try:
-                seq, msg = codec.decode(sample.payload)
-            except codec.PayloadError:
-                counters.decode_errors += 1
-                continue
-            if not isinstance(msg, self._type) or not _sysid_matches(sample.key, msg.sysid):
-                counters.decode_errors += 1
-                continue
-            tracker = trackers.get(sample.key)
-            if tracker is None:
-                trackers[sample.key] = _SeqTracker(seq)
-            elif not tracker.see(seq):
-                counters.late += 1
-            self.received_from[msg.sysid] = self.received_from.get(msg.sysid, 0) + 1
-            out.append(msg)
+            if links is not None:
+                parsed = parse_boat_key(sample.key)
+                if parsed is not None and links.offer(parsed[1], sample.key, sample.payload):
+                    continue
+            self._take(sample.key, sample.payload, out)
+        if links is not None:
+            for key, payload, intact in links.due():
+                if intact:
+                    self._take(key, payload, out)
+                else:  # the radio's frame check fails: dropped, as a MAVLink CRC error
+                    self._plane.counters[self.stream].decode_errors += 1
         return out
+
+    def _take(self, key: str, payload: bytes, out: list) -> None:
+        counters = self._plane.counters[self.stream]
+        try:
+            seq, msg = codec.decode(payload)
+        except codec.PayloadError:
+            counters.decode_errors += 1
+            return
+        if not isinstance(msg, self._type) or not _sysid_matches(key, msg.sysid):
+            counters.decode_errors += 1
+            return
+        trackers = self._plane._seq[self.stream]
+        tracker = trackers.get(key)
+        if tracker is None:
+            trackers[key] = _SeqTracker(seq)
+        elif not tracker.see(seq):
+            counters.late += 1
+        self.received_from[msg.sysid] = self.received_from.get(msg.sysid, 0) + 1
+        out.append(msg)
 
     def wait(self, timeout_s: float) -> bool:
         return self._sub.wait(timeout_s)
@@ -199,9 +215,11 @@ class Membership:
 class DataPlane:
     """One participant's typed access to the fleet's streams."""
 
-    def __init__(self, pubsub: PubSub, fleet: str = "fleet") -> None:
+    def __init__(self, pubsub: PubSub, fleet: str = "fleet", links: StreamLinks | None = None) -> None:
         self.pubsub = pubsub
         self.fleet = check_fleet(fleet)
+        #: Emulated radio links of what this participant receives (None: ideal links).
+        self.links = links
         self.counters = {s: StreamCounters() for s in STREAM_QOS}
         self._seq: dict[str, dict[str, _SeqTracker]] = {s: {} for s in STREAM_QOS}
 
@@ -255,12 +273,13 @@ class DataPlaneFactory:
             self.router = EmbeddedRouter(self.cfg.zenoh.router_listen)
         return self.router.endpoint
 
-    def open(self) -> DataPlane:
-        """A new participant's session (closed with the factory if not before)."""
+    def open(self, links: StreamLinks | None = None) -> DataPlane:
+        """A new participant's session (closed with the factory if not before), its incoming
+        links emulated by `links` if given."""
         if self.bus is not None:
-            plane = DataPlane(self.bus.session(), self.cfg.fleet)
+            plane = DataPlane(self.bus.session(), self.cfg.fleet, links)
         else:
-            plane = DataPlane(open_zenoh(self.cfg.zenoh, self.router_endpoint), self.cfg.fleet)
+            plane = DataPlane(open_zenoh(self.cfg.zenoh, self.router_endpoint), self.cfg.fleet, links)
         self._opened.append(plane)
         return plane
 

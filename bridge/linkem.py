@@ -25,6 +25,7 @@ advances the clock in real time. Per packet, in order:
 from __future__ import annotations
 
 import heapq
+from array import array
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -85,7 +86,8 @@ class LinkEmulator:
         self.model = model
         self.rng = rng
         self.counters = LinkCounters()
-        self.latencies_us: list[int] = []
+        #: One-way latency of every delivery, in delivery order (a compact int64 array).
+        self.latencies_us = array("q")
         self._heap: list[tuple] = []  # (due_us, order, seq, data, sent_us, tag)
         self._order = 0
         self._seq = 0
@@ -201,7 +203,7 @@ class LinkEmulator:
     def latency_percentiles_ms(self, qs=(50, 90, 99)) -> dict[str, float]:
         if not self.latencies_us:
             return {}
-        a = np.asarray(self.latencies_us) / 1000.0
+        a = np.asarray(self.latencies_us, dtype=float) / 1000.0
         return {f"p{q}": float(np.percentile(a, q)) for q in qs}
 
 

@@ -87,9 +87,10 @@ class PlannerRecorder:
         self.track_rows: list[list] = []
 
     def iteration(self, t_s: float, inertia: float, tracks: list[tuple[str, np.ndarray, np.ndarray]],
-                  score: Gospa | None, messages: tuple[int, int, int]) -> None:
+                  score: Gospa | None, messages: tuple[int, int, int], links: dict | None = None) -> None:
+        """`links`: the emulated links' figures of this iteration (`link_*` columns)."""
         g = score
-        self.rows.append({
+        self.rows.append({**(links or {}),
             "inertia": inertia, "gospa_m": g.distance if g else math.nan,
             "gospa_localisation": g.localisation if g else math.nan, "gospa_missed": g.missed if g else 0,
             "gospa_false": g.false if g else 0, "messages_sent": messages[0], "messages_received": messages[1],
@@ -115,8 +116,11 @@ def merge_planner_rows(parts: list[list[dict]]) -> list[dict]:
 
 
 def write_run(out: Path, truth: TruthRecorder, planner_rows: list[dict], track_rows: list[list], summary: dict) -> None:
-    rows = [[{**t, **p}[c] for c in TIMESERIES] for t, p in zip(truth.rows, planner_rows)]
-    write_csv(out / "timeseries.csv", TIMESERIES, rows)
+    """timeseries.csv (`TIMESERIES`, then any emulated links' `link_*` columns), tracks.csv,
+    truth.csv and summary.json."""
+    head = TIMESERIES + [k for k in (planner_rows[0] if planner_rows else {}) if k.startswith("link_")]
+    rows = [[{**t, **p}[c] for c in head] for t, p in zip(truth.rows, planner_rows)]
+    write_csv(out / "timeseries.csv", head, rows)
     write_csv(out / "tracks.csv", ["time_s", "picture", "track", "north_m", "east_m", "vn_mps", "ve_mps"], track_rows)
     write_csv(out / "truth.csv", ["time_s", "kind", "id", "north_m", "east_m", "vn_mps", "ve_mps"], truth.truth_rows)
     write_json(out / "summary.json", summary)

@@ -34,13 +34,16 @@ from bridge.config import bounds, from_dict, to_dict
 from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
 from bridge.geodesy import LocalTangentPlane
-from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
+from bridge.link_accounting import LINK_CSV, IterationMeter, LinkEntry, class_totals, link_rows
+from bridge.link_classes import DataplaneLinkConfig, MavlinkLinkConfig
+from bridge.linkem import EmulatedTransport, LinkEmulator
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
 from bridge.net import TcpClientTransport, open_transport
 from bridge.payload import TruthBatch
-from bridge.recording import RecordingLink, TlogWriter, write_atomic
+from bridge.recording import RecordingLink, TlogWriter, write_atomic, write_csv
 from bridge.rng import RngStreams
+from bridge.stream_links import StreamLinks
 from bridge.transport import InProcessTransport
 from swarm_planner.central import CentralPlanner
 from swarm_planner.external import ExternalBoat, ExternalFleet
@@ -53,12 +56,6 @@ from swarm_planner.tracking.picture import BoatPicture, CentralPicture
 from swarm_planner.tracking.tracker import TrackerConfig
 
 MAX_BOATS = 255
-
-
-@dataclass(frozen=True)
-class MavlinkLinkConfig:
-    up: LinkModel | None = None
-    down: LinkModel | None = None
 
 
 @dataclass(frozen=True)
@@ -91,6 +88,9 @@ class MissionConfig:
     #: Emulated planner-boat MAVLink links: `up` (planner to boat) and `down`, each boat its
     #: own pair of emulators (streams `link/mavlink/<sysid>/up|down`); empty: ideal links.
     mavlink_link: MavlinkLinkConfig = MavlinkLinkConfig()
+    #: Emulated radio links of the data plane (neighbour state, shared tracks, detections to
+    #: the station), with range from the boats' true positions; empty: ideal links.
+    dataplane_link: DataplaneLinkConfig = DataplaneLinkConfig()
 
 
 def _mean_gospa(scores: list[Gospa]) -> Gospa | None:
@@ -174,8 +174,14 @@ class PlannerSide:
 
     def __init__(self, cfg: MissionConfig, rng: RngStreams, factory: DataPlaneFactory, sysids: list[int],
                  specs: dict[int, BoatSpec], links: list[GcsLink], own: list[int] | None = None,
-                 targets: TargetSource | None = None, record: bool = False) -> None:
+                 targets: TargetSource | None = None, record: bool = False, links_for=None,
+                 link_columns=None) -> None:
+        """`links_for(receiver)` gives the emulated links a receiver (sysid, None: the
+        station) hears the data plane over (None: ideal); `link_columns()` the link figures
+        of the iteration for timeseries.csv."""
         self.cfg = cfg
+        self._links_for = links_for or (lambda receiver: None)
+        self._link_columns = link_columns or dict
         self.sysids = list(sysids)
         self.specs = specs
         self.links = links
@@ -185,7 +191,7 @@ class PlannerSide:
         self.pictures: dict[int | None, CentralPicture | BoatPicture] = {}
         self.killed: set[int] = set()
         if cfg.mode == "central":
-            plane = self._plane(factory)
+            plane = self._plane(factory, None)
             if targets is None:
                 self.pictures[None] = CentralPicture(plane, cfg.tracking)
             self.central = CentralPlanner(links, SwarmPlanner(cfg.planner, area, self.sysids, rng), specs,
@@ -195,7 +201,7 @@ class PlannerSide:
             self.central = None
             self.boat_planners = []
             for link, s in zip(links, self.own):
-                plane = self._plane(factory)
+                plane = self._plane(factory, s)
                 if targets is None:
                     self.pictures[s] = BoatPicture(plane, s, cfg.tracking, cfg.track_share_hz, cfg.neighbour_timeout_s)
                 self.boat_planners.append(BoatPlanner(
@@ -208,8 +214,8 @@ class PlannerSide:
         self.period_us = int(round(cfg.planner.iteration_s * 1e6))
         self._next_us = 0
 
-    def _plane(self, factory: DataPlaneFactory):
-        plane = factory.open()
+    def _plane(self, factory: DataPlaneFactory, receiver: int | None):
+        plane = factory.open(self._links_for(receiver))
         self.planes.append(plane)
         return plane
 
@@ -252,7 +258,8 @@ class PlannerSide:
             scores.append(scorer.score(now_us, self.truth.target_id, self.truth.pos_ne_m, ids, x[:, :2]))
             tracks.append(("central" if key is None else str(key), ids, x))
         if self.recorder is not None:
-            self.recorder.iteration(now_us / 1e6, self.inertia(), tracks, _mean_gospa(scores), self.message_counts())
+            self.recorder.iteration(now_us / 1e6, self.inertia(), tracks, _mean_gospa(scores), self.message_counts(),
+                                    self._link_columns())
 
     def inertia(self) -> float:
         if self.central is not None:
@@ -322,13 +329,17 @@ class Mission:
         self.host, self.world, self.sysids, self.specs = self.boats.host, self.boats.world, self.boats.sysids, self.boats.specs
         if cfg.external:
             self.host.vehicles = self.vehicles
-        self.emulators: list[LinkEmulator] = []
+        self.mavlink_emulators: list[LinkEntry] = []
+        self.stream_links: list[StreamLinks] = []
+        self._positions: tuple[int, dict] = (-1, {})
         self.links = [self._link(i) for i in range(len(self.sysids))]
         self.sensed = SensedTruth(self.world, self.true_positions)
         oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
         self._oracle = oracle is self.sensed
+        meter = IterationMeter(cfg.mavlink_link.classes() + cfg.dataplane_link.classes(), self.link_entries)
         self.planner = PlannerSide(cfg, rng, self.dataplane, self.sysids, self.specs, self.links, targets=oracle,
-                                   record=record_dir is not None)
+                                   record=record_dir is not None, links_for=self._stream_links,
+                                   link_columns=meter.columns)
         self.central, self.boat_planners, self.pictures = self.planner.central, self.planner.boat_planners, self.planner.pictures
         self.killed = self.planner.killed
         self.host.tick_hooks.append(self._tick)
@@ -342,27 +353,45 @@ class Mission:
         else:
             boat_end, transport = InProcessTransport.pair()
             self.host.attach(i, boat_end, SERIAL0)
-        em = self.cfg.mavlink_link
-        if em.up is not None or em.down is not None:
-            rng, s = RngStreams(self.cfg.seed), self.sysids[i]
-            up = LinkEmulator(em.up, rng.stream(f"link/mavlink/{s}/up")) if em.up else None
-            down = LinkEmulator(em.down, rng.stream(f"link/mavlink/{s}/down")) if em.down else None
-            transport = EmulatedTransport(transport, up, down, lambda: self.host.now_us)
-            self.emulators.extend(e for e in (up, down) if e is not None)
-        return gcs_link(self.cfg, transport, self.sysids[i], self.host.plane, self.record_dir, self.unix_us)
+        em, s = self.cfg.mavlink_link, self.sysids[i]
+        up, down = em.model("up", s), em.model("down", s)
+        if up is not None or down is not None:
+            rng = RngStreams(self.cfg.seed)
+            up = LinkEmulator(up, rng.stream(f"link/mavlink/{s}/up")) if up else None
+            down = LinkEmulator(down, rng.stream(f"link/mavlink/{s}/down")) if down else None
+            transport = EmulatedTransport(transport, up, down, lambda: self.host.now_us,
+                                          lambda: self._distance_m(s, None))
+            self.mavlink_emulators.extend(e for e in (("mavlink_up", None, s, up), ("mavlink_down", s, None, down))
+                                          if e[3] is not None)
+        return gcs_link(self.cfg, transport, s, self.host.plane, self.record_dir, self.unix_us)
+
+    def _stream_links(self, receiver: int | None) -> StreamLinks | None:
+        """The emulated links `receiver` hears the data plane over (None when all are ideal)."""
+        if not self.cfg.dataplane_link.classes():
+            return None
+        links = StreamLinks(self.cfg.dataplane_link, receiver, RngStreams(self.cfg.seed), lambda: self.host.now_us,
+                            self._distance_m)
+        self.stream_links.append(links)
+        return links
+
+    def _distance_m(self, a: int | None, b: int | None) -> float:
+        """True distance between boats `a` and `b` (None: the station), as of this tick."""
+        now = self.host.now_us
+        if self._positions[0] != now:
+            self._positions = (now, dict(zip(self.sysids, self.true_positions())))
+        pos = self._positions[1]
+        station = np.asarray(self.cfg.dataplane_link.station_ne_m, dtype=float)
+        pa = station if a is None else pos[a]
+        pb = station if b is None else pos[b]
+        return float(np.hypot(*(pa - pb)))
+
+    def link_entries(self) -> list[LinkEntry]:
+        """Every emulated link so far: MAVLink ones, then the data plane's as they opened."""
+        return self.mavlink_emulators + [e for links in self.stream_links for e in links.emulators]
 
     def link_counters(self) -> dict:
-        """Emulated MAVLink links, summed over boats and directions, with latency p50/p99."""
-        if not self.emulators:
-            return {}
-        total: dict = {}
-        for em in self.emulators:
-            for k, v in vars(em.counters).items():
-                total[k] = total.get(k, 0) + v
-        lat = np.concatenate([np.asarray(em.latencies_us, dtype=float) for em in self.emulators]) / 1000.0
-        if lat.size:
-            total["latency_p50_ms"], total["latency_p99_ms"] = (float(np.percentile(lat, q)) for q in (50, 99))
-        return total
+        """Emulated links' totals per class (summary.json `links`)."""
+        return class_totals(self.link_entries())
 
     def unix_us(self) -> int:
         """The sim clock as Unix time (the fleet's epoch + sim time; external runs: the wall
@@ -490,7 +519,9 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     finally:
         summary = write_results(out, cfg, m.boats, [m.planner.report()], m.now_us / 1e6, interrupted,
                                 watch.elapsed_s, {"never_ready": never_ready,
-                                                  "links": {"mavlink": m.link_counters()}})
+                                                  "links": m.link_counters()})
+        if m.link_entries():
+            write_csv(out / "links.csv", LINK_CSV, link_rows(m.link_entries()))
         m.close()
     if figures:
         from swarm_planner.figures import draw_run

@@ -207,9 +207,68 @@ def test_emulated_mavlink_links_delay_and_lose_deterministically_and_are_counted
     b = run_mission(cfg, tmp_path / "b", figures=False)
     ideal = run_mission(from_dict(MissionConfig, {**SMALL, "duration_s": 40}, source="test"), tmp_path / "c", figures=False)
     assert _without_wall(a) == _without_wall(b)
-    counters = a["links"]["mavlink"]
-    assert counters["sent"] > 0 and 0.1 < counters["lost"] / counters["sent"] < 0.2
-    assert 95 < counters["latency_p50_ms"] < 320
-    assert ideal["links"]["mavlink"] == {}
+    up, down = a["links"]["mavlink_up"], a["links"]["mavlink_down"]
+    assert up["links"] == down["links"] == 4
+    assert up["sent"] > 0 and 0.15 < up["lost"] / up["sent"] < 0.25
+    assert down["sent"] > 0 and 0.07 < down["lost"] / down["sent"] < 0.13
+    assert 299 < up["latency_p50_ms"] < 301 and 80 < down["latency_p50_ms"] < 120
+    assert ideal["links"] == {} and not (tmp_path / "c" / "links.csv").exists()
+    rows = list(csv.DictReader(open(tmp_path / "a" / "timeseries.csv")))
+    assert sum(int(r["link_mavlink_up_sent"]) for r in rows) <= up["sent"]
+    assert sum(int(r["link_mavlink_up_dropped"]) for r in rows) > 0
+    per_link = list(csv.DictReader(open(tmp_path / "a" / "links.csv")))
+    assert sorted((r["class"], r["receiver"]) for r in per_link if r["sender"] == "station") == [
+        ("mavlink_up", str(s)) for s in (1, 2, 3, 4)]
+    assert sum(int(r["sent"]) for r in per_link if r["class"] == "mavlink_up") == up["sent"]
     assert a["messages"]["mavlink_frames_in"] < ideal["messages"]["mavlink_frames_in"]
     assert a["messages"]["setpoints_sent"] > 0
+
+
+def test_emulated_boat_links_with_loss_and_jitter_are_deterministic_and_counted_per_stream(tmp_path):
+    link = {"state": {"delay_s": 0.2, "jitter": "normal", "jitter_s": 0.05, "loss": "bernoulli", "loss_prob": 0.3},
+            "tracks": {"delay_s": 0.5, "loss": "gilbert_elliott", "ge_good_to_bad": 0.2, "ge_bad_to_good": 0.5}}
+    cfg = from_dict(MissionConfig, {**SMALL, "duration_s": 30, "mode": "per_boat", "dataplane_link": link}, source="test")
+    a = run_mission(cfg, tmp_path / "a", figures=False)
+    b = run_mission(cfg, tmp_path / "b", figures=False)
+    assert _without_wall(a) == _without_wall(b)
+    assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (tmp_path / "b" / "timeseries.csv").read_bytes()
+    state, tracks = a["links"]["state"], a["links"]["tracks"]
+    assert state["links"] == tracks["links"] == 12  # 4 boats, each hearing 3 others
+    assert 0.25 < state["lost"] / state["sent"] < 0.35 and 0 < tracks["lost"] < tracks["sent"]
+    assert 150 < state["latency_p50_ms"] < 260 and tracks["latency_p50_ms"] >= 500
+    assert a["messages"]["dataplane_lost"] >= state["lost"]  # emulated loss shows as sequence gaps
+    rows = list(csv.DictReader(open(tmp_path / "a" / "timeseries.csv")))
+    assert sum(int(r["link_state_delivered"]) for r in rows) <= state["delivered"]
+    assert all(r["link_tracks_latency_ms"] == "nan" or float(r["link_tracks_latency_ms"]) >= 500 for r in rows)
+
+
+def test_boats_beyond_communication_range_never_hear_each_other(tmp_path):
+    from swarm_planner.runner import Mission
+
+    def neighbours_heard(range_m: float) -> tuple[set[int], dict]:
+        cfg = from_dict(MissionConfig, {**SMALL, "duration_s": 20, "mode": "per_boat",
+                                        "dataplane_link": {"state": {"comm_range_m": range_m}}}, source="test")
+        m = Mission(cfg)
+        heard: set[int] = set()
+        try:
+            for _ in range(100):
+                m.run_for(0.2)
+                heard |= {n for p in m.boat_planners for n in p.neighbours}
+            return heard, m.link_counters()["state"]
+        finally:
+            m.close()
+
+    far, counters = neighbours_heard(1.0)  # boats start 10 m apart and stay apart
+    assert far == set() and counters["out_of_range"] == counters["sent"] > 0
+    near, counters = neighbours_heard(10_000.0)
+    assert near == {1, 2, 3, 4} and counters["out_of_range"] == 0
+
+
+def test_central_detections_reach_the_station_only_within_range(tmp_path):
+    near = dict(SMALL, duration_s=20, dataplane_link={"detections": {"comm_range_m": 10_000}})
+    far = dict(SMALL, duration_s=20, dataplane_link={"detections": {"comm_range_m": 1, "delay_s": 0.1},
+                                                       "station_ne_m": [500, 500]})
+    a = run_mission(from_dict(MissionConfig, near, source="test"), tmp_path / "a", figures=False)
+    b = run_mission(from_dict(MissionConfig, far, source="test"), tmp_path / "b", figures=False)
+    assert a["links"]["detections"]["delivered"] > 0 and a["links"]["detections"]["links"] == 4
+    assert b["links"]["detections"]["delivered"] == 0 and b["metrics"]["targets_never_tracked"] == 2

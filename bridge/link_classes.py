@@ -1,0 +1,99 @@
+"""Which link model each emulated link of a scenario gets: one model per link class, and
+per-boat overrides.
+
+Link classes are the planner-boat MAVLink link in each direction (`mavlink_link.up`: planner
+to boat, `.down`: boat to planner) and the data plane's streams heard over the boats' radios
+(`dataplane_link.state`, `.tracks`, `.detections`). A class left empty is an ideal link.
+
+An override names a boat, a class and a model; it replaces the class's model on every link of
+that class to or from the boat (when both ends of a boat-boat link have one, the sender's
+wins: it is the sender's radio that transmits). An override may degrade a class that is ideal
+for everyone else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from bridge.config import bounds
+from bridge.linkem import LinkModel
+
+MavlinkClass = Literal["up", "down"]
+StreamClass = Literal["state", "tracks", "detections"]
+
+
+@dataclass(frozen=True)
+class LinkOverride:
+    """Boat `sysid`'s own model for link class `link`."""
+
+    sysid: int = field(metadata=bounds(ge=1, le=255))
+    link: Literal["up", "down", "state", "tracks", "detections"]
+    model: LinkModel
+
+
+def _resolve(default: LinkModel | None, overrides: tuple[LinkOverride, ...], link: str,
+             sender: int | None, receiver: int | None) -> LinkModel | None:
+    mine = {o.sysid: o.model for o in overrides if o.link == link}
+    for end in (sender, receiver):
+        if end in mine:
+            return mine[end]
+    return default
+
+
+def _check_classes(overrides: tuple[LinkOverride, ...], allowed: tuple[str, ...], section: str) -> None:
+    for o in overrides:
+        if o.link not in allowed:
+            raise ValueError(f"{section}.overrides: link {o.link!r} (boat {o.sysid}) is not one of {', '.join(allowed)}")
+
+
+@dataclass(frozen=True)
+class MavlinkLinkConfig:
+    """The `mavlink_link:` section: every boat's planner-boat MAVLink link, each direction on
+    its own emulator (RNG streams `link/mavlink/<sysid>/up|down`). The station end sits at
+    `dataplane_link.station_ne_m` for range models."""
+
+    up: LinkModel | None = None
+    down: LinkModel | None = None
+    overrides: tuple[LinkOverride, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_classes(self.overrides, ("up", "down"), "mavlink_link")
+
+    def model(self, direction: MavlinkClass, sysid: int) -> LinkModel | None:
+        default = self.up if direction == "up" else self.down
+        return _resolve(default, self.overrides, direction, sysid, None)
+
+    def classes(self) -> list[str]:
+        """The accounting classes (`mavlink_up`, `mavlink_down`) that some boat emulates."""
+        return [f"mavlink_{d}" for d in ("up", "down")
+                if getattr(self, d) is not None or any(o.link == d for o in self.overrides)]
+
+
+@dataclass(frozen=True)
+class DataplaneLinkConfig:
+    """The `dataplane_link:` section: the radio links the data plane's streams cross, from
+    the publishing boat to each receiver - another boat's planner (per-boat mode: neighbour
+    state, shared tracks) or the station (central mode: detections), which sits at
+    `station_ne_m` in the fleet's frame. A boat's own detections reach its own planner on
+    board, unemulated; the simulation-only truth stream is never emulated."""
+
+    state: LinkModel | None = None
+    tracks: LinkModel | None = None
+    detections: LinkModel | None = None
+    station_ne_m: tuple[float, float] = (0.0, 0.0)
+    overrides: tuple[LinkOverride, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_classes(self.overrides, ("state", "tracks", "detections"), "dataplane_link")
+
+    def model(self, stream: str, sender: int, receiver: int | None) -> LinkModel | None:
+        """The model of `stream` from boat `sender` to `receiver` (None: the station)."""
+        if stream not in ("state", "tracks", "detections") or sender == receiver:
+            return None
+        return _resolve(getattr(self, stream), self.overrides, stream, sender, receiver)
+
+    def classes(self) -> list[str]:
+        """The streams that some link emulates."""
+        return [c for c in ("state", "tracks", "detections")
+                if getattr(self, c) is not None or any(o.link == c for o in self.overrides)]
