@@ -13,6 +13,7 @@ for everyone else.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -97,3 +98,18 @@ class DataplaneLinkConfig:
         """The streams that some link emulates."""
         return [c for c in ("state", "tracks", "detections")
                 if getattr(self, c) is not None or any(o.link == c for o in self.overrides)]
+
+
+def with_radio(radio: LinkModel | None, central: bool, mavlink: MavlinkLinkConfig,
+               dataplane: DataplaneLinkConfig) -> tuple[MavlinkLinkConfig, DataplaneLinkConfig]:
+    """The link sections with the swarm's `radio` model filled into every class that crosses
+    the radio in this deployment and has no model of its own. Central: the planner-boat
+    MAVLink links (both directions) and detections to the station; per boat: neighbour
+    state and shared tracks between boats (a per-boat planner talks to its own autopilot
+    on board)."""
+    if radio is None:
+        return mavlink, dataplane
+    if central:
+        return (dataclasses.replace(mavlink, up=mavlink.up or radio, down=mavlink.down or radio),
+                dataclasses.replace(dataplane, detections=dataplane.detections or radio))
+    return mavlink, dataclasses.replace(dataplane, state=dataplane.state or radio, tracks=dataplane.tracks or radio)

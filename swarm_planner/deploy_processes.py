@@ -133,9 +133,9 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                   source: str = "mission", figures: bool = True, speedup: float | None = None) -> dict:
     """Run `cfg` as a multi-process co-simulation; writes the same run directory as
     `run_mission` and returns the summary."""
-    if cfg.external or cfg.targets_from != "tracks" or cfg.mavlink_link.classes() or cfg.dataplane_link.classes():
+    if cfg.external or cfg.targets_from != "tracks" or any(c.classes() for c in cfg.link_sections()):
         raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers over ideal "
-                         "links (external endpoints, sensed_truth, mavlink_link and dataplane_link run in process)")
+                         "links (external endpoints, sensed_truth and emulated links run in process)")
     out = Path(out)
     (out / "mavlink").mkdir(parents=True, exist_ok=True)
     watch = Stopwatch()

@@ -35,8 +35,8 @@ from bridge.dataplane import DataPlaneConfig, DataPlaneFactory
 from bridge.endpoint import parse_endpoint
 from bridge.geodesy import LocalTangentPlane
 from bridge.link_accounting import LINK_CSV, IterationMeter, LinkEntry, class_totals, link_rows
-from bridge.link_classes import DataplaneLinkConfig, MavlinkLinkConfig
-from bridge.linkem import EmulatedTransport, LinkEmulator
+from bridge.link_classes import DataplaneLinkConfig, MavlinkLinkConfig, with_radio
+from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
 from bridge.net import TcpClientTransport, open_transport
@@ -91,6 +91,14 @@ class MissionConfig:
     #: Emulated radio links of the data plane (neighbour state, shared tracks, detections to
     #: the station), with range from the boats' true positions; empty: ideal links.
     dataplane_link: DataplaneLinkConfig = DataplaneLinkConfig()
+    #: The swarm's radio, for whatever crosses it in this mode with no model of its own
+    #: (`bridge.link_classes.with_radio`): one knob to sweep loss and latency fairly across
+    #: central and per-boat planning.
+    radio: LinkModel | None = None
+
+    def link_sections(self) -> tuple[MavlinkLinkConfig, DataplaneLinkConfig]:
+        """The effective `mavlink_link` and `dataplane_link`, the radio filled in."""
+        return with_radio(self.radio, self.mode == "central", self.mavlink_link, self.dataplane_link)
 
 
 def _mean_gospa(scores: list[Gospa]) -> Gospa | None:
@@ -329,6 +337,7 @@ class Mission:
         self.host, self.world, self.sysids, self.specs = self.boats.host, self.boats.world, self.boats.sysids, self.boats.specs
         if cfg.external:
             self.host.vehicles = self.vehicles
+        self.mavlink_cfg, self.dataplane_link = cfg.link_sections()
         self.mavlink_emulators: list[LinkEntry] = []
         self.stream_links: list[StreamLinks] = []
         self._positions: tuple[int, dict] = (-1, {})
@@ -336,7 +345,7 @@ class Mission:
         self.sensed = SensedTruth(self.world, self.true_positions)
         oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
         self._oracle = oracle is self.sensed
-        meter = IterationMeter(cfg.mavlink_link.classes() + cfg.dataplane_link.classes(), self.link_entries)
+        meter = IterationMeter(self.mavlink_cfg.classes() + self.dataplane_link.classes(), self.link_entries)
         self.planner = PlannerSide(cfg, rng, self.dataplane, self.sysids, self.specs, self.links, targets=oracle,
                                    record=record_dir is not None, links_for=self._stream_links,
                                    link_columns=meter.columns)
@@ -353,7 +362,7 @@ class Mission:
         else:
             boat_end, transport = InProcessTransport.pair()
             self.host.attach(i, boat_end, SERIAL0)
-        em, s = self.cfg.mavlink_link, self.sysids[i]
+        em, s = self.mavlink_cfg, self.sysids[i]
         up, down = em.model("up", s), em.model("down", s)
         if up is not None or down is not None:
             rng = RngStreams(self.cfg.seed)
@@ -367,9 +376,9 @@ class Mission:
 
     def _stream_links(self, receiver: int | None) -> StreamLinks | None:
         """The emulated links `receiver` hears the data plane over (None when all are ideal)."""
-        if not self.cfg.dataplane_link.classes():
+        if not self.dataplane_link.classes():
             return None
-        links = StreamLinks(self.cfg.dataplane_link, receiver, RngStreams(self.cfg.seed), lambda: self.host.now_us,
+        links = StreamLinks(self.dataplane_link, receiver, RngStreams(self.cfg.seed), lambda: self.host.now_us,
                             self._distance_m)
         self.stream_links.append(links)
         return links
@@ -380,7 +389,7 @@ class Mission:
         if self._positions[0] != now:
             self._positions = (now, dict(zip(self.sysids, self.true_positions())))
         pos = self._positions[1]
-        station = np.asarray(self.cfg.dataplane_link.station_ne_m, dtype=float)
+        station = np.asarray(self.dataplane_link.station_ne_m, dtype=float)
         pa = station if a is None else pos[a]
         pb = station if b is None else pos[b]
         return float(np.hypot(*(pa - pb)))

@@ -272,3 +272,16 @@ def test_central_detections_reach_the_station_only_within_range(tmp_path):
     b = run_mission(from_dict(MissionConfig, far, source="test"), tmp_path / "b", figures=False)
     assert a["links"]["detections"]["delivered"] > 0 and a["links"]["detections"]["links"] == 4
     assert b["links"]["detections"]["delivered"] == 0 and b["metrics"]["targets_never_tracked"] == 2
+
+
+@pytest.mark.parametrize("mode, classes", [("central", ["detections", "mavlink_down", "mavlink_up"]),
+                                           ("per_boat", ["state", "tracks"])])
+def test_the_radio_degrades_what_crosses_it_in_each_mode(tmp_path, mode, classes):
+    radio = {"delay_s": 0.25, "loss": "bernoulli", "loss_prob": 0.2}
+    own = {"mavlink_link": {"down": {"delay_s": 0.05}}} if mode == "central" else {}
+    cfg = from_dict(MissionConfig, {**SMALL, "duration_s": 10, "mode": mode, "radio": radio, **own}, source="test")
+    links = run_mission(cfg, tmp_path / mode, figures=False)["links"]
+    assert sorted(links) == classes
+    for cls in classes:
+        want = 50 if cls == "mavlink_down" else 250  # a class's own model wins over the radio
+        assert want - 1 < links[cls]["latency_p50_ms"] < want + 1 and links[cls]["delivered"] > 0
