@@ -15,7 +15,8 @@ import tempfile
 from pathlib import Path
 
 from bridge.config import from_dict, load_yaml, to_dict
-from swarm_planner.runner import MissionConfig, _mean_ci, run_mission
+from swarm_planner.runner import MissionConfig, run_mission
+from swarm_planner.stats import mean_ci
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("mean_distance_m", "mean_distance_first_quarter_m", "mean_distance_last_quarter_m", "gospa_mean_m",
@@ -53,7 +54,7 @@ def main() -> None:
         mine = [m for n, m in results if n == name]
         row = {"scenario": name, "runs": len(mine)}
         for k in KEYS:
-            mean, ci = _mean_ci([m.get(k) for m in mine])
+            mean, ci = mean_ci([m.get(k) for m in mine])
             row[k] = [round(mean, 3), round(ci, 3) if ci == ci else None]
         print(json.dumps(row), flush=True)
 

@@ -182,6 +182,34 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    import os
+
+    from swarm_planner.sweep import load_sweep, sweep
+
+    try:
+        spec = load_sweep(args.sweep)
+    except (ConfigError, ValueError) as exc:
+        print(f"usv-swarm sweep: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"{spec.name}-sweep"
+    workers = args.workers or max(1, (os.cpu_count() or 1))
+    stop_requested = _stop_on_signals()
+    try:
+        res = sweep(spec, out, workers, args.cluster, should_stop=stop_requested,
+                    log=lambda line: print(line, flush=True))
+    except OSError as exc:  # a cluster that cannot be reached
+        print(f"usv-swarm sweep: {exc}", file=sys.stderr)
+        return 2
+    print(f"usv-swarm sweep: {res['ran']} ran, {res['skipped']} skipped, {len(res['failed'])} failed of "
+          f"{res['total']}; results in {out}/ (results.csv, summary.csv, figures/)", flush=True)
+    for line in res["failed"]:
+        print(f"  failed: {line}", file=sys.stderr)
+    if res["interrupted"]:
+        return 130
+    return 1 if res["failed"] else 0
+
+
 def _validate(args: argparse.Namespace) -> int:
     import yaml
 
@@ -294,6 +322,17 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", type=Path, default=None, help="directory (default runs/<name>-compare)")
     cmp_.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPU count)")
     cmp_.set_defaults(func=_compare)
+
+    sw = sub.add_parser("sweep", help="a base scenario over a grid or list of changes, in parallel, resumable",
+                        description="Run every scenario of SWEEP (YAML: base, set, grid, runs, seeds, metrics) "
+                                    "not finished yet in --out, on local processes or a Dask cluster; write "
+                                    "results.csv as runs finish, summary.csv (mean +- 95%% CI) and figures.")
+    sw.add_argument("sweep", type=Path, help="sweep YAML, e.g. configs/sweep_loss_latency.yaml")
+    sw.add_argument("--out", type=Path, default=None, help="directory (default runs/<name>-sweep)")
+    sw.add_argument("--workers", type=int, default=None, help="local parallel processes (default: CPU count)")
+    sw.add_argument("--cluster", default=None,
+                    help="run on the Dask distributed scheduler at this address, e.g. tcp://127.0.0.1:8786")
+    sw.set_defaults(func=_sweep)
 
     lk = sub.add_parser("linkem", help="a link emulator between two MAVLink endpoints, in real time",
                         description="Forward --listen <-> --forward (UDP or TCP, both directions) through the "

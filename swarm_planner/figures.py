@@ -133,3 +133,45 @@ def draw_comparison(rows: list[dict], series: dict[str, list[tuple[np.ndarray, n
     ax.set(xlabel="time (s)", ylabel="average distance to targets (m)", title="search patterns")
     ax.legend()
     _save(fig, path)
+
+
+def draw_sweep(points: list[tuple[dict, dict]], varied: list[str], metrics: tuple[str, ...], out: Path) -> list[Path]:
+    """One figure per metric: a panel per numeric swept variable (x), a line per value of
+    the other swept variables that are not numbers (mode, pattern), each point the mean
+    over every other variable and seed with its 95 % confidence interval. A sweep with no
+    numeric variable gets one bar per combination instead."""
+    from swarm_planner.stats import mean_ci
+
+    def numeric(p: str) -> bool:
+        return all(isinstance(c[p], (int, float)) and not isinstance(c[p], bool) for c, _ in points)
+
+    xs = [p for p in varied if numeric(p)]
+    cats = [p for p in varied if p not in xs]
+    written = []
+    for metric in metrics:
+        panels = xs or [None]
+        fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.6), squeeze=False)
+        for ax, x in zip(axes[0], panels):
+            lines: dict[tuple, dict] = {}
+            for changes, row in points:
+                key = tuple(changes[c] for c in cats)
+                lines.setdefault(key, {}).setdefault(changes[x] if x else 0, []).append(row.get(metric))
+            for n, (key, by_x) in enumerate(sorted(lines.items(), key=lambda kv: str(kv[0]))):
+                label = ", ".join(f"{c.split('.')[-1]}={v}" for c, v in zip(cats, key)) or metric
+                vals = sorted(by_x)
+                stats = [mean_ci(by_x[v]) for v in vals]
+                mean = [m for m, _ in stats]
+                ci = [0.0 if h != h else h for _, h in stats]
+                if x:
+                    ax.errorbar(vals, mean, yerr=ci, marker="o", capsize=3, label=label)
+                else:
+                    ax.bar(n, mean[0], yerr=ci[0], capsize=3, label=label)
+            ax.set(xlabel=x or "", ylabel=metric)
+            if not x:
+                ax.set_xticks([])
+            ax.legend(fontsize=7)
+        fig.suptitle(f"{metric} (mean ± 95 % CI)")
+        path = out / f"{metric}.png"
+        _save(fig, path)
+        written.append(path)
+    return written

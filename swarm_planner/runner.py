@@ -51,6 +51,7 @@ from swarm_planner.per_boat import BoatPlanner
 from swarm_planner.planner import PlannerConfig, SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
 from swarm_planner.recorder import PlannerRecorder, TruthRecorder, merge_planner_rows, write_run
+from swarm_planner.stats import mean_ci
 from swarm_planner.tracking.metrics import Gospa, TrackScorer
 from swarm_planner.tracking.picture import BoatPicture, CentralPicture
 from swarm_planner.tracking.tracker import TrackerConfig
@@ -578,7 +579,7 @@ def compare(cfg: MissionConfig, seeds: int, out: Path, workers: int, source: str
         mine = [r for r in runs if r["pattern"] == kind]
         row = {"pattern": kind, "runs": len(mine)}
         for k in COMPARED:
-            row[k], row[k + "_ci95"] = _mean_ci([r.get(k) for r in mine])
+            row[k], row[k + "_ci95"] = mean_ci([r.get(k) for r in mine])
         table.append(row)
         series[kind] = [(ts["time_s"], ts["mean_distance_m"]) for ts in (read_csv(Path(r["dir"]) / "timeseries.csv") for r in mine)]
     head = ["pattern", "runs", *[c for k in COMPARED for c in (k, k + "_ci95")]]
@@ -591,19 +592,6 @@ def compare(cfg: MissionConfig, seeds: int, out: Path, workers: int, source: str
     write_atomic(out / "comparison.md", "\n".join(lines) + "\n")
     draw_comparison(table, series, out / "figures" / "patterns_distance.png")
     return table
-
-
-def _mean_ci(values) -> tuple[float, float]:
-    """Mean and half-width of the 95 % confidence interval (Student t) of the finite values."""
-    from scipy import stats
-
-    a = np.array([v for v in values if v is not None and np.isfinite(v)], dtype=float)
-    if a.size == 0:
-        return math.nan, math.nan
-    if a.size == 1:
-        return float(a[0]), math.nan
-    half = stats.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size)
-    return float(a.mean()), float(half)
 
 
 def summarise(cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: float, interrupted: bool) -> dict:
