@@ -197,6 +197,11 @@ class LinkEmulator:
         return out
 
     @property
+    def next_due_us(self) -> int | None:
+        """When the next packet is due (None: nothing in flight)."""
+        return self._heap[0][0] if self._heap else None
+
+    @property
     def in_flight(self) -> int:
         return len(self._heap)
 

@@ -50,6 +50,7 @@ class StreamReceiver:
         self.links = links
         self.stream = stream
         self._by_sender: dict[int, LinkEmulator | None] = {}
+        self._active: list[LinkEmulator] = []  # the emulated senders' links, in sysid order
 
     def _emulator(self, sender: int) -> LinkEmulator | None:
         if sender not in self._by_sender:
@@ -61,6 +62,7 @@ class StreamReceiver:
                 em = LinkEmulator(model, links.rng.stream(f"link/{self.stream}/{sender}->{to}"))
                 links.emulators.append((self.stream, sender, links.receiver, em))
             self._by_sender[sender] = em
+            self._active = [e for _, e in sorted(self._by_sender.items()) if e is not None]
         return self._by_sender[sender]
 
     def offer(self, sender: int, key: str, payload: bytes) -> bool:
@@ -77,8 +79,7 @@ class StreamReceiver:
         sender in sysid order (deterministic whatever the arrival order)."""
         now = self.links.now_us()
         out = []
-        for sender in sorted(self._by_sender):
-            em = self._by_sender[sender]
-            if em is not None:
+        for em in self._active:
+            if em.next_due_us is not None and em.next_due_us <= now:
                 out.extend((key, data, data == sent) for (key, sent), data in em.due(now))
         return out

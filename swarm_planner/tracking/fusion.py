@@ -5,7 +5,10 @@ adding them as independent measurements would count information twice.
 
     P^-1 = w P_a^-1 + (1 - w) P_b^-1,   x = P (w P_a^-1 x_a + (1 - w) P_b^-1 x_b)
 
-with w in [0, 1] minimising trace(P) (bounded scalar search, scipy `minimize_scalar`).
+with w in [0, 1] minimising trace(P). The generalised eigenproblem P_a^-1 v = l P_b^-1 v
+(V^T P_b^-1 V = I) diagonalises every w at once: P(w) = V diag(1 / (1 + w (l -
+1))) V^T, so trace(P(w)) = sum_i |v_i|^2 / (1 + w (l_i - 1)) is a closed-form convex function
+of w, minimised by Newton's method on its derivative - no matrix inverse per trial weight.
 Tracks are matched by a gated 2-D assignment on the Mahalanobis distance of their positions;
 unmatched neighbour tracks join the picture, so every boat ends up with the union of what the
 swarm tracks.
@@ -14,7 +17,6 @@ swarm tracks.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from swarm_planner.tracking.association import gnn
 from swarm_planner.tracking.gating import mahalanobis_sq
@@ -22,18 +24,52 @@ from swarm_planner.tracking.gating import mahalanobis_sq
 
 def covariance_intersection(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray, Pb: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """CI of two estimates; returns (x, P, w) with the trace-minimising weight w."""
+    x, P, w = covariance_intersection_many(xa[None], Pa[None], xb[None], Pb[None])
+    return x[0], P[0], float(w[0])
+
+
+def covariance_intersection_many(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray,
+                                 Pb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CI of n pairs at once (x (n, d), P (n, d, d)): (x, P, w (n,)). The generalised
+    eigenproblem is solved by Cholesky whitening (P_b^-1 = L L^T, then a symmetric eigh of
+    L^-1 P_a^-1 L^-T), batched by numpy."""
     Ia, Ib = np.linalg.inv(Pa), np.linalg.inv(Pb)
+    Ia, Ib = 0.5 * (Ia + np.swapaxes(Ia, 1, 2)), 0.5 * (Ib + np.swapaxes(Ib, 1, 2))
+    Linv = np.linalg.inv(np.linalg.cholesky(Ib))
+    lam, U = np.linalg.eigh(Linv @ Ia @ np.swapaxes(Linv, 1, 2))
+    V = np.swapaxes(Linv, 1, 2) @ U  # V^T Ib V = I, V^T Ia V = diag(lam)
+    c, g = np.einsum("nij,nij->nj", V, V), lam - 1.0
+    w = ci_weights(c, g)
+    P = (V / (1.0 + w[:, None, None] * g[:, None, :])) @ np.swapaxes(V, 1, 2)
+    info = w[:, None] * np.einsum("nij,nj->ni", Ia, xa) + (1.0 - w[:, None]) * np.einsum("nij,nj->ni", Ib, xb)
+    x = np.einsum("nij,nj->ni", P, info)
+    return x, 0.5 * (P + np.swapaxes(P, 1, 2)), w
 
-    def trace(w: float) -> float:
-        return float(np.trace(np.linalg.inv(w * Ia + (1.0 - w) * Ib)))
 
-    w = float(minimize_scalar(trace, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-4}).x)
-    for edge in (0.0, 1.0):  # the bounded search stays inside (0, 1); the ends may be better
-        if trace(edge) < trace(w):
-            w = edge
-    P = np.linalg.inv(w * Ia + (1.0 - w) * Ib)
-    x = P @ (w * Ia @ xa + (1.0 - w) * Ib @ xb)
-    return x, 0.5 * (P + P.T), w
+def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray:
+    """Per row, argmin over [0, 1] of f(w) = sum_i c_i / (1 + w g_i) (c_i >= 0, 1 + w g_i >
+    0 there): an end if f slopes away from the interval there, else the root of f' (f is
+    convex) by Newton's method kept inside a shrinking bracket."""
+    def slope(w):
+        return -np.sum(c * g / (1.0 + w[:, None] * g) ** 2, axis=1)
+
+    n = len(c)
+    at0, at1 = slope(np.zeros(n)) >= 0.0, slope(np.ones(n)) <= 0.0
+    lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
+    for _ in range(iterations):
+        d1 = slope(w)
+        hi = np.where(d1 > 0, w, hi)
+        lo = np.where(d1 > 0, lo, w)
+        d2 = np.sum(2.0 * c * g * g / (1.0 + w[:, None] * g) ** 3, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = w - d1 / d2
+        inside = (d2 > 0) & (step > lo) & (step < hi)
+        nxt = np.where(inside, step, 0.5 * (lo + hi))
+        done = np.all((np.abs(nxt - w) < 1e-12) | at0 | at1)
+        w = nxt
+        if done:
+            break
+    return np.where(at0, 0.0, np.where(at1, 1.0, w))
 
 
 def fuse_pictures(x: np.ndarray, P: np.ndarray, others: list[tuple[np.ndarray, np.ndarray]],
@@ -48,8 +84,8 @@ def fuse_pictures(x: np.ndarray, P: np.ndarray, others: list[tuple[np.ndarray, n
             x, P = xo.copy(), Po.copy()
             continue
         rows, cols = gnn(mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]), threshold)
-        for r, c in zip(rows.tolist(), cols.tolist()):
-            x[r], P[r], _ = covariance_intersection(x[r], P[r], xo[c], Po[c])
+        if len(rows):
+            x[rows], P[rows], _ = covariance_intersection_many(x[rows], P[rows], xo[cols], Po[cols])
         rest = np.setdiff1d(np.arange(len(xo)), cols)
         x, P = np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]])
     return x, P

@@ -239,3 +239,21 @@ def test_gospa_and_ospa_match_hand_computed_examples():
     assert ospa(truth, truth, c=5.0) == 0.0 and gospa(np.zeros((0, 2)), np.zeros((0, 2)), 5.0).distance == 0.0
     assert ospa(truth, np.zeros((0, 2)), c=5.0) == 5.0
     assert gospa(truth, np.zeros((0, 2)), c=4.0, p=1).distance == pytest.approx(4.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([2, 4]))
+def test_covariance_intersection_weight_minimises_the_trace(seed, d):
+    rng = np.random.default_rng(seed)
+    A, B = rng.normal(size=(d, d)), rng.normal(size=(d, d))
+    Pa = A @ A.T + 0.05 * np.eye(d) * rng.uniform(0.1, 10)
+    Pb = B @ B.T + 0.05 * np.eye(d) * rng.uniform(0.1, 10)
+    xa, xb = rng.normal(size=d), rng.normal(size=d)
+    x, P, w = covariance_intersection(xa, Pa, xb, Pb)
+    Ia, Ib = np.linalg.inv(Pa), np.linalg.inv(Pb)
+    grid = np.linspace(0.0, 1.0, 2001)
+    traces = [np.trace(np.linalg.inv(u * Ia + (1 - u) * Ib)) for u in grid]
+    assert np.trace(P) <= min(traces) * (1 + 1e-9) + 1e-12
+    ref = np.linalg.inv(w * Ia + (1 - w) * Ib)
+    assert np.allclose(P, ref, rtol=1e-6, atol=1e-9)
+    assert np.allclose(x, ref @ (w * Ia @ xa + (1 - w) * Ib @ xb), rtol=1e-6, atol=1e-9)

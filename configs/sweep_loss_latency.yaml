@@ -1,0 +1,19 @@
+# How radio loss and latency degrade the swarm, central against per-boat planning.
+# The radio (`radio:` of a scenario) is whatever crosses it in each mode: central, the
+# planner-boat MAVLink links both ways and the detections sent to the station; per boat,
+# the neighbour state and shared tracks between boats.
+#   usv-swarm sweep configs/sweep_loss_latency.yaml --out runs/sweep_loss_latency
+# 4 loss x 3 latency x 2 modes x 3 seeds = 72 runs of 300 s (about 10 minutes on 2 cores);
+# a re-started sweep skips the runs that finished.
+name: sweep_loss_latency
+base: paper_10_targets.yaml
+set:
+  duration_s: 300
+  radio: {loss: bernoulli, jitter: normal, jitter_s: 0.02}
+grid:
+  radio.loss_prob: [0.0, 0.1, 0.3, 0.5]
+  radio.delay_s: [0.0, 0.25, 1.0]
+  mode: [central, per_boat]
+seeds: 3
+metrics: [coverage_final, mean_distance_m, mean_distance_last_quarter_m, gospa_mean_m, targets_never_tracked,
+          convergence_time_s, exploitation_mean, link_delivery_ratio]
