@@ -25,6 +25,7 @@ advances the clock in real time. Per packet, in order:
 from __future__ import annotations
 
 import heapq
+from collections import deque
 from array import array
 from dataclasses import dataclass, field
 from typing import Literal
@@ -95,7 +96,8 @@ class LinkEmulator:
         self._last_jitter_s = 0.0
         self._last_due_us = 0
         self._busy_until_us = 0
-        self._queued: list[tuple[int, int]] = []  # (start of serialisation, bytes) still waiting
+        self._queued: deque[tuple[int, int]] = deque()  # (start of serialisation, bytes) still waiting
+        self._queued_bytes = 0
         self._max_delivered_seq = -1
 
     # ------------------------------------------------------------ in
@@ -125,14 +127,16 @@ class LinkEmulator:
             return
         start_us = now_us
         if m.bandwidth_bps > 0:
-            self._queued = [(s, n) for s, n in self._queued if s > now_us]
-            if sum(n for _, n in self._queued) + len(data) > m.queue_bytes:
+            while self._queued and self._queued[0][0] <= now_us:  # started serialising: left the queue
+                self._queued_bytes -= self._queued.popleft()[1]
+            if self._queued_bytes + len(data) > m.queue_bytes:
                 c.queue_drops += 1
                 return
             start_us = max(now_us, self._busy_until_us)
             self._busy_until_us = start_us + int(round(len(data) * 8 / m.bandwidth_bps * 1e6))
             if start_us > now_us:
                 self._queued.append((start_us, len(data)))
+                self._queued_bytes += len(data)
             start_us = self._busy_until_us
         due = start_us + int(round((m.delay_s + self._jitter()) * 1e6))
         if m.reorder_prob > 0 and self.rng.random() < m.reorder_prob:

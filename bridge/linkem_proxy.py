@@ -10,7 +10,7 @@ emulator's sim time is wall time since start); draws come from the seed's `linke
 
 from __future__ import annotations
 
-import time
+import select
 from collections.abc import Callable
 
 from bridge.clock import WallClock
@@ -48,10 +48,20 @@ class LinkemProxy:
         for _, data in self.down.due(now):
             self.listen.send(data, self._client)
 
-    def run(self, should_stop: Callable[[], bool], tick_s: float = 0.0005) -> None:
+    def run(self, should_stop: Callable[[], bool], max_wait_s: float = 0.05) -> None:
+        """Step until `should_stop()`, sleeping in between until input arrives on either
+        side or the next packet is due (at most `max_wait_s`, to look at `should_stop`)."""
         while not should_stop():
             self.step()
-            time.sleep(tick_s)
+            self.wait(max_wait_s)
+
+    def wait(self, max_wait_s: float) -> None:
+        dues = [d for d in (self.up.next_due_us, self.down.next_due_us) if d is not None]
+        timeout = max_wait_s
+        if dues:
+            timeout = min(timeout, max(0.0, (min(dues) - self.clock.now_us()) / 1e6))
+        if timeout > 0:
+            select.select(self.listen.wait_fds() + self.forward.wait_fds(), [], [], timeout)
 
     def report(self) -> str:
         lines = []

@@ -74,6 +74,10 @@ class UdpTransport:
     def fileno(self) -> int:
         return self._sock.fileno()
 
+    def wait_fds(self) -> list[int]:
+        """File descriptors that become readable when input arrives (for select)."""
+        return [self._sock.fileno()]
+
     def close(self) -> None:
         self._sock.close()
 
@@ -96,6 +100,10 @@ class _TcpBase:
         self._conns: dict[int, _TcpConnection] = {}
         self._next_id = 1
         self._gone: list[int] = []
+
+    def wait_fds(self) -> list[int]:
+        """The open connections' sockets (for select)."""
+        return [c.sock.fileno() for c in self._conns.values()]
 
     def _add(self, sock: socket.socket) -> int:
         cid = self._next_id
@@ -219,6 +227,9 @@ class TcpServerTransport(_TcpBase):
     def fileno(self) -> int:
         return self._listener.fileno()
 
+    def wait_fds(self) -> list[int]:
+        return [self._listener.fileno(), *super().wait_fds()]
+
     def close(self) -> None:
         super().close()
         self._listener.close()
@@ -300,6 +311,9 @@ class SerialTransport:
 
     def fileno(self) -> int:
         return self._fd
+
+    def wait_fds(self) -> list[int]:
+        return [self._fd]
 
     def close(self) -> None:
         if not self._closed:

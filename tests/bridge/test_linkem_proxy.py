@@ -65,3 +65,42 @@ def test_the_proxy_adds_the_configured_delay_and_loss_over_udp():
         client.close()
         server.close()
     assert "listen->forward: sent" in out and "lost" in out and "forward->listen" in out, (out, err)
+
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_proxy_delays_both_directions_between_pymavlink_and_a_sitl_boat_over_tcp():
+    from pymavlink import mavutil
+
+    sitl = subprocess.Popen([str(CLI), "sitl", "--count", "1", "--base-port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proxy = None
+    try:
+        line = sitl.stdout.readline()
+        assert "mavlink=tcp:" in line, line
+        boat = line.split("mavlink=")[1].strip()
+        port = _free_tcp_port()
+        proxy = subprocess.Popen([str(CLI), "linkem", "--listen", f"tcpin:127.0.0.1:{port}", "--forward", boat,
+                                  "--delay-s", "0.1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert "listening on" in proxy.stdout.readline()
+        gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255)
+        assert gcs.wait_heartbeat(timeout=10) is not None
+        round_trips = []
+        for _ in range(5):
+            start = time.monotonic()
+            gcs.mav.param_request_read_send(1, 1, b"FRAME_CLASS", -1)
+            reply = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+            assert reply is not None and reply.param_id == "FRAME_CLASS" and reply.param_value == 2
+            round_trips.append(time.monotonic() - start)
+        round_trips.sort()
+        assert 0.2 <= round_trips[2] < 0.26  # 100 ms each way, through a real TCP proxy
+        gcs.close()
+    finally:
+        for p in (proxy, sitl):
+            if p is not None:
+                p.terminate()
+                p.communicate(timeout=20)
