@@ -25,8 +25,8 @@ advances the clock in real time. Per packet, in order:
 from __future__ import annotations
 
 import heapq
-from collections import deque
 from array import array
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Literal
 
