@@ -113,8 +113,11 @@ class StreamSubscription:
         self._sub = plane.pubsub.subscribe(keyexpr)
         self._links = plane.links.for_stream(stream) if plane.links is not None else None
         self._staged: list = []
-        #: Messages received per source sysid (decoded, kept), for lock-step waits.
+        #: Messages received per source sysid (decoded, kept).
         self.received_from: dict[int, int] = {}
+        #: Samples that reached this subscription per source sysid (0: the truth stream),
+        #: before link emulation and decoding: what lock-step waits count.
+        self.arrived_from: dict[int, int] = {}
 
     def prefetch(self) -> None:
         """Decode what has arrived and keep it for the next `poll` (`received_from` counts
@@ -137,11 +140,13 @@ class StreamSubscription:
     def _read(self) -> list:
         out: list = []
         links = self._links
+        arrived = self.arrived_from
         for sample in self._sub.poll():
-            if links is not None:
-                parsed = parse_boat_key(sample.key)
-                if parsed is not None and links.offer(parsed[1], sample.key, sample.payload):
-                    continue
+            parsed = parse_boat_key(sample.key)
+            src = parsed[1] if parsed is not None else 0
+            arrived[src] = arrived.get(src, 0) + 1
+            if links is not None and parsed is not None and links.offer(src, sample.key, sample.payload):
+                continue
             self._take(sample.key, sample.payload, out)
         if links is not None:
             for key, payload, intact in links.due():

@@ -11,6 +11,7 @@ delivered with a flipped bit and fail the receiver's frame check.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -59,10 +60,26 @@ def link_rows(entries: Iterable[LinkEntry]) -> list[list]:
     return sorted(rows, key=lambda row: (row[0], str(row[1]).zfill(8), str(row[2]).zfill(8)))
 
 
+@dataclass(frozen=True)
+class LinkRecord:
+    """A link's counters and latencies without its emulator (to send to another process)."""
+
+    counters: LinkCounters
+    latencies_us: np.ndarray
+
+
+def records(entries: Iterable[LinkEntry]) -> list[tuple[str, int | None, int | None, LinkRecord]]:
+    """`entries` with each emulator replaced by its `LinkRecord` (picklable, small)."""
+    return [(cls, s, r, LinkRecord(LinkCounters(**vars(em.counters)), np.asarray(em.latencies_us, dtype=np.int64)))
+            for cls, s, r, em in entries]
+
+
 class IterationMeter:
     """Per-iteration link figures: for each class in `classes`, the packets sent, delivered
     and dropped since the previous call and the mean one-way latency of those delivered
-    (`link_<class>_sent`, `_delivered`, `_dropped`, `_latency_ms`; NaN with none delivered)."""
+    (`link_<class>_sent`, `_delivered`, `_dropped`, `_latency_ms`; NaN with none delivered).
+    `_link_<class>_latency_us` carries the integer latency sum, so rows of several
+    processes merge exactly (`merge_link_columns`)."""
 
     def __init__(self, classes: Iterable[str], entries: Callable[[], Iterable[LinkEntry]]) -> None:
         self.classes = tuple(classes)
@@ -70,7 +87,7 @@ class IterationMeter:
         self._seen: dict[int, tuple[int, int, int]] = {}  # id(emulator) -> (sent, dropped, delivered)
 
     def columns(self) -> dict[str, float]:
-        acc = {cls: [0, 0, 0, 0.0] for cls in self.classes}  # sent, delivered, dropped, latency sum (us)
+        acc = {cls: [0, 0, 0, 0] for cls in self.classes}  # sent, delivered, dropped, latency sum (us)
         for cls, _, _, em in self._entries():
             if cls not in acc:
                 continue
@@ -80,12 +97,29 @@ class IterationMeter:
             a[0] += c.sent - sent0
             a[1] += c.delivered - delivered0
             a[2] += dropped(c) - dropped0
-            a[3] += float(np.sum(np.asarray(em.latencies_us[delivered0:], dtype=float)))
+            a[3] += int(np.sum(np.asarray(em.latencies_us[delivered0:], dtype=np.int64)))
             self._seen[id(em)] = (c.sent, dropped(c), c.delivered)
         out: dict[str, float] = {}
         for cls, (sent, delivered, drop, lat_us) in acc.items():
             out[f"link_{cls}_sent"] = sent
             out[f"link_{cls}_delivered"] = delivered
             out[f"link_{cls}_dropped"] = drop
-            out[f"link_{cls}_latency_ms"] = lat_us / delivered / 1000.0 if delivered else float("nan")
-        return out
+            out[f"_link_{cls}_latency_us"] = lat_us
+        return latency_columns(out, self.classes)
+
+
+def latency_columns(row: dict, classes: Iterable[str]) -> dict:
+    """`row` with each class's `link_<class>_latency_ms` from its integer latency sum."""
+    for cls in classes:
+        n = row[f"link_{cls}_delivered"]
+        row[f"link_{cls}_latency_ms"] = row[f"_link_{cls}_latency_us"] / n / 1000.0 if n else float("nan")
+    return row
+
+
+def merge_link_columns(rows: list[dict]) -> dict:
+    """One iteration's link columns of several processes: counts and latency sums added,
+    mean latencies recomputed."""
+    keys = [k for k in rows[0] if (k.startswith("link_") or k.startswith("_link_")) and not k.endswith("_latency_ms")]
+    merged = {k: sum(r[k] for r in rows) for k in keys}
+    classes = [k[len("_link_"):-len("_latency_us")] for k in keys if k.startswith("_link_")]
+    return latency_columns(merged, classes)

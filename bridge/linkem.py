@@ -220,19 +220,28 @@ class EmulatedTransport:
     """Any `Transport` behind a link model, each direction on its own emulator (None: that
     direction passes untouched). `now_us()` is the sim clock; `distance_m()` the distance
     between the ends for range models. Packets due are sent (out) or returned (in) whenever
-    the transport is polled, so poll at least once per tick."""
+    the transport is polled, so poll at least once per tick.
+
+    A stream transport (TCP) cuts its input anywhere; `split(peer, data)` regroups it into
+    whole packets (MAVLink frames, say) before the inbound emulator, so a packet is lost or
+    delayed whole, as on a radio. `offered_in` counts what reached the inbound emulator and
+    `released_out` what the outbound one handed to the transport (lock-step accounting)."""
 
     def __init__(self, inner, outbound: LinkEmulator | None, inbound: LinkEmulator | None, now_us,
-                 distance_m=None) -> None:
+                 distance_m=None, split=None) -> None:
         self.inner = inner
         self.outbound = outbound
         self.inbound = inbound
         self._now_us = now_us
         self._distance_m = distance_m or (lambda: None)
+        self._split = split or (lambda peer, data: [data])
+        self.offered_in = 0
+        self.released_out = 0
 
     def send(self, data: bytes, peer=None) -> None:
         if self.outbound is None:
             self.inner.send(data, peer)
+            self.released_out += 1
             return
         now = self._now_us()
         self.outbound.submit(data, now, self._distance_m(), tag=peer)
@@ -242,6 +251,7 @@ class EmulatedTransport:
         if self.outbound is not None:
             for peer, data in self.outbound.due(now):
                 self.inner.send(data, peer)
+                self.released_out += 1
 
     def poll(self):
         now = self._now_us()
@@ -253,8 +263,10 @@ class EmulatedTransport:
         for peer, data in got:
             if not data:  # a peer leaving is not a packet
                 out.append((peer, data))
-            else:
-                self.inbound.submit(data, now, self._distance_m(), tag=peer)
+                continue
+            for packet in self._split(peer, data):
+                self.offered_in += 1
+                self.inbound.submit(packet, now, self._distance_m(), tag=peer)
         out.extend(self.inbound.due(now))
         return out
 

@@ -102,3 +102,18 @@ class MavlinkLink:
     def _retire(self, parser: FrameParser) -> None:
         for k, v in vars(parser.counters).items():
             setattr(self._retired, k, getattr(self._retired, k) + v)
+
+
+class FrameSplitter:
+    """A byte stream regrouped into whole MAVLink frames (raw bytes), a parser per peer: what
+    a link emulator in front of a stream transport treats as packets. Bytes that are no
+    frame are left out (and counted by the splitter's parsers)."""
+
+    def __init__(self) -> None:
+        self._parsers: dict[PeerId, FrameParser] = {}
+
+    def __call__(self, peer: PeerId, data: bytes) -> list[bytes]:
+        parser = self._parsers.get(peer)
+        if parser is None:
+            parser = self._parsers[peer] = FrameParser()
+        return [f.raw for f in parser.feed(data)]

@@ -7,20 +7,63 @@ receiver "station" for None) and fed with the distance between the two ends at t
 sending, for range models. Emulating at the receiver keeps a broadcast honest: one boat's
 publication can reach one neighbour and be lost to another.
 
+A sample enters its link when it was sent: neighbour state and shared tracks are stamped
+when they are published, so at their stamp; detections are stamped with their scan time and
+sent when the scan is ready, so at the tick they are received. A sample stamped at the
+current tick (a planner that stepped earlier in this tick) waits for the next tick to enter,
+as it would arriving from another process. A receiver's polling order (or process) then
+cannot change what its links do. The distance is the one at the time of sending.
+
 A sample the link corrupts fails the radio's frame check at the receiver: it is counted as a
 decode error and dropped, as a MAVLink receiver drops a frame with a bad CRC.
 """
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
+
+import numpy as np
 
 from bridge.link_classes import DataplaneLinkConfig
 from bridge.linkem import LinkEmulator
+from bridge.payload import ENVELOPE
 from bridge.rng import RngStreams
 
-#: (sender sysid, receiver sysid or None for the station) -> distance in metres, or None.
-DistanceFn = Callable[[int, int | None], float | None]
+#: (sender sysid, receiver sysid or None for the station, at_us) -> distance in metres.
+DistanceFn = Callable[[int, int | None, int], float | None]
+STAMPED_AT_SEND = ("state", "tracks")
+
+
+class RadioPositions:
+    """Where every boat's radio was, tick by tick (true positions), and the station: the
+    distances of range models. Keeps the last `keep` ticks."""
+
+    def __init__(self, station_ne_m, keep: int = 256) -> None:
+        self.station = np.asarray(station_ne_m, dtype=float)
+        self.keep = keep
+        self._times: list[int] = []
+        self._positions: list[dict[int, np.ndarray]] = []
+
+    def record(self, now_us: int, sysids, ne_m) -> None:
+        if self._times and self._times[-1] == now_us:
+            self._times.pop()
+            self._positions.pop()
+        self._times.append(now_us)
+        self._positions.append({int(s): np.asarray(p, dtype=float) for s, p in zip(sysids, ne_m)})
+        if len(self._times) > self.keep:
+            del self._times[0], self._positions[0]
+
+    def distance_m(self, a: int | None, b: int | None, at_us: int | None = None) -> float | None:
+        """Distance between `a` and `b` (None: the station) as last recorded at or before
+        `at_us` (None: the latest); None before anything is recorded."""
+        if not self._times:
+            return None
+        k = len(self._times) - 1 if at_us is None else max(0, bisect.bisect_right(self._times, at_us) - 1)
+        pos = self._positions[k]
+        pa = self.station if a is None else pos[a]
+        pb = self.station if b is None else pos[b]
+        return float(np.hypot(*(pa - pb)))
 
 
 class StreamLinks:
@@ -49,8 +92,10 @@ class StreamReceiver:
     def __init__(self, links: StreamLinks, stream: str) -> None:
         self.links = links
         self.stream = stream
+        self._stamped = stream in STAMPED_AT_SEND
         self._by_sender: dict[int, LinkEmulator | None] = {}
         self._active: list[LinkEmulator] = []  # the emulated senders' links, in sysid order
+        self._held: list[tuple[LinkEmulator, int, int, str, bytes]] = []  # sent this tick: (em, sender, sent_us, ...)
 
     def _emulator(self, sender: int) -> LinkEmulator | None:
         if sender not in self._by_sender:
@@ -71,13 +116,29 @@ class StreamReceiver:
         if em is None:
             return False
         now = self.links.now_us()
-        em.submit(payload, now, self.links.distance_m(sender, self.links.receiver), tag=(key, payload))
+        sent_us = now
+        if self._stamped and len(payload) >= ENVELOPE.size:
+            sent_us = min(now, ENVELOPE.unpack_from(payload)[4])
+            if sent_us >= now:
+                self._held.append((em, sender, sent_us, key, payload))
+                return True
+        self._submit(em, sender, sent_us, key, payload)
         return True
+
+    def _submit(self, em: LinkEmulator, sender: int, sent_us: int, key: str, payload: bytes) -> None:
+        em.submit(payload, sent_us, self.links.distance_m(sender, self.links.receiver, sent_us), tag=(key, payload))
 
     def due(self) -> list[tuple[str, bytes, bool]]:
         """(key, payload, intact) of the samples whose delivery time has come, sender by
         sender in sysid order (deterministic whatever the arrival order)."""
         now = self.links.now_us()
+        if self._held and self._held[0][2] < now:
+            held, self._held = self._held, []
+            for entry in held:
+                if entry[2] < now:
+                    self._submit(*entry)
+                else:
+                    self._held.append(entry)
         out = []
         for em in self._active:
             if em.next_due_us is not None and em.next_due_us <= now:

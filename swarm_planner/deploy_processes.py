@@ -6,10 +6,15 @@ Clock protocol (JSON on Zenoh, keys `usv/<fleet>/clock/go` and `usv/<fleet>/cloc
 each tick the coordinator waits until the boats hold every command frame the planners
 reported sending, steps the boats, then announces `go` with the sim time and what the boats
 side has sent so far - MAVLink frames per boat link, data-plane samples per stream and source
-(plus what the planners reported publishing). Each planner waits until its links and
+(plus what the planners reported publishing) - and the boats' true positions (the range of
+emulated links). Each planner waits until its links and
 subscriptions hold all of that, steps, and acknowledges with what it sent. The next tick
 starts only when everything of the last has arrived, so a run is the same run as in-process:
 the same seed gives the same summary.json and timeseries.csv.
+
+Emulated links run in the planner processes, on the tick's sim time: the waits count what
+reached a link (frames before the inbound emulator, samples before the stream links) and
+the planners report the frames their outbound emulators put on the wire.
 """
 
 from __future__ import annotations
@@ -25,16 +30,22 @@ from bridge.config import from_dict, to_dict
 from bridge.dataplane import DataPlaneFactory
 from bridge.endpoint import parse_endpoint
 from bridge.geodesy import LocalTangentPlane
+from bridge.link_accounting import LINK_CSV, IterationMeter, class_totals, link_rows, records
+from bridge.linkem import EmulatedTransport
 from bridge.net import TcpClientTransport
 from bridge.pubsub import QoS
+from bridge.recording import write_csv
 from bridge.rng import RngStreams
+from bridge.stream_links import RadioPositions
 from swarm_planner.ports import BoatSpec
 from swarm_planner.runner import (
     BoatsSide,
     MissionConfig,
     PlannerSide,
+    emulate_mavlink,
     gcs_link,
     pace,
+    stream_links_for,
     write_results,
 )
 
@@ -57,10 +68,25 @@ def _wait(cond, what: str, timeout_s: float = 60.0) -> None:
 
 
 def _received(sub) -> int:
-    """What a subscription holds from the sources it listens to (decoded, kept or handed out)."""
+    """What has reached a subscription from the sources it listens to (before its links)."""
     if sub.source == "*":
-        return sum(sub.received_from.values())
-    return sub.received_from.get(sub.source, 0)
+        return sum(sub.arrived_from.values())
+    return sub.arrived_from.get(sub.source, 0)
+
+
+def _frames_arrived(link, transport) -> int:
+    """MAVLink frames that have reached the planner's end of a boat's link (before its
+    inbound emulator, if any)."""
+    if isinstance(transport, EmulatedTransport) and transport.inbound is not None:
+        return transport.offered_in
+    return link.link.counters.frames_in
+
+
+def _frames_sent(link, transport) -> int:
+    """MAVLink frames the planner has put on the wire to a boat (after its outbound emulator)."""
+    if isinstance(transport, EmulatedTransport):
+        return transport.released_out
+    return link.link.counters.frames_out
 
 
 def _expected(sub, published: dict[str, int]) -> int:
@@ -81,10 +107,23 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
     epoch_us = int(cfg.fleet.epoch_unix_s * 1e6)
     sysids = sorted(int(s) for s in specs)
     mine = own if cfg.mode == "per_boat" else sysids
-    links = [gcs_link(cfg, TcpClientTransport(parse_endpoint(urls[str(s)])), s, plane, Path(record_dir),
-                      lambda: epoch_us + now["us"]) for s in mine]
+    mavlink_cfg, dataplane_link = cfg.link_sections()
+    positions = RadioPositions(dataplane_link.station_ne_m)
+    transports, entries, opened = [], [], []
+    for s in mine:
+        t, e = emulate_mavlink(mavlink_cfg, TcpClientTransport(parse_endpoint(urls[str(s)])), s, cfg.seed,
+                               lambda: now["us"], positions)
+        transports.append(t)
+        entries.extend(e)
+    links = [gcs_link(cfg, t, s, plane, Path(record_dir), lambda: epoch_us + now["us"]) for t, s in zip(transports, mine)]
+
+    def link_entries():
+        return entries + [e for sl in opened for e in sl.emulators]
+    meter = IterationMeter(mavlink_cfg.classes() + dataplane_link.classes(), link_entries)
     side = PlannerSide(cfg, RngStreams(cfg.seed), factory, sysids,
-                       {int(s): BoatSpec(**v) for s, v in specs.items()}, links, own=mine, record=True)
+                       {int(s): BoatSpec(**v) for s, v in specs.items()}, links, own=mine, record=True,
+                       links_for=stream_links_for(dataplane_link, cfg.seed, lambda: now["us"], positions, opened),
+                       link_columns=meter.columns)
     clock = factory.open().pubsub
     go_key, ack_key = _keys(cfg.dataplane.fleet)
     go_sub = clock.subscribe(go_key)
@@ -106,24 +145,25 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
                     stop = True
                     break
                 frames, published = go["frames"], go["published"]
+                now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
+                positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
 
                 def ready(frames=frames, published=published):
                     for link in links:
                         link.link.prefetch()
                     for sub in subs:
                         sub.prefetch()
-                    return (all(lk.link.counters.frames_in >= frames[str(s)] for lk, s in zip(links, mine))
+                    return (all(_frames_arrived(lk, t) >= frames[str(s)] for lk, t, s in zip(links, transports, mine))
                             and all(_received(sub) >= _expected(sub, published) for sub in subs))
 
                 _wait(ready, f"tick {go['k']} data")
-                now["us"] = go["now_us"]
                 side.step(go["now_us"])
-                ack.put(json.dumps({"k": go["k"], "frames": {str(s): lk.link.counters.frames_out
-                                                             for lk, s in zip(links, mine)},
+                ack.put(json.dumps({"k": go["k"], "frames": {str(s): _frames_sent(lk, t)
+                                                             for lk, t, s in zip(links, transports, mine)},
                                     "published": {k: p.seq for k, p in pubs.items()}}).encode())
             if stop:
                 break
-        conn.send(side.report())
+        conn.send({**side.report(), "links": records(link_entries())})
     finally:
         side.close()
         factory.close()
@@ -133,9 +173,9 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                   source: str = "mission", figures: bool = True, speedup: float | None = None) -> dict:
     """Run `cfg` as a multi-process co-simulation; writes the same run directory as
     `run_mission` and returns the summary."""
-    if cfg.external or cfg.targets_from != "tracks" or any(c.classes() for c in cfg.link_sections()):
-        raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers over ideal "
-                         "links (external endpoints, sensed_truth and emulated links run in process)")
+    if cfg.external or cfg.targets_from != "tracks":
+        raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
+                         "(external endpoints and sensed_truth run in process)")
     out = Path(out)
     (out / "mavlink").mkdir(parents=True, exist_ok=True)
     watch = Stopwatch()
@@ -198,7 +238,9 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             published = {f"detections/{s}": p.seq for s, p in boats.publisher._det.items()}
             published["truth/0"] = boats.publisher._truth.seq
             published.update(published_by_planners)
+            true_ne = boats.snapshot().true_ne_m
             go_pub.put(json.dumps({"k": k, "now_us": host.now_us, "published": published,
+                                   "positions": [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, true_ne)],
                                    "frames": {str(s): host.own_link(i).counters.frames_out
                                               for i, s in enumerate(boats.sysids)}}).encode())
             _wait(lambda k=k: collect() or all(latest.get(n, {}).get("k") == k for n in range(len(groups))),
@@ -218,8 +260,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         from bridge.recording import write_atomic
 
         write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        link_recs = [e for r in reports for e in r["links"]]
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, interrupted, watch.elapsed_s,
-                                {"never_ready": [], "links": {}})
+                                {"never_ready": [], "links": class_totals(link_recs)})
+        if link_recs:
+            write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
         host.close()
         factory.close()
     if figures:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.area import AreaConfig
+from bridge.link_accounting import merge_link_columns
 from bridge.recording import write_csv, write_json
 from swarm_planner.mission_metrics import (
     Adaptability,
@@ -102,12 +103,12 @@ class PlannerRecorder:
 
 def merge_planner_rows(parts: list[list[dict]]) -> list[dict]:
     """Rows of several planner processes (per-boat deployment) as one: inertia and GOSPA
-    averaged, messages summed, iteration by iteration."""
+    averaged, messages and link counts summed, iteration by iteration."""
     if len(parts) == 1:
         return parts[0]
     out = []
     for rows in zip(*parts):
-        merged = {}
+        merged = merge_link_columns(list(rows))
         for k in PLANNER_COLUMNS:
             vals = [r[k] for r in rows]
             merged[k] = int(sum(vals)) if k.startswith("messages") else _nanmean(np.array(vals, dtype=float))

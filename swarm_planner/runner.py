@@ -37,13 +37,13 @@ from bridge.geodesy import LocalTangentPlane
 from bridge.link_accounting import LINK_CSV, IterationMeter, LinkEntry, class_totals, link_rows
 from bridge.link_classes import DataplaneLinkConfig, MavlinkLinkConfig, with_radio
 from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
-from bridge.mavlink_link import MavlinkLink
+from bridge.mavlink_link import FrameSplitter, MavlinkLink
 from bridge.mavlink_vehicle import GcsConfig, GcsLink
 from bridge.net import TcpClientTransport, open_transport
 from bridge.payload import TruthBatch
 from bridge.recording import RecordingLink, TlogWriter, write_atomic, write_csv
 from bridge.rng import RngStreams
-from bridge.stream_links import StreamLinks
+from bridge.stream_links import RadioPositions, StreamLinks
 from bridge.transport import InProcessTransport
 from swarm_planner.central import CentralPlanner
 from swarm_planner.external import ExternalBoat, ExternalFleet
@@ -338,17 +338,19 @@ class Mission:
         self.host, self.world, self.sysids, self.specs = self.boats.host, self.boats.world, self.boats.sysids, self.boats.specs
         if cfg.external:
             self.host.vehicles = self.vehicles
-        self.mavlink_cfg, self.dataplane_link = cfg.link_sections()
+        self.mavlink_cfg, dataplane_link = cfg.link_sections()
+        self.positions = RadioPositions(dataplane_link.station_ne_m)
         self.mavlink_emulators: list[LinkEntry] = []
         self.stream_links: list[StreamLinks] = []
-        self._positions: tuple[int, dict] = (-1, {})
         self.links = [self._link(i) for i in range(len(self.sysids))]
         self.sensed = SensedTruth(self.world, self.true_positions)
         oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
         self._oracle = oracle is self.sensed
-        meter = IterationMeter(self.mavlink_cfg.classes() + self.dataplane_link.classes(), self.link_entries)
+        meter = IterationMeter(self.mavlink_cfg.classes() + dataplane_link.classes(), self.link_entries)
         self.planner = PlannerSide(cfg, rng, self.dataplane, self.sysids, self.specs, self.links, targets=oracle,
-                                   record=record_dir is not None, links_for=self._stream_links,
+                                   record=record_dir is not None,
+                                   links_for=stream_links_for(dataplane_link, cfg.seed, lambda: self.host.now_us,
+                                                              self.positions, self.stream_links),
                                    link_columns=meter.columns)
         self.central, self.boat_planners, self.pictures = self.planner.central, self.planner.boat_planners, self.planner.pictures
         self.killed = self.planner.killed
@@ -363,37 +365,11 @@ class Mission:
         else:
             boat_end, transport = InProcessTransport.pair()
             self.host.attach(i, boat_end, SERIAL0)
-        em, s = self.mavlink_cfg, self.sysids[i]
-        up, down = em.model("up", s), em.model("down", s)
-        if up is not None or down is not None:
-            rng = RngStreams(self.cfg.seed)
-            up = LinkEmulator(up, rng.stream(f"link/mavlink/{s}/up")) if up else None
-            down = LinkEmulator(down, rng.stream(f"link/mavlink/{s}/down")) if down else None
-            transport = EmulatedTransport(transport, up, down, lambda: self.host.now_us,
-                                          lambda: self._distance_m(s, None))
-            self.mavlink_emulators.extend(e for e in (("mavlink_up", None, s, up), ("mavlink_down", s, None, down))
-                                          if e[3] is not None)
+        s = self.sysids[i]
+        transport, entries = emulate_mavlink(self.mavlink_cfg, transport, s, self.cfg.seed, lambda: self.host.now_us,
+                                             self.positions)
+        self.mavlink_emulators.extend(entries)
         return gcs_link(self.cfg, transport, s, self.host.plane, self.record_dir, self.unix_us)
-
-    def _stream_links(self, receiver: int | None) -> StreamLinks | None:
-        """The emulated links `receiver` hears the data plane over (None when all are ideal)."""
-        if not self.dataplane_link.classes():
-            return None
-        links = StreamLinks(self.dataplane_link, receiver, RngStreams(self.cfg.seed), lambda: self.host.now_us,
-                            self._distance_m)
-        self.stream_links.append(links)
-        return links
-
-    def _distance_m(self, a: int | None, b: int | None) -> float:
-        """True distance between boats `a` and `b` (None: the station), as of this tick."""
-        now = self.host.now_us
-        if self._positions[0] != now:
-            self._positions = (now, dict(zip(self.sysids, self.true_positions())))
-        pos = self._positions[1]
-        station = np.asarray(self.dataplane_link.station_ne_m, dtype=float)
-        pa = station if a is None else pos[a]
-        pb = station if b is None else pos[b]
-        return float(np.hypot(*(pa - pb)))
 
     def link_entries(self) -> list[LinkEntry]:
         """Every emulated link so far: MAVLink ones, then the data plane's as they opened."""
@@ -437,6 +413,7 @@ class Mission:
         return self.boats.snapshot().true_ne_m
 
     def _tick(self, now_us: int) -> None:
+        self.positions.record(now_us, self.sysids, self.true_positions())
         self.boats.after_step(now_us)
         if self._oracle:
             self.sensed.update()
@@ -471,6 +448,35 @@ class Mission:
         self.planner.close()
         self.host.close()
         self.dataplane.close()
+
+
+def emulate_mavlink(links: MavlinkLinkConfig, transport, sysid: int, seed: int, now_us,
+                    positions: RadioPositions) -> tuple[object, list[LinkEntry]]:
+    """Boat `sysid`'s planner-end transport behind its emulated MAVLink link (frame by frame,
+    streams `link/mavlink/<sysid>/up|down`, range to the station), and the link's entries;
+    the transport itself when both directions are ideal."""
+    up, down = links.model("up", sysid), links.model("down", sysid)
+    if up is None and down is None:
+        return transport, []
+    rng = RngStreams(seed)
+    up = LinkEmulator(up, rng.stream(f"link/mavlink/{sysid}/up")) if up else None
+    down = LinkEmulator(down, rng.stream(f"link/mavlink/{sysid}/down")) if down else None
+    wrapped = EmulatedTransport(transport, up, down, now_us, lambda: positions.distance_m(sysid, None),
+                                split=FrameSplitter())
+    entries = [e for e in (("mavlink_up", None, sysid, up), ("mavlink_down", sysid, None, down)) if e[3] is not None]
+    return wrapped, entries
+
+
+def stream_links_for(links: DataplaneLinkConfig, seed: int, now_us, positions: RadioPositions, opened: list):
+    """`links_for(receiver)` of a planner side: the emulated data-plane links a receiver
+    hears over (None when every stream is ideal), each appended to `opened`."""
+    def links_for(receiver: int | None) -> StreamLinks | None:
+        if not links.classes():
+            return None
+        sl = StreamLinks(links, receiver, RngStreams(seed), now_us, positions.distance_m)
+        opened.append(sl)
+        return sl
+    return links_for
 
 
 def gcs_link(cfg: MissionConfig, transport, sysid: int, plane: LocalTangentPlane, record_dir: Path | None,

@@ -36,16 +36,17 @@ class Air:
         tx = DataPlane(bus.session())
         self.pubs = {s: tx.publisher("state", s) for s in positions if s != 1}
 
-    def distance_m(self, a, b) -> float:
+    def distance_m(self, a, b, at_us) -> float:
         return float(np.hypot(*(self.pos[a] - self.pos[b])))
 
     def run(self, seconds: float, rate_hz: float = 10.0) -> list[tuple[int, int, int]]:
         """Every sender publishes at `rate_hz`; (delivery time, sender, stamp) of what arrives."""
         got = []
         step_us = int(1e6 / rate_hz)
-        for _ in range(int(seconds * rate_hz)):
-            for s, pub in self.pubs.items():
-                pub.put(_state(s, self.now_us))
+        for k in range(int(seconds * rate_hz) + 1):
+            if k < seconds * rate_hz:
+                for s, pub in self.pubs.items():
+                    pub.put(_state(s, self.now_us))
             got.extend((self.now_us, m.sysid, m.time_us) for m in self.sub.poll())
             self.now_us += step_us
         return got

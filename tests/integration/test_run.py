@@ -166,14 +166,23 @@ def test_an_external_endpoints_run_flies_usv_swarm_sitl_over_tcp(tmp_path):
     assert float(rows[-1]["mean_distance_m"]) < float(rows[0]["mean_distance_m"])  # they close in, for real
 
 
-@pytest.mark.parametrize("mode", ["central", "per_boat"])
-def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode):
+LOSSY_RADIO = {"delay_s": 0.15, "jitter": "uniform", "jitter_s": 0.05, "loss": "bernoulli", "loss_prob": 0.25,
+               "comm_range_m": 60, "range_loss_start_m": 20, "range_loss_at_range": 0.5}
+
+
+@pytest.mark.parametrize("mode, radio", [("central", None), ("per_boat", None), ("central", LOSSY_RADIO),
+                                         ("per_boat", LOSSY_RADIO)])
+def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio):
     from swarm_planner.deploy_processes import run_processes
 
-    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20}, source="test")
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20, "radio": radio}, source="test")
     a = run_mission(cfg, tmp_path / "a", figures=False)
     b = run_processes(cfg, tmp_path / "b", figures=False)
     assert _without_wall(a) == _without_wall(b)
+    assert bool(a["links"]) == (radio is not None)
+    if radio is not None:
+        assert all(c["lost"] > 0 and c["delivered"] > 0 for c in a["links"].values())
+        assert (tmp_path / "a" / "links.csv").read_bytes() == (tmp_path / "b" / "links.csv").read_bytes()
     for name in ("timeseries.csv", "tracks.csv", "truth.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert sorted(p.name for p in (tmp_path / "b" / "mavlink").glob("*.tlog")) == [f"boat{i}.tlog" for i in (1, 2, 3, 4)]
