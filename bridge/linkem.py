@@ -109,7 +109,7 @@ class LinkEmulator:
         c.sent += 1
         seq = self._seq
         self._seq += 1
-        if any(a * 1e6 <= now_us < b * 1e6 for a, b in m.outages_s):
+        if m.outages_s and any(a * 1e6 <= now_us < b * 1e6 for a, b in m.outages_s):
             c.outage_drops += 1
             return
         if distance_m is not None and m.comm_range_m > 0:
@@ -122,7 +122,7 @@ class LinkEmulator:
                 if self.rng.random() < p:
                     c.lost += 1
                     return
-        if self._lose():
+        if m.loss != "none" and self._lose():
             c.lost += 1
             return
         start_us = now_us
@@ -138,7 +138,8 @@ class LinkEmulator:
                 self._queued.append((start_us, len(data)))
                 self._queued_bytes += len(data)
             start_us = self._busy_until_us
-        due = start_us + int(round((m.delay_s + self._jitter()) * 1e6))
+        jitter_s = self._jitter() if m.jitter != "none" else 0.0
+        due = start_us + int(round((m.delay_s + jitter_s) * 1e6))
         if m.reorder_prob > 0 and self.rng.random() < m.reorder_prob:
             due += int(round(m.reorder_gap_s * 1e6))
         else:

@@ -81,8 +81,10 @@ def test_a_dask_cluster_on_loopback_gives_the_results_of_local_processes(tmp_pat
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        on_dask = sweep(spec, tmp_path / "dask", cluster=cluster.scheduler_address, log=lambda line: None)
-    assert on_dask["ran"] == 4 and not on_dask["failed"]
+        on_dask = subprocess.run([str(CLI), "sweep", str(tmp_path / "sweep.yaml"), "--out", str(tmp_path / "dask"),
+                                  "--cluster", cluster.scheduler_address], capture_output=True, text=True, timeout=300)
+    assert on_dask.returncode == 0, on_dask.stderr
+    assert "4 ran, 0 skipped, 0 failed of 4" in on_dask.stdout
     a, b = (tmp_path / "local" / "results.csv").read_bytes(), (tmp_path / "dask" / "results.csv").read_bytes()
     assert a == b
     rows = _rows(tmp_path / "local" / "results.csv")
