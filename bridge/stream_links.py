@@ -56,13 +56,16 @@ class RadioPositions:
 
     def distance_m(self, a: int | None, b: int | None, at_us: int | None = None) -> float | None:
         """Distance between `a` and `b` (None: the station) as last recorded at or before
-        `at_us` (None: the latest); None before anything is recorded."""
+        `at_us` (None: the latest); None before anything is recorded or for a sysid that is
+        no boat of the fleet (a stranger on the key space: no range applies)."""
         if not self._times:
             return None
         k = len(self._times) - 1 if at_us is None else max(0, bisect.bisect_right(self._times, at_us) - 1)
         pos = self._positions[k]
-        pa = self.station if a is None else pos[a]
-        pb = self.station if b is None else pos[b]
+        pa = self.station if a is None else pos.get(a)
+        pb = self.station if b is None else pos.get(b)
+        if pa is None or pb is None:
+            return None
         return float(np.hypot(*(pa - pb)))
 
 

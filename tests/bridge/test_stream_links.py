@@ -109,3 +109,16 @@ def test_overrides_naming_a_class_of_another_section_are_refused():
         from_dict(MavlinkLinkConfig, {"overrides": [{"sysid": 2, "link": "state", "model": {}}]}, source="s.yaml")
     m = from_dict(MavlinkLinkConfig, {"overrides": [{"sysid": 2, "link": "down", "model": {"delay_s": 1}}]}, source="s")
     assert m.classes() == ["mavlink_down"] and m.model("down", 2).delay_s == 1 and m.model("down", 1) is None
+
+
+def test_radio_positions_answer_by_the_time_of_sending_and_know_no_strangers():
+    from bridge.stream_links import RadioPositions
+
+    pos = RadioPositions((0.0, 0.0), keep=3)
+    assert pos.distance_m(1, 2) is None  # nothing recorded yet
+    for t in range(5):
+        pos.record(t * 100, [1, 2], [(0.0, 0.0), (3.0 * t, 4.0 * t)])
+    assert pos.distance_m(1, 2) == 20.0 and pos.distance_m(2, None) == 20.0
+    assert pos.distance_m(1, 2, at_us=350) == 15.0  # as last recorded at or before 350
+    assert pos.distance_m(1, 2, at_us=0) == 10.0  # older than kept: the oldest kept
+    assert pos.distance_m(1, 99) is None
