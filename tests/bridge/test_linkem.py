@@ -6,11 +6,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.config import ConfigError, from_dict
 from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
 from bridge.mavlink_codec import FrameParser, MavlinkEncoder
+from bridge.mavlink_link import FrameSplitter
 from bridge.rng import RngStreams
 from bridge.transport import InProcessTransport
 
@@ -135,3 +138,35 @@ def test_bad_link_config_is_named():
         from_dict(LinkModel, {"loss_prob": 1.5}, source="s.yaml", path="link")
     with pytest.raises(ConfigError, match="outage windows"):
         from_dict(LinkModel, {"outages_s": [[5, 2]]}, source="s.yaml", path="link")
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.integers(1, 40), min_size=1, max_size=30), st.lists(st.integers(1, 200), min_size=1, max_size=60))
+def test_a_stream_cut_anywhere_is_regrouped_into_whole_frames_before_the_link(lengths, cuts):
+    enc = MavlinkEncoder(1, 1)
+    frames = [enc.encode(M.MAVLink_statustext_message(6, b"x" * n)) for n in lengths]
+    stream = b"".join(frames)
+    chunks, pos = [], 0
+    for c in cuts:
+        chunks.append(stream[pos:pos + c])
+        pos += c
+    chunks.append(stream[pos:])
+    split = FrameSplitter()
+    got = [f for chunk in chunks if chunk for f in split("peer", chunk)]
+    assert got == frames
+
+
+def test_a_lossy_inbound_link_over_a_stream_loses_whole_frames():
+    a, b = InProcessTransport.pair()
+    clock = {"us": 0}
+    em = LinkEmulator(LinkModel(loss="bernoulli", loss_prob=0.3), RngStreams(4).stream("link/down"))
+    rx = EmulatedTransport(b, None, em, lambda: clock["us"], split=FrameSplitter())
+    enc = MavlinkEncoder(1, 1)
+    stream = b"".join(enc.encode(M.MAVLink_heartbeat_message(11, 3, 0, 0, 4, 3)) for _ in range(300))
+    for k in range(0, len(stream), 7):  # a stream transport's arbitrary chunks
+        a.send(stream[k:k + 7])
+    parser = FrameParser()
+    frames = [f for _, data in rx.poll() for f in parser.feed(data)]
+    assert rx.offered_in == 300 and len(frames) == em.counters.delivered
+    assert 0.2 < 1 - len(frames) / 300 < 0.4
+    assert parser.counters.crc_errors == parser.counters.garbage_bytes == 0  # nothing half-lost
