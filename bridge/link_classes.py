@@ -22,6 +22,8 @@ from bridge.linkem import LinkModel
 
 MavlinkClass = Literal["up", "down"]
 StreamClass = Literal["state", "tracks", "detections"]
+MAVLINK_CLASSES = ("up", "down")
+STREAM_CLASSES = ("state", "tracks", "detections")
 
 
 @dataclass(frozen=True)
@@ -42,10 +44,19 @@ def _resolve(default: LinkModel | None, overrides: tuple[LinkOverride, ...], lin
     return default
 
 
-def _check_classes(overrides: tuple[LinkOverride, ...], allowed: tuple[str, ...], section: str) -> None:
+def _check_overrides(overrides: tuple[LinkOverride, ...], allowed: tuple[str, ...], section: str) -> None:
+    seen = set()
     for o in overrides:
         if o.link not in allowed:
             raise ValueError(f"{section}.overrides: link {o.link!r} (boat {o.sysid}) is not one of {', '.join(allowed)}")
+        if (o.sysid, o.link) in seen:
+            raise ValueError(f"{section}.overrides: boat {o.sysid} has two models for link {o.link!r}")
+        seen.add((o.sysid, o.link))
+
+
+def _classes(section, names: tuple[str, ...]) -> list[str]:
+    """The classes of `names` that have a model or some boat's override in `section`."""
+    return [n for n in names if getattr(section, n) is not None or any(o.link == n for o in section.overrides)]
 
 
 @dataclass(frozen=True)
@@ -59,7 +70,7 @@ class MavlinkLinkConfig:
     overrides: tuple[LinkOverride, ...] = ()
 
     def __post_init__(self) -> None:
-        _check_classes(self.overrides, ("up", "down"), "mavlink_link")
+        _check_overrides(self.overrides, MAVLINK_CLASSES, "mavlink_link")
 
     def model(self, direction: MavlinkClass, sysid: int) -> LinkModel | None:
         default = self.up if direction == "up" else self.down
@@ -67,8 +78,7 @@ class MavlinkLinkConfig:
 
     def classes(self) -> list[str]:
         """The accounting classes (`mavlink_up`, `mavlink_down`) that some boat emulates."""
-        return [f"mavlink_{d}" for d in ("up", "down")
-                if getattr(self, d) is not None or any(o.link == d for o in self.overrides)]
+        return [f"mavlink_{d}" for d in _classes(self, MAVLINK_CLASSES)]
 
 
 @dataclass(frozen=True)
@@ -86,18 +96,17 @@ class DataplaneLinkConfig:
     overrides: tuple[LinkOverride, ...] = ()
 
     def __post_init__(self) -> None:
-        _check_classes(self.overrides, ("state", "tracks", "detections"), "dataplane_link")
+        _check_overrides(self.overrides, STREAM_CLASSES, "dataplane_link")
 
     def model(self, stream: str, sender: int, receiver: int | None) -> LinkModel | None:
         """The model of `stream` from boat `sender` to `receiver` (None: the station)."""
-        if stream not in ("state", "tracks", "detections") or sender == receiver:
+        if stream not in STREAM_CLASSES or sender == receiver:
             return None
         return _resolve(getattr(self, stream), self.overrides, stream, sender, receiver)
 
     def classes(self) -> list[str]:
         """The streams that some link emulates."""
-        return [c for c in ("state", "tracks", "detections")
-                if getattr(self, c) is not None or any(o.link == c for o in self.overrides)]
+        return _classes(self, STREAM_CLASSES)
 
 
 def with_radio(radio: LinkModel | None, central: bool, mavlink: MavlinkLinkConfig,

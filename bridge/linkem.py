@@ -173,7 +173,7 @@ class LinkEmulator:
 
     def _jitter(self) -> float:
         m = self.model
-        if m.jitter == "none" or m.jitter_s == 0:
+        if m.jitter_s == 0:
             return 0.0
         if m.jitter == "normal":
             fresh = self.rng.normal(0.0, m.jitter_s)
@@ -263,6 +263,9 @@ class EmulatedTransport:
         out = []
         for peer, data in got:
             if not data:  # a peer leaving is not a packet
+                forget = getattr(self._split, "forget", None)
+                if forget is not None:
+                    forget(peer)
                 out.append((peer, data))
                 continue
             for packet in self._split(peer, data):

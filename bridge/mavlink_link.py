@@ -117,3 +117,7 @@ class FrameSplitter:
         if parser is None:
             parser = self._parsers[peer] = FrameParser()
         return [f.raw for f in parser.feed(data)]
+
+    def forget(self, peer: PeerId) -> None:
+        """The peer left: its half-read frame goes with it."""
+        self._parsers.pop(peer, None)

@@ -33,15 +33,17 @@ from bridge.rng import RngStreams
 #: (sender sysid, receiver sysid or None for the station, at_us) -> distance in metres.
 DistanceFn = Callable[[int, int | None, int], float | None]
 STAMPED_AT_SEND = ("state", "tracks")
+#: A stamp older than this (or newer than now) is not believed: the sample enters at once.
+MAX_STAMP_AGE_US = 1_000_000
 
 
 class RadioPositions:
     """Where every boat's radio was, tick by tick (true positions), and the station: the
     distances of range models. Keeps the last `keep` ticks."""
 
-    def __init__(self, station_ne_m, keep: int = 256) -> None:
-        self.station = np.asarray(station_ne_m, dtype=float)
-        self.keep = keep
+    def __init__(self, station_ne_m, keep_ticks: int = 256) -> None:
+        self.station_ne_m = np.asarray(station_ne_m, dtype=float)
+        self.keep_ticks = keep_ticks
         self._times: list[int] = []
         self._positions: list[dict[int, np.ndarray]] = []
 
@@ -51,19 +53,20 @@ class RadioPositions:
             self._positions.pop()
         self._times.append(now_us)
         self._positions.append({int(s): np.asarray(p, dtype=float) for s, p in zip(sysids, ne_m)})
-        if len(self._times) > self.keep:
+        if len(self._times) > self.keep_ticks:
             del self._times[0], self._positions[0]
 
     def distance_m(self, a: int | None, b: int | None, at_us: int | None = None) -> float | None:
         """Distance between `a` and `b` (None: the station) as last recorded at or before
-        `at_us` (None: the latest); None before anything is recorded or for a sysid that is
-        no boat of the fleet (a stranger on the key space: no range applies)."""
+        `at_us` (None: the latest; older than every tick kept: the oldest kept); None before
+        anything is recorded or for a sysid that is no boat of the fleet (a stranger on the
+        key space: no range applies)."""
         if not self._times:
             return None
         k = len(self._times) - 1 if at_us is None else max(0, bisect.bisect_right(self._times, at_us) - 1)
         pos = self._positions[k]
-        pa = self.station if a is None else pos.get(a)
-        pb = self.station if b is None else pos.get(b)
+        pa = self.station_ne_m if a is None else pos.get(a)
+        pb = self.station_ne_m if b is None else pos.get(b)
         if pa is None or pb is None:
             return None
         return float(np.hypot(*(pa - pb)))
@@ -84,7 +87,7 @@ class StreamLinks:
 
     def for_stream(self, stream: str) -> StreamReceiver | None:
         """The links of one subscription to `stream` (None: nothing on it is emulated)."""
-        if stream == "truth":
+        if stream not in self.cfg.classes():
             return None
         return StreamReceiver(self, stream)
 
@@ -121,10 +124,12 @@ class StreamReceiver:
         now = self.links.now_us()
         sent_us = now
         if self._stamped and len(payload) >= ENVELOPE.size:
-            sent_us = min(now, ENVELOPE.unpack_from(payload)[4])
-            if sent_us >= now:
-                self._held.append((em, sender, sent_us, key, payload))
+            stamp = ENVELOPE.unpack_from(payload)[4]
+            if stamp == now:  # sent this tick: enters at the next
+                self._held.append((em, sender, stamp, key, payload))
                 return True
+            if now - MAX_STAMP_AGE_US <= stamp < now:
+                sent_us = stamp
         self._submit(em, sender, sent_us, key, payload)
         return True
 

@@ -331,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", type=Path, default=None, help="directory (default runs/<name>-sweep)")
     sw.add_argument("--workers", type=int, default=None, help="local parallel processes (default: CPU count)")
     sw.add_argument("--cluster", default=None,
-                    help="run on the Dask distributed scheduler at this address, e.g. tcp://127.0.0.1:8786")
+                    help="run on the Dask distributed scheduler at this address, e.g. tcp://127.0.0.1:8786 "
+                         "(--out on a filesystem the workers share)")
     sw.set_defaults(func=_sweep)
 
     lk = sub.add_parser("linkem", help="a link emulator between two MAVLink endpoints, in real time",

@@ -176,6 +176,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     if cfg.external or cfg.targets_from != "tracks":
         raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
                          "(external endpoints and sensed_truth run in process)")
+    mavlink_cfg = cfg.link_sections()[0]
+    if any((m := mavlink_cfg.model("up", s)) is not None and m.corrupt_prob > 0
+           for s in range(1, len(cfg.fleet.resolved_boats()) + 1)):
+        raise ValueError(f"{source}: corrupting planner-to-boat MAVLink runs in process only: a corrupted frame "
+                         "can hold a boat's parser until more bytes come, which lock-step counts cannot foresee")
     out = Path(out)
     (out / "mavlink").mkdir(parents=True, exist_ok=True)
     watch = Stopwatch()

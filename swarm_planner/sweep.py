@@ -5,7 +5,7 @@ A sweep file::
 
     name: loss_latency
     base: paper_10_targets.yaml      # a scenario file (relative to this file) or a mapping
-    set: {duration_s: 300}           # changes made to every run, by dotted path (optional)
+    set: {duration_s: 300, radio: {loss: bernoulli}}   # changes made to every run (optional)
     grid:                            # the Cartesian product of these, by dotted path
       radio.loss_prob: [0.0, 0.1, 0.3]
       mode: [central, per_boat]
@@ -21,7 +21,9 @@ changed one. Runs execute on local processes, or on a Dask distributed cluster (
 behind `concurrent.futures`: `distributed.Client.get_executor`). `results.csv` (one row per
 run: its changes, seed and metrics) is rewritten atomically as each run finishes;
 `summary.csv` holds the mean and 95 % confidence interval per combination of changes, over
-seeds; `figures/<metric>.png` plots each metric against each swept variable.
+seeds; `figures/<metric>.png` plots each metric against each swept variable. On a Dask
+cluster the workers write the run directories, so `--out` must be a filesystem they share
+with the client (a sweep resumes from what it finds there).
 """
 
 from __future__ import annotations
@@ -114,7 +116,7 @@ def load_sweep(path: str | Path) -> Sweep:
     seeds = spec.get("seeds", 1)
     if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
         raise ConfigError(src, "seeds", f"expected a positive integer, got {seeds!r}")
-    if seeds > 1 and ("seed" in grid or any("seed" in r for r in runs)):
+    if seeds > 1 and ("seed" in grid or "seed" in common or any("seed" in r for r in runs)):
         raise ConfigError(src, "seeds", "seeds replicate the base seed: do not also sweep `seed`")
     metrics = tuple(spec.get("metrics") or DEFAULT_METRICS)
     defaults = to_dict(from_dict(MissionConfig, {**base}, source=f"{src}: base"))
@@ -133,6 +135,12 @@ def load_sweep(path: str | Path) -> Sweep:
                     set_path(data, p, v, where)
                 data = to_dict(from_dict(MissionConfig, data, source=where))
                 jobs.append(Job(len(jobs), changes, data))
+    ids: dict[str, Job] = {}
+    for job in jobs:
+        twin = ids.setdefault(job.run_id, job)
+        if twin is not job:
+            raise ConfigError(src, "", f"run {job.index} {_label(job.changes)} is the same scenario as run "
+                              f"{twin.index} {_label(twin.changes)}")
     if seeds > 1:
         params.append("seed")
     return Sweep(str(spec.get("name") or path.stem), jobs, params, metrics)
@@ -143,12 +151,14 @@ def _label(changes: dict) -> str:
 
 
 def row_of(summary: dict, metrics: tuple[str, ...]) -> dict:
-    """A run's metrics from its summary.json; `link_delivery_ratio` is delivered / sent
-    over every emulated link (NaN with none)."""
+    """A run's metrics from its summary.json; `link_delivery_ratio` is the share of what was
+    sent over every emulated link that arrived intact, once (duplicates and corrupted
+    packets left out; NaN with no emulated link)."""
     m = summary["metrics"]
     links = summary.get("links") or {}
     sent = sum(c["sent"] for c in links.values())
-    derived = {"link_delivery_ratio": sum(c["delivered"] for c in links.values()) / sent if sent else math.nan}
+    intact = sum(c["delivered"] - c["duplicated"] - c["corrupted"] for c in links.values())
+    derived = {"link_delivery_ratio": intact / sent if sent else math.nan}
     return {k: derived[k] if k in derived else m.get(k) for k in metrics}
 
 

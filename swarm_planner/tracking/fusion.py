@@ -54,7 +54,8 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
         return -np.sum(c * g / (1.0 + w[:, None] * g) ** 2, axis=1)
 
     n = len(c)
-    at0, at1 = slope(np.zeros(n)) >= 0.0, slope(np.ones(n)) <= 0.0
+    flat = np.all(np.abs(g) < 1e-9, axis=1)  # equal covariances: any w is as good; weigh evenly
+    at0, at1 = (slope(np.zeros(n)) >= 0.0) & ~flat, (slope(np.ones(n)) <= 0.0) & ~flat
     lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
     for _ in range(iterations):
         d1 = slope(w)
@@ -69,15 +70,26 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
         w = nxt
         if done:
             break
-    return np.where(at0, 0.0, np.where(at1, 1.0, w))
+    return np.where(flat, 0.5, np.where(at0, 0.0, np.where(at1, 1.0, w)))
+
+
+def _positive_definite(P: np.ndarray) -> np.ndarray:
+    """Which covariances of (n, d, d) are symmetric positive definite."""
+    if len(P) == 0:
+        return np.zeros(0, dtype=bool)
+    sym = np.all(np.isclose(P, np.swapaxes(P, 1, 2)), axis=(1, 2))
+    return sym & np.all(np.linalg.eigvalsh(0.5 * (P + np.swapaxes(P, 1, 2))) > 0, axis=1)
 
 
 def fuse_pictures(x: np.ndarray, P: np.ndarray, others: list[tuple[np.ndarray, np.ndarray]],
                   threshold: float) -> tuple[np.ndarray, np.ndarray]:
     """Own tracks (x (T, d), P (T, d, d)) fused with each neighbour's (same time, same
-    model): matched pairs by CI, unmatched neighbour tracks appended."""
+    model): matched pairs by CI, unmatched neighbour tracks appended. A neighbour's track
+    whose covariance is not positive definite (it decodes, but cannot be fused) is left out."""
     x, P = x.copy(), P.copy()
     for xo, Po in others:
+        keep = _positive_definite(Po)
+        xo, Po = xo[keep], Po[keep]
         if len(xo) == 0:
             continue
         if len(x) == 0:

@@ -114,7 +114,7 @@ def test_overrides_naming_a_class_of_another_section_are_refused():
 def test_radio_positions_answer_by_the_time_of_sending_and_know_no_strangers():
     from bridge.stream_links import RadioPositions
 
-    pos = RadioPositions((0.0, 0.0), keep=3)
+    pos = RadioPositions((0.0, 0.0), keep_ticks=3)
     assert pos.distance_m(1, 2) is None  # nothing recorded yet
     for t in range(5):
         pos.record(t * 100, [1, 2], [(0.0, 0.0), (3.0 * t, 4.0 * t)])
@@ -122,3 +122,23 @@ def test_radio_positions_answer_by_the_time_of_sending_and_know_no_strangers():
     assert pos.distance_m(1, 2, at_us=350) == 15.0  # as last recorded at or before 350
     assert pos.distance_m(1, 2, at_us=0) == 10.0  # older than kept: the oldest kept
     assert pos.distance_m(1, 99) is None
+
+
+def test_a_forged_stamp_cannot_crash_or_skew_a_link():
+    air = Air({"state": {"delay_s": 0.2}}, {1: (0, 0), 2: (5, 0)})
+    air.now_us = 5_000_000
+    for stamp in (-2**63, 0, 2**62):  # far past, long ago, the future
+        air.pubs[2].put(_state(2, stamp))
+    got = []
+    for _ in range(5):
+        air.now_us += 100_000
+        got.extend(air.sub.poll())
+    assert len(got) == 3
+    assert all(lat == 200_000 for lat in air.links.emulators[0][3].latencies_us)
+
+
+def test_two_overrides_for_one_boat_and_link_are_refused():
+    with pytest.raises(ConfigError, match="boat 2 has two models for link 'state'"):
+        from_dict(DataplaneLinkConfig, {"overrides": [{"sysid": 2, "link": "state", "model": {}},
+                                                      {"sysid": 2, "link": "state", "model": {"delay_s": 1}}]},
+                  source="s.yaml")

@@ -294,3 +294,11 @@ def test_the_radio_degrades_what_crosses_it_in_each_mode(tmp_path, mode, classes
     for cls in classes:
         want = 50 if cls == "mavlink_down" else 250  # a class's own model wins over the radio
         assert want - 1 < links[cls]["latency_p50_ms"] < want + 1 and links[cls]["delivered"] > 0
+
+
+def test_the_processes_deployment_refuses_corrupting_planner_to_boat_frames(tmp_path):
+    from swarm_planner.deploy_processes import run_processes
+
+    cfg = from_dict(MissionConfig, {**SMALL, "mavlink_link": {"up": {"corrupt_prob": 0.01}}}, source="test")
+    with pytest.raises(ValueError, match="corrupting planner-to-boat MAVLink runs in process only"):
+        run_processes(cfg, tmp_path / "p", figures=False)

@@ -118,3 +118,10 @@ def test_an_interrupted_sweep_keeps_its_results_and_resumes_where_it_stopped(tmp
     assert [r["radio.delay_s"] for r in rows] == ["0.0", "0.1", "0.2", "0.3", "0.4"]
     assert rows[: len(first)] == first
     assert {r: (out / "runs" / r / "summary.json").stat().st_mtime_ns for r in stamps} == stamps
+
+
+def test_two_runs_that_are_one_scenario_are_refused_by_name(tmp_path):
+    with pytest.raises(ConfigError, match=r"run 1 \(mode=central\) is the same scenario as run 0"):
+        load_sweep(_write(tmp_path, runs=[{}, {"mode": "central"}]))
+    with pytest.raises(ConfigError, match="seeds"):
+        load_sweep(_write(tmp_path, set={"seed": 5}, seeds=2))

@@ -257,3 +257,16 @@ def test_covariance_intersection_weight_minimises_the_trace(seed, d):
     ref = np.linalg.inv(w * Ia + (1 - w) * Ib)
     assert np.allclose(P, ref, rtol=1e-6, atol=1e-9)
     assert np.allclose(x, ref @ (w * Ia @ xa + (1 - w) * Ib @ xb), rtol=1e-6, atol=1e-9)
+
+
+def test_equal_covariances_are_weighed_evenly_and_a_degenerate_neighbour_track_is_left_out():
+    P = np.diag([4.0, 1.0, 2.0, 2.0])
+    x, Pf, w = covariance_intersection(np.zeros(4), P, np.ones(4), P)
+    assert w == 0.5 and np.allclose(x, 0.5) and np.allclose(Pf, P)
+    own_x, own_P = np.zeros((1, 4)), P[None]
+    bad = np.zeros((2, 4, 4))
+    bad[1] = np.diag([1.0, -1.0, 1.0, 1.0])  # passes decoding (diagonal is not all negative)...
+    bad[1, 1, 1] = 1.0
+    bad[1, 0, 1] = bad[1, 1, 0] = 2.0  # ...but is indefinite
+    fx, fP = fuse_pictures(own_x, own_P, [(np.zeros((2, 4)), bad)], threshold=9.0)
+    assert np.array_equal(fx, own_x) and np.array_equal(fP, own_P)
