@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import select
 import socket
 import subprocess
 import sys
@@ -60,13 +61,14 @@ def _udp() -> socket.socket:
 
 def blast(tx: socket.socket, rx: socket.socket, to, rate_hz: float, seconds: float) -> tuple[int, int, np.ndarray]:
     """Send numbered frames at `rate_hz` to `to`, receive on `rx`: (sent, received, one-way
-    latencies in s)."""
+    latencies in s). One thread that sleeps in select until the next send is due or a frame
+    arrives, so the measuring process does not spin against the proxy for the 2 cores."""
     n = int(rate_hz * seconds)
     sent_at = np.zeros(n)
     lat = []
     t0 = time.perf_counter()
     k = 0
-    drain_until = None
+    end = None
     while True:
         now = time.perf_counter()
         while k < n and t0 + k / rate_hz <= now:
@@ -80,9 +82,11 @@ def blast(tx: socket.socket, rx: socket.socket, to, rate_hz: float, seconds: flo
                 break
             lat.append(time.perf_counter() - sent_at[int.from_bytes(data[:4], "big")])
         if k >= n:
-            drain_until = drain_until or now + 1.0
-            if now > drain_until or len(lat) >= n:
+            end = end or now + 1.0
+            if now > end or len(lat) >= n:
                 break
+        wake = (t0 + k / rate_hz) if k < n else end
+        select.select([rx], [], [], max(0.0, wake - time.perf_counter()))
     return n, len(lat), np.asarray(lat)
 
 

@@ -3,7 +3,7 @@
 # planner-boat MAVLink links both ways and the detections sent to the station; per boat,
 # the neighbour state and shared tracks between boats.
 #   usv-swarm sweep configs/sweep_loss_latency.yaml --out runs/sweep_loss_latency
-# 4 loss x 3 latency x 2 modes x 3 seeds = 72 runs of 300 s (about 10 minutes on 2 cores);
+# 6 loss x 4 latency x 2 modes x 3 seeds = 144 runs of 300 s (about an hour on 2 cores);
 # a re-started sweep skips the runs that finished.
 name: sweep_loss_latency
 base: paper_10_targets.yaml
@@ -11,8 +11,8 @@ set:
   duration_s: 300
   radio: {loss: bernoulli, jitter: normal, jitter_s: 0.02}
 grid:
-  radio.loss_prob: [0.0, 0.1, 0.3, 0.5]
-  radio.delay_s: [0.0, 0.25, 1.0]
+  radio.loss_prob: [0.0, 0.1, 0.3, 0.5, 0.8, 0.95]
+  radio.delay_s: [0.0, 0.25, 1.0, 3.0]
   mode: [central, per_boat]
 seeds: 3
 metrics: [coverage_final, mean_distance_m, mean_distance_last_quarter_m, gospa_mean_m, targets_never_tracked,
