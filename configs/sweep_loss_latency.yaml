@@ -3,7 +3,7 @@
 # planner-boat MAVLink links both ways and the detections sent to the station; per boat,
 # the neighbour state and shared tracks between boats.
 #   usv-swarm sweep configs/sweep_loss_latency.yaml --out runs/sweep_loss_latency
-# 6 loss x 4 latency x 2 modes x 3 seeds = 144 runs of 300 s (about an hour on 2 cores);
+# 6 loss x 4 latency x 2 modes x 3 seeds = 144 runs of 300 s (about 45 minutes on 2 cores);
 # a re-started sweep skips the runs that finished.
 name: sweep_loss_latency
 base: paper_10_targets.yaml
