@@ -249,25 +249,23 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _linkem(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from bridge.linkem import LinkModel
     from bridge.linkem_proxy import LinkemProxy
 
     try:
-        base: dict = {}
-        if args.link:
-            base = load_yaml_mapping(args.link)
-        up = from_dict(LinkModel, base.get("up", base.get("both", {})) or {}, source=str(args.link or "<cli>"), path="up")
-        down = from_dict(LinkModel, base.get("down", base.get("both", {})) or {}, source=str(args.link or "<cli>"),
-                         path="down")
-        over = {k: v for k, v in (("delay_s", args.delay_s), ("jitter_s", args.jitter_s)) if v is not None}
+        source = str(args.link or "<command line>")
+        base = load_yaml_mapping(args.link) if args.link else {}
+        unknown = sorted(set(base) - {"both", "up", "down"})
+        if unknown:
+            raise ConfigError(source, ", ".join(unknown), "unknown sections (expected both, or up and down)")
+        over: dict = {k: v for k, v in (("delay_s", args.delay_s), ("jitter_s", args.jitter_s)) if v is not None}
         if args.jitter_s:
             over["jitter"] = "normal"
         if args.loss_prob is not None:
             over.update(loss="bernoulli", loss_prob=args.loss_prob)
-        if over:
-            up, down = dataclasses.replace(up, **over), dataclasses.replace(down, **over)
+        # the flags override the file's fields, and everything is checked by one loader
+        up, down = (from_dict(LinkModel, {**(base.get(d, base.get("both")) or {}), **over}, source=source, path=d)
+                    for d in ("up", "down"))
         proxy = LinkemProxy(args.listen, args.forward, up, down, args.seed)
     except (ConfigError, EndpointError, ValueError, OSError) as exc:
         print(f"usv-swarm linkem: {exc}", file=sys.stderr)

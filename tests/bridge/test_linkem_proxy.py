@@ -104,3 +104,44 @@ def test_the_proxy_delays_both_directions_between_pymavlink_and_a_sitl_boat_over
             if p is not None:
                 p.terminate()
                 p.communicate(timeout=20)
+
+
+def test_bad_link_models_are_refused_by_name(tmp_path):
+    bad_flag = subprocess.run([str(CLI), "linkem", "--listen", "udpin:127.0.0.1:0", "--forward", "udpout:127.0.0.1:9",
+                               "--loss-prob", "1.5"], capture_output=True, text=True, timeout=60)
+    assert bad_flag.returncode == 2 and "loss_prob" in bad_flag.stderr
+    link = tmp_path / "link.yaml"
+    link.write_text("upp: {delay_s: 0.1}\n")
+    bad_file = subprocess.run([str(CLI), "linkem", "--listen", "udpin:127.0.0.1:0", "--forward", "udpout:127.0.0.1:9",
+                               "--link", str(link)], capture_output=True, text=True, timeout=60)
+    assert bad_file.returncode == 2 and "upp" in bad_file.stderr and str(link) in bad_file.stderr
+
+
+def test_a_link_file_sets_each_direction_on_its_own(tmp_path):
+    link = tmp_path / "link.yaml"
+    link.write_text("up: {delay_s: 0.08}\ndown: {loss: bernoulli, loss_prob: 1.0}\n")
+    server = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    server.bind(("127.0.0.1", 0))
+    listen_port = _free_udp_port()
+    proc = subprocess.Popen([str(CLI), "linkem", "--listen", f"udpin:127.0.0.1:{listen_port}",
+                             "--forward", f"udpout:127.0.0.1:{server.getsockname()[1]}", "--link", str(link)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert "listening on" in proc.stdout.readline()
+        delays = []
+        for k in range(10):
+            start = time.monotonic()
+            client.sendto(bytes([k]), ("127.0.0.1", listen_port))
+            assert select.select([server], [], [], 5.0)[0], "nothing forwarded"
+            data, back = server.recvfrom(64)
+            delays.append(time.monotonic() - start)
+            server.sendto(data, back)  # the reply direction loses everything
+        assert min(delays) >= 0.079
+        assert not select.select([client], [], [], 0.3)[0]
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=20)
+        client.close()
+        server.close()
+    assert "forward->listen: sent 10 delivered 0 lost 10" in out, (out, err)
