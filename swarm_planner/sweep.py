@@ -156,8 +156,8 @@ def row_of(summary: dict, metrics: tuple[str, ...]) -> dict:
     packets left out; NaN with no emulated link)."""
     m = summary["metrics"]
     links = summary.get("links") or {}
-    sent = sum(c["sent"] for c in links.values())
-    intact = sum(c["delivered"] - c["duplicated"] - c["corrupted"] for c in links.values())
+    sent = sum(c.get("sent", 0) for c in links.values())
+    intact = sum(c.get("delivered", 0) - c.get("duplicated", 0) - c.get("corrupted", 0) for c in links.values())
     derived = {"link_delivery_ratio": intact / sent if sent else math.nan}
     return {k: derived[k] if k in derived else m.get(k) for k in metrics}
 
