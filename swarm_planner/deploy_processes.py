@@ -119,7 +119,7 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
 
     def link_entries():
         return entries + [e for sl in opened for e in sl.emulators]
-    meter = IterationMeter(mavlink_cfg.classes() + dataplane_link.classes(), link_entries)
+    meter = IterationMeter(cfg.emulated_classes(), link_entries)
     side = PlannerSide(cfg, RngStreams(cfg.seed), factory, sysids,
                        {int(s): BoatSpec(**v) for s, v in specs.items()}, links, own=mine, record=True,
                        links_for=stream_links_for(dataplane_link, cfg.seed, lambda: now["us"], positions, opened),
@@ -146,7 +146,8 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
                     break
                 frames, published = go["frames"], go["published"]
                 now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
-                positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
+                if "positions" in go:
+                    positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
 
                 def ready(frames=frames, published=published):
                     for link in links:
@@ -176,6 +177,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     if cfg.external or cfg.targets_from != "tracks":
         raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
                          "(external endpoints and sensed_truth run in process)")
+    emulated = bool(cfg.emulated_classes())
     mavlink_cfg = cfg.link_sections()[0]
     if any((m := mavlink_cfg.model("up", s)) is not None and m.corrupt_prob > 0
            for s in range(1, len(cfg.fleet.resolved_boats()) + 1)):
@@ -243,11 +245,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             published = {f"detections/{s}": p.seq for s, p in boats.publisher._det.items()}
             published["truth/0"] = boats.publisher._truth.seq
             published.update(published_by_planners)
-            true_ne = boats.snapshot().true_ne_m
-            go_pub.put(json.dumps({"k": k, "now_us": host.now_us, "published": published,
-                                   "positions": [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, true_ne)],
-                                   "frames": {str(s): host.own_link(i).counters.frames_out
-                                              for i, s in enumerate(boats.sysids)}}).encode())
+            go = {"k": k, "now_us": host.now_us, "published": published,
+                  "frames": {str(s): host.own_link(i).counters.frames_out for i, s in enumerate(boats.sysids)}}
+            if emulated:  # range models in the planner processes need where the boats are
+                go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
+            go_pub.put(json.dumps(go).encode())
             _wait(lambda k=k: collect() or all(latest.get(n, {}).get("k") == k for n in range(len(groups))),
                   f"tick {k} acknowledgements")
             k += 1

@@ -101,6 +101,11 @@ class MissionConfig:
         """The effective `mavlink_link` and `dataplane_link`, the radio filled in."""
         return with_radio(self.radio, self.mode == "central", self.mavlink_link, self.dataplane_link)
 
+    def emulated_classes(self) -> list[str]:
+        """The link classes some link emulates (empty: every link is ideal)."""
+        mavlink, dataplane = self.link_sections()
+        return mavlink.classes() + dataplane.classes()
+
 
 def _mean_gospa(scores: list[Gospa]) -> Gospa | None:
     """The mean of several pictures' GOSPA scores (per-boat mode), field by field."""
@@ -340,13 +345,14 @@ class Mission:
             self.host.vehicles = self.vehicles
         self.mavlink_cfg, dataplane_link = cfg.link_sections()
         self.positions = RadioPositions(dataplane_link.station_ne_m)
+        self.emulated_classes = cfg.emulated_classes()
         self.mavlink_emulators: list[LinkEntry] = []
         self.stream_links: list[StreamLinks] = []
         self.links = [self._link(i) for i in range(len(self.sysids))]
         self.sensed = SensedTruth(self.world, self.true_positions)
         oracle = targets or (self.sensed if cfg.targets_from == "sensed_truth" else None)
         self._oracle = oracle is self.sensed
-        meter = IterationMeter(self.mavlink_cfg.classes() + dataplane_link.classes(), self.link_entries)
+        meter = IterationMeter(self.emulated_classes, self.link_entries)
         self.planner = PlannerSide(cfg, rng, self.dataplane, self.sysids, self.specs, self.links, targets=oracle,
                                    record=record_dir is not None,
                                    links_for=stream_links_for(dataplane_link, cfg.seed, lambda: self.host.now_us,
@@ -413,7 +419,8 @@ class Mission:
         return self.boats.snapshot().true_ne_m
 
     def _tick(self, now_us: int) -> None:
-        self.positions.record(now_us, self.sysids, self.true_positions())
+        if self.emulated_classes:  # only range models need where the boats are
+            self.positions.record(now_us, self.sysids, self.true_positions())
         self.boats.after_step(now_us)
         if self._oracle:
             self.sensed.update()
