@@ -5,14 +5,16 @@ the live view costs under 5 % of the run's wall time.
 - size and build time of report.html, and of mission.gif, from the run's files;
 - open time: a fresh headless Chromium loads report.html from disk until the Bokeh document
   is idle (every plot rendered), `performance.now()` in the page, the median of `--opens`;
-- live view: the run's wall time (summary.json `wall.seconds`) with no view, with the view
-  served and nobody watching, and with a headless Chromium watching it all along; runs
-  interleaved `--repeats` times, the fastest of each kind compared (a shared machine's noise
-  only ever adds time). Beside it the CPU seconds the run's process spent (all its threads,
-  the view's server thread included) and, when watched, the browser's processes: on a busy
-  machine wall time mostly measures the neighbours, CPU time what the view itself costs.
+- live view: the same run with no view (`off`), with the view served and nobody watching
+  (`served`), and with a headless Chromium watching it all along (`watched`), interleaved
+  `--repeats` times. Wall time (summary.json `wall.seconds`, the fastest of each kind) is
+  reported, but on a shared machine its noise is larger than 5 %; so the view's own work is
+  measured too, as CPU seconds: the run's calls to `iteration` (on the run's thread), the
+  server's answers (on its threads, holding the GIL the run needs), and the watching
+  browser's processes (/proc). Its cost is that CPU as a share of the run's, the largest
+  over the repeats.
 
-    PYTHONPATH=. python benchmarks/bench_report.py [--duration-s S] [--repeats N] [--opens N]
+    PYTHONPATH=. python benchmarks/bench_report.py [--duration-s S] [--live-duration-s S] [--repeats N] [--opens N]
 
 (PYTHONPATH: it opens the browser as the tests do, with `tests/browser.py`.)
 """
@@ -22,10 +24,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing as mp
 import os
 import resource
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import yaml
@@ -98,30 +102,72 @@ def _browser_cpu_s(profile: Path) -> float:
     return sum(stat[p][1] for p in tree if p in stat)
 
 
+def _thread_cpu_s() -> float:
+    return time.thread_time()  # CLOCK_THREAD_CPUTIME_ID: nanoseconds (rusage counts in ticks)
+
+
+class MeteredView(LiveView):
+    """The live view, adding up the CPU its own work takes on whichever thread does it."""
+
+    def __init__(self, cfg: MissionConfig) -> None:
+        super().__init__(cfg)
+        self.cpu_s = 0.0
+        self.requests = 0
+
+    def iteration(self, record) -> None:
+        t0 = _thread_cpu_s()
+        super().iteration(record)
+        self.cpu_s += _thread_cpu_s() - t0
+
+    def _serve(self, req) -> None:
+        t0 = _thread_cpu_s()
+        super()._serve(req)
+        self.cpu_s += _thread_cpu_s() - t0
+        self.requests += 1
+
+
+def watch(url: str, profile: str, ready, result) -> None:
+    """A watcher process: a headless Chromium on the live page until the run has finished.
+    Its own process, so that Playwright's routing (which runs in the Python that drives the
+    browser) keeps answering while the run holds the benchmark's process."""
+    with chromium(Path(profile), allow=(url.rstrip("/"),)) as b:
+        b.page.goto(url)
+        b.page.wait_for_function(IDLE_JS, timeout=120_000)
+        ready.set()
+        b.page.wait_for_function("Bokeh.documents[0].get_model_by_name('status').text.includes('finished')",
+                                 timeout=3_600_000, polling=500)
+        frames = b.page.evaluate("() => Bokeh.documents[0].get_model_by_name('frames').data.time_s.length")
+        result.put({"frames": frames, "errors": b.errors, "blocked": b.blocked})
+
+
 def live_run(cfg: MissionConfig, out: Path, mode: str, profile: Path) -> dict:
-    """The run's wall seconds and CPU seconds with no view (`off`), an unwatched view
-    (`served`) or a view a headless Chromium watches (`watched`)."""
-    cpu0 = _cpu_s()
+    """Wall and CPU seconds of the run with no view (`off`), an unwatched view (`served`) or a
+    view a headless Chromium watches (`watched`); with a view, the CPU seconds of its own
+    work, and of the watching browser."""
     if mode == "off":
+        cpu0 = _cpu_s()
         return {"wall_s": run_mission(cfg, out, figures=False)["wall"]["seconds"], "cpu_s": _cpu_s() - cpu0}
-    view = LiveView(cfg)
+    view = MeteredView(cfg)
     try:
         if mode == "served":
             cpu0 = _cpu_s()
             wall = run_mission(cfg, out, figures=False, observer=view)["wall"]["seconds"]
-            return {"wall_s": wall, "cpu_s": _cpu_s() - cpu0}
-        with chromium(profile, allow=(view.url.rstrip("/"),)) as b:
-            b.page.goto(view.url)
-            b.page.wait_for_function(IDLE_JS, timeout=120_000)
-            cpu0, browser0 = _cpu_s(), _browser_cpu_s(profile)
-            wall = run_mission(cfg, out, figures=False, observer=view)["wall"]["seconds"]
-            cpu, browser = _cpu_s() - cpu0, _browser_cpu_s(profile) - browser0
-            b.page.wait_for_function("Bokeh.documents[0].get_model_by_name('status').text.includes('finished')",
-                                     timeout=120_000)
-            frames = b.page.evaluate("() => Bokeh.documents[0].get_model_by_name('frames').data.time_s.length")
-            assert frames == round(cfg.duration_s / cfg.planner.iteration_s), frames
-            assert not b.errors and not b.blocked, (b.errors, b.blocked)
-        return {"wall_s": wall, "cpu_s": cpu, "browser_cpu_s": browser}
+            return {"wall_s": wall, "cpu_s": _cpu_s() - cpu0, "view_cpu_s": view.cpu_s}
+        ctx = mp.get_context("spawn")
+        ready, result = ctx.Event(), ctx.Queue()
+        watcher = ctx.Process(target=watch, args=(view.url, str(profile), ready, result))
+        watcher.start()
+        assert ready.wait(180), "the watching browser never loaded the page"
+        view.cpu_s, view.requests = 0.0, 0  # serving the page itself is before the run
+        cpu0, browser0 = _cpu_s(), _browser_cpu_s(profile)
+        wall = run_mission(cfg, out, figures=False, observer=view)["wall"]["seconds"]
+        cpu, browser, view_cpu = _cpu_s() - cpu0, _browser_cpu_s(profile) - browser0, view.cpu_s
+        seen = result.get(timeout=300)
+        watcher.join(60)
+        assert seen["frames"] == round(cfg.duration_s / cfg.planner.iteration_s), seen
+        assert not seen["errors"] and not seen["blocked"], seen
+        return {"wall_s": wall, "cpu_s": cpu, "view_cpu_s": view_cpu, "browser_cpu_s": browser,
+                "polls": view.requests}
     finally:
         view.close()
 
@@ -129,7 +175,9 @@ def live_run(cfg: MissionConfig, out: Path, mode: str, profile: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration-s", type=float, default=None, help="override the 600 s")
-    ap.add_argument("--repeats", type=int, default=2, help="runs of each live-view kind (default 2)")
+    ap.add_argument("--live-duration-s", type=float, default=None,
+                    help="the live-view runs' duration (default: the report run's)")
+    ap.add_argument("--repeats", type=int, default=2, help="runs of each live-view kind (default 2; 0: none)")
     ap.add_argument("--opens", type=int, default=3, help="browser opens of report.html (default 3)")
     args = ap.parse_args()
     cfg = load_yaml(ROOT / "configs" / "paper_20_targets.yaml", MissionConfig)
@@ -143,20 +191,23 @@ def main() -> None:
         print(json.dumps(built), flush=True)
         opens = [open_time(run / "report.html", tmp / f"profile-open-{i}")["open_s"] for i in range(args.opens)]
         print(json.dumps({"open_s_median": statistics.median(opens), "open_s": opens}), flush=True)
+        if args.repeats == 0:
+            return
+        if args.live_duration_s:
+            cfg = dataclasses.replace(cfg, duration_s=args.live_duration_s)
         runs: dict[str, list[dict]] = {"off": [], "served": [], "watched": []}
         for r in range(args.repeats):
             for mode in runs:
                 runs[mode].append(live_run(cfg, tmp / f"{mode}-{r}", mode, tmp / f"profile-{mode}-{r}"))
                 print(json.dumps({"live": mode, **{k: round(v, 2) for k, v in runs[mode][-1].items()}}), flush=True)
-        best = {mode: {k: min(x[k] for x in rs) for k in rs[0]} for mode, rs in runs.items()}
-        off = best["off"]
-        watched_cpu = best["watched"]["cpu_s"] + best["watched"]["browser_cpu_s"]
+        best_wall = {mode: min(r["wall_s"] for r in rs) for mode, rs in runs.items()}
         print(json.dumps({
-            "best": {m: {k: round(v, 2) for k, v in b.items()} for m, b in best.items()},
-            "wall_served_over_off": round(best["served"]["wall_s"] / off["wall_s"] - 1, 3),
-            "wall_watched_over_off": round(best["watched"]["wall_s"] / off["wall_s"] - 1, 3),
-            "cpu_served_over_off": round(best["served"]["cpu_s"] / off["cpu_s"] - 1, 3),
-            "cpu_watched_with_browser_over_off": round(watched_cpu / off["cpu_s"] - 1, 3)}))
+            "wall_s_best": best_wall,
+            "wall_served_over_off": round(best_wall["served"] / best_wall["off"] - 1, 3),
+            "wall_watched_over_off": round(best_wall["watched"] / best_wall["off"] - 1, 3),
+            "view_cpu_share_served": round(max(r["view_cpu_s"] / r["cpu_s"] for r in runs["served"]), 4),
+            "view_cpu_share_watched": round(max(r["view_cpu_s"] / r["cpu_s"] for r in runs["watched"]), 4),
+            "browser_cpu_share_watched": round(max(r["browser_cpu_s"] / r["cpu_s"] for r in runs["watched"]), 4)}))
 
 
 if __name__ == "__main__":

@@ -129,12 +129,10 @@ class LiveView:
             if client:
                 self._clients[client] = done
                 self._lock.notify_all()
-            t = self._frames[-1]["time_s"] if self._frames else 0.0
-            state = "finished" if self._summary is not None else "running"
             body = _batch(frames, self._series_keys)
             body.update(more=more, done=done, summary=self._summary,
-                        status=f"live view: {state}, iteration {len(self._frames)} of {self._iterations}, "
-                               f"t = {t:.0f} s")
+                        status=f"live view: finished, {len(self._frames)} iterations" if self._summary is not None
+                        else f"live view: running ({self._iterations} iterations in all)")
         return body
 
     def _catch_up(self) -> None:

@@ -46,10 +46,12 @@ from bridge.recording import write_atomic
 from usv_swarm.replay import PICTURE_CENTRAL, SERIES, Layer, Replay
 
 PLAYBACK_FPS = ("1", "2", "5", "10", "20", "50")  # frames per second of play
-LIVE_POLL_MS = 500  # the live page asks for new frames at most twice a second
+LIVE_POLL_MS = 1000  # the live page asks for new frames once a second
 
 # Shows frame `slider.value`: each layer's rows of that frame sliced into its plotted source
-# (tracks only of the chosen picture), the clock, and the metric plots' time markers.
+# (tracks only of the chosen picture), the time in the slider's title, and the metric plots'
+# time markers. Nothing here changes a Div: a Div's new text makes Bokeh lay out and repaint
+# the whole page (~150 ms), the slider's title and the markers cost a few ms.
 SHOW_FRAME_JS = """
 const n = frames.data.time_s.length;
 const k = Math.max(0, Math.min(slider.value, n - 1));
@@ -70,7 +72,7 @@ cut(boats_all, boats, "boats", null);
 cut(targets_all, targets, "targets", null);
 cut(tracks_all, tracks, "tracks", pick === null ? null : (i) => tracks_all.data.picture[i] === pick);
 const t = n ? frames.data.time_s[k] : NaN;
-clock.text = n ? `t = ${t.toFixed(1)} s &nbsp; frame ${k + 1} of ${n}` : "waiting for the first frame";
+slider.title = n ? `t = ${t.toFixed(1)} s, frame ${k + 1} of ${n}` : "waiting for the first frame";
 for (const s of spans) s.location = n ? t : null;
 """
 
@@ -127,7 +129,7 @@ async function poll() {
       if (follow && slider.value === st.n - 1) show.execute(slider);  // a first frame at 0: no change event
       else if (follow) slider.value = st.n - 1;
     }
-    status.text = b.status;
+    if (status.text !== b.status) status.text = b.status;  // only on a change: a Div's text lays out the page
     if (b.summary) summary.text = b.summary;
     if (b.more) wait = 0;
     else if (b.done) return;
@@ -257,32 +259,31 @@ def build_page(replay: Replay, series: dict[str, np.ndarray], info: PageInfo, su
     tracks_all, tracks = _sources(replay.tracks, "tracks", replay.frames > 0)
     series_src = ColumnDataSource({k: np.asarray(v, dtype=np.float64) for k, v in series.items()}, name="series")
     last = max(1, replay.frames - 1)
-    slider = Slider(start=0, end=last, value=0, step=1, title="time", show_value=False, width=600, name="slider")
+    slider = Slider(start=0, end=last, value=0, step=1, show_value=False, width=600, name="slider")
     toggle = Toggle(label="play", active=False, width=90, name="play")
     speed = Select(title="frames per second", value="10", options=list(PLAYBACK_FPS), width=130, name="speed")
     options = [("all", "all pictures")] + [(str(p), "central picture" if p == PICTURE_CENTRAL else f"boat {p}'s picture")
                                            for p in info.pictures]
     picture = Select(title="tracks of", value="all", options=options, width=170, name="picture")
-    clock = Div(text="", width=600, name="clock")
     status = Div(text="" if not live else "live view: connecting", width=600, name="status")
     summary_div = Div(text=summary, width=680, name="summary")
     plots, spans = _metric_plots(series_src, info)
-    show = CustomJS(args=dict(frames=frames, slider=slider, picture=picture, clock=clock, spans=spans,
+    show = CustomJS(args=dict(frames=frames, slider=slider, picture=picture, spans=spans,
                               boats_all=boats_all, boats=boats, targets_all=targets_all, targets=targets,
                               tracks_all=tracks_all, tracks=tracks), code=SHOW_FRAME_JS)
     slider.js_on_change("value", show)
     picture.js_on_change("value", show)
     toggle.js_on_change("active", CustomJS(args=dict(toggle=toggle, slider=slider, speed=speed, frames=frames,
                                                      live=live), code=PLAY_JS))
-    clock.text = (f"t = {replay.time_s[0]:.1f} s &nbsp; frame 1 of {replay.frames}" if replay.frames
-                  else "waiting for the first frame")
+    slider.title = (f"t = {replay.time_s[0]:.1f} s, frame 1 of {replay.frames}" if replay.frames
+                    else "waiting for the first frame")
     for s in spans:
         s.location = float(replay.time_s[0]) if replay.frames else None
     m = _map(info, boats, targets, tracks)
     doc = Document()
     doc.add_root(column(
         Div(text=f"<h2 style='margin:4px 0'>{html.escape(info.title)}</h2>"),
-        row(column(m, row(toggle, speed, picture), slider, clock, status),
+        row(column(m, row(toggle, speed, picture), slider, status),
             column(gridplot(plots, ncols=2, toolbar_location="right"), summary_div))))
     if live:
         doc.js_on_event("document_ready", CustomJS(args=dict(

@@ -222,3 +222,26 @@ def test_the_live_view_follows_a_processes_run(tmp_path):
     truth = _truth(tmp_path / "p")
     assert _assert_frames_hold_the_truth(data, truth) == len(truth) == 10
     assert len(body["series"]["coverage"]) == 10 and body["series"]["coverage"][-1] > 0
+
+
+def test_the_live_view_refuses_bad_requests_and_keeps_serving():
+    import urllib.error
+
+    from usv_swarm.live import LiveView
+
+    view = LiveView(from_dict(MissionConfig, SMALL, source="test"))
+    try:
+        for path, status in (("frames?since=soon", 400), ("nothing/here", 404), ("favicon.ico", 204)):
+            try:
+                with urllib.request.urlopen(view.url + path, timeout=30) as r:
+                    got = r.status
+            except urllib.error.HTTPError as exc:
+                got = exc.code
+            assert got == status, path
+        with urllib.request.urlopen(f"{view.url}frames?since=-5", timeout=30) as r:
+            body = json.loads(r.read())
+        assert body["time_s"] == [] and not body["done"] and body["status"] == "live view: running (60 iterations in all)"
+        with urllib.request.urlopen(view.url, timeout=30) as r:
+            assert b"small seed 4: usv-swarm run (live)" in r.read()
+    finally:
+        view.close()
