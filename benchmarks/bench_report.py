@@ -5,6 +5,9 @@ the live view costs under 5 % of the run's wall time.
 - size and build time of report.html, and of mission.gif, from the run's files;
 - open time: a fresh headless Chromium loads report.html from disk until the Bokeh document
   is idle (every plot rendered), `performance.now()` in the page, the median of `--opens`;
+  beside it, in turn with it, the same for a reference page (Bokeh's own floor: one
+  figure with a line and a slider, inlined the same way), since on a shared machine the absolute time
+  says more about the neighbours than about the page;
 - live view: the same run with no view (`off`), with the view served and nobody watching
   (`served`), and with a headless Chromium watching it all along (`watched`), interleaved
   `--repeats` times. Wall time (summary.json `wall.seconds`, the fastest of each kind) is
@@ -33,6 +36,11 @@ import time
 from pathlib import Path
 
 import yaml
+from bokeh.embed import file_html
+from bokeh.layouts import column
+from bokeh.models import Slider
+from bokeh.plotting import figure
+from bokeh.resources import INLINE
 
 from bridge.area import AreaConfig
 from bridge.clock import Stopwatch
@@ -69,13 +77,16 @@ def build(run: Path) -> dict:
 
 
 def open_time(report: Path, profile: Path) -> dict:
-    """Seconds from navigation to an idle Bokeh document, in a fresh browser profile."""
+    """Seconds from navigation to an idle Bokeh document, in a fresh browser profile, and the
+    CPU seconds the browser spent on it (what the open costs when a core is free)."""
     with chromium(profile) as b:
+        cpu0 = _browser_cpu_s(profile)
         b.page.goto(report.as_uri())
         b.page.wait_for_function(IDLE_JS, timeout=120_000)
         in_page_s = b.page.evaluate("() => performance.now()") / 1e3
+        cpu = _browser_cpu_s(profile) - cpu0
         assert not b.errors and not b.blocked, (b.errors, b.blocked)
-    return {"open_s": round(in_page_s, 2)}
+    return {"open_s": round(in_page_s, 2), "cpu_s": round(cpu, 2)}
 
 
 def _cpu_s() -> float:
@@ -189,8 +200,18 @@ def main() -> None:
         run_mission(cfg, run, figures=False)
         built = build(run)
         print(json.dumps(built), flush=True)
-        opens = [open_time(run / "report.html", tmp / f"profile-open-{i}")["open_s"] for i in range(args.opens)]
-        print(json.dumps({"open_s_median": statistics.median(opens), "open_s": opens}), flush=True)
+        reference, floor = tmp / "reference.html", figure(width=300, height=300, tools="")
+        floor.line([0, 1], [0, 1])
+        reference.write_text(file_html(column(floor, Slider(start=0, end=1, value=0, step=1)), INLINE, "reference"))
+        opens, refs = [], []
+        for i in range(args.opens):
+            opens.append(open_time(run / "report.html", tmp / f"profile-open-{i}"))
+            refs.append(open_time(reference, tmp / f"profile-ref-{i}"))
+        median = lambda rows, k: statistics.median(o[k] for o in rows)  # noqa: E731
+        print(json.dumps({"open_s_median": median(opens, "open_s"), "open_cpu_s_median": median(opens, "cpu_s"),
+                          "reference_open_s_median": median(refs, "open_s"),
+                          "reference_cpu_s_median": median(refs, "cpu_s"), "opens": opens, "references": refs}),
+              flush=True)
         if args.repeats == 0:
             return
         if args.live_duration_s:

@@ -46,12 +46,14 @@ from bridge.recording import write_atomic
 from usv_swarm.replay import PICTURE_CENTRAL, SERIES, Layer, Replay
 
 PLAYBACK_FPS = ("1", "2", "5", "10", "20", "50")  # frames per second of play
-LIVE_POLL_MS = 1000  # the live page asks for new frames once a second
+LIVE_POLL_MS = 2000  # the live page asks for new frames every 2 s (each answer repaints the map)
+LIVE_SERIES_MS = 10_000  # and draws the metric plots' new rows every 10 s (a repaint of six plots)
 
 # Shows frame `slider.value`: each layer's rows of that frame sliced into its plotted source
 # (tracks only of the chosen picture), the time in the slider's title, and the metric plots'
 # time markers. Nothing here changes a Div: a Div's new text makes Bokeh lay out and repaint
-# the whole page (~150 ms), the slider's title and the markers cost a few ms.
+# the whole page (~150 ms), the slider's title and the markers cost a few ms. Moving the
+# markers repaints the six metric plots; the live page leaves them off while it follows.
 SHOW_FRAME_JS = """
 const n = frames.data.time_s.length;
 const k = Math.max(0, Math.min(slider.value, n - 1));
@@ -73,7 +75,8 @@ cut(targets_all, targets, "targets", null);
 cut(tracks_all, tracks, "tracks", pick === null ? null : (i) => tracks_all.data.picture[i] === pick);
 const t = n ? frames.data.time_s[k] : NaN;
 slider.title = n ? `t = ${t.toFixed(1)} s, frame ${k + 1} of ${n}` : "waiting for the first frame";
-for (const s of spans) s.location = n ? t : null;
+const mark = n > 0 && !(live && k === n - 1);  // live, at the newest frame: the plots' right edge anyway
+for (const s of spans) s.location = mark ? t : null;
 """
 
 # Play/pause: step the slider a frame at a time at the chosen rate; at the end stop (a
@@ -95,9 +98,11 @@ st.timer = setTimeout(tick, 1000 / Number(speed.value));
 """
 
 # The live page: poll the server for frames after those it holds, stream them in, follow the
-# newest frame while the slider is at the end, stop once the run has finished.
+# newest frame while the slider is at the end, draw the metric rows every `series_ms`, stop
+# once the run has finished.
 LIVE_JS = """
-const st = window.usv_live || (window.usv_live = {n: 0, client: Math.random().toString(36).slice(2)});
+const st = window.usv_live || (window.usv_live = {n: 0, client: Math.random().toString(36).slice(2), pending: {},
+                                                   drawn: -Infinity});
 const nan = (v) => (v === null ? NaN : v);
 function add(src, cols) {
   const out = {};
@@ -117,7 +122,7 @@ async function poll() {
       add(boats_all, b.boats);
       add(targets_all, b.targets);
       add(tracks_all, b.tracks);
-      add(series, b.series);
+      for (const [c, v] of Object.entries(b.series)) (st.pending[c] = st.pending[c] || []).push(...v);
       const f = {time_s: b.time_s};
       for (const name of ["boats", "targets", "tracks"]) {
         f[name + "_start"] = b[name + "_start"].map((x) => x + base[name]);
@@ -130,7 +135,13 @@ async function poll() {
       else if (follow) slider.value = st.n - 1;
     }
     if (status.text !== b.status) status.text = b.status;  // only on a change: a Div's text lays out the page
-    if (b.summary) summary.text = b.summary;
+    const now = performance.now();
+    if (st.pending.time_s && st.pending.time_s.length && ((b.done && !b.more) || now - st.drawn >= series_ms)) {
+      add(series, st.pending);  // the six metric plots repaint: every few seconds, not every poll
+      st.pending = {};
+      st.drawn = now;
+    }
+    if (b.summary && summary.text !== b.summary) summary.text = b.summary;
     if (b.more) wait = 0;
     else if (b.done) return;
   } catch (e) {
@@ -268,7 +279,7 @@ def build_page(replay: Replay, series: dict[str, np.ndarray], info: PageInfo, su
     status = Div(text="" if not live else "live view: connecting", width=600, name="status")
     summary_div = Div(text=summary, width=680, name="summary")
     plots, spans = _metric_plots(series_src, info)
-    show = CustomJS(args=dict(frames=frames, slider=slider, picture=picture, spans=spans,
+    show = CustomJS(args=dict(frames=frames, slider=slider, picture=picture, spans=spans, live=live,
                               boats_all=boats_all, boats=boats, targets_all=targets_all, targets=targets,
                               tracks_all=tracks_all, tracks=tracks), code=SHOW_FRAME_JS)
     slider.js_on_change("value", show)
@@ -288,7 +299,8 @@ def build_page(replay: Replay, series: dict[str, np.ndarray], info: PageInfo, su
     if live:
         doc.js_on_event("document_ready", CustomJS(args=dict(
             frames=frames, slider=slider, show=show, status=status, summary=summary_div, series=series_src,
-            boats_all=boats_all, targets_all=targets_all, tracks_all=tracks_all, interval_ms=LIVE_POLL_MS),
+            boats_all=boats_all, targets_all=targets_all, tracks_all=tracks_all, interval_ms=LIVE_POLL_MS,
+            series_ms=LIVE_SERIES_MS),
             code=LIVE_JS))
     return file_html(doc, resources=INLINE, title=info.title)
 
