@@ -64,11 +64,15 @@ UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
 #: 75-value list in 0.16 s).
 PARAM_LIST_PER_TICK = 10
 FAILSAFE_GCS = 1 << 2
+#: `Rover::ekf_check`: 10 checks at 10 Hz (1 s) of a bad estimate is the EKF failsafe, and its
+#: "EKF variance" text goes out at most every 30 s.
+EKF_CHECK_ITERATIONS = 10
+EKF_WARNING_US = 30_000_000
 
 
 @dataclass
 class BoatCounters:
-    """Inputs this boat refused, by reason."""
+    """Inputs this boat refused, by reason; and the GUIDED timeouts it took."""
 
     foreign_target: int = 0
     bad_setpoints: int = 0
@@ -76,6 +80,7 @@ class BoatCounters:
     signature_failures: int = 0
     setpoints_ignored: int = 0
     commands: int = 0
+    guided_timeouts: int = 0
 
 
 class Port:
@@ -132,21 +137,25 @@ class RoverAutopilot:
                         fleet_cfg.gps.noise_sigma_m, fleet_cfg.gps.rate_hz,
                         fleet.dyn.model_of(index).param_defaults),
             fleet_cfg.param_spelling)
-        for name, value in boat.params.items():  # bounded by BoatConfig
+        for name, value in {**fleet_cfg.params, **boat.params}.items():  # bounded by the configs
             self.params.set_default(name, value)
         self.sysid = int(self.params.get("SYSID_THISMAV"))
         self.position_ready_us = int(boat.position_ready_s * 1e6)
         self.origin_n_m = self.home_n_m = float(fleet.dyn.north_m[index])
         self.origin_e_m = self.home_e_m = float(fleet.dyn.east_m[index])
         self.home_alt_mm = int(round(plane.origin_alt_m * 1000))
-        self.mode = RoverMode.MANUAL
-        self.armed = False
+        self.position_ready_delay_us = self.position_ready_us
         self.mission = Mission()
         self.counters = BoatCounters()
-        #: A boat whose radio has gone quiet streams nothing (it still hears and acts).
+        #: A boat whose autopilot failed (`SitlHost._contain`) streams nothing.
         self.silent = False
+        #: Fault injection (`usv_swarm.faults`): with its power off the boat runs nothing;
+        #: with its radio's transmitter down it sends nothing, with its receiver down it hears
+        #: nothing (its input is drained and dropped).
+        self.powered = True
+        self.radio_tx = True
+        self.radio_rx = True
         self.ports: list[Port] = []
-        self.ftp = FtpServer(BoatFilesystem(self._ftp_params, self._ftp_mission))
         #: Called with (canonical name, value) after a PARAM_SET is stored (persistence).
         self.on_param_saved: Callable[[str, float], None] | None = None
         self.signing: SigningKey | None = None
@@ -154,6 +163,17 @@ class RoverAutopilot:
         self.now_us = 0
         if boat.signing_key_hex:
             self._set_signing_key(bytes.fromhex(boat.signing_key_hex), 0)
+        self._text_id = 0
+        self._start()
+
+    def _start(self) -> None:
+        """The state an autopilot starts with: MANUAL, disarmed, motors off, no GCS seen, no
+        failsafe, no FTP session. Parameters, the mission and the signing key live in
+        storage and are not touched."""
+        self.mode = RoverMode.MANUAL
+        self.armed = False
+        self.fleet.armed[self.index] = False
+        self.ftp = FtpServer(BoatFilesystem(self._ftp_params, self._ftp_mission))
         # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
         self.guided_attitude_target = False
         self.guided_last_us = 0
@@ -161,16 +181,51 @@ class RoverAutopilot:
         self.failsafe_bits = 0
         self.failsafe_triggered = 0
         self.failsafe_start_us = 0
+        # `Rover::ekf_check`'s state: iterations with a bad estimate, and the failsafe.
+        self.ekf_fail_count = 0
+        self.ekf_failsafe = False
+        self._ekf_warned_us: int | None = None
         self.nav_speed_mps: float | None = None
         self._rtl_holding = False
         self._auto_done = False
-        self._text_id = 0
+        self.mission.upload = None
         self.battery_monitor = BatteryMonitor()
         self.battery_priority = len(_BATTERY_PRIORITIES)  # rank of the last battery action taken
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m
         self._apply_params()
         self._set_target(TargetKind.MOTORS_OFF)
+
+    # ---------------------------------------------------------------- power (fault injection)
+
+    @property
+    def transmitting(self) -> bool:
+        """Whether anything the boat sends goes out (powered, radio transmitting, not failed)."""
+        return self.powered and self.radio_tx and not self.silent
+
+    def power_off(self) -> None:
+        """The autopilot loses power (the first half of a reboot): the motors stop, and it
+        runs, sends and hears nothing until `boot`."""
+        self.disarm()
+        self._set_target(TargetKind.MOTORS_OFF)
+        self.powered = False
+
+    def boot(self, now_us: int) -> None:
+        """Power on again, as ArduPilot boots: parameters, mission and signing key kept (they
+        are in storage), everything else as at start (`_start`), stream rates back to their
+        SRn_* defaults, and the EKF origin and home set where the boat is once its position is
+        ready again, `position_ready_s` after boot."""
+        self.now_us = now_us
+        self.powered = True
+        n, e = self._est()
+        self.origin_n_m = self.home_n_m = n
+        self.origin_e_m = self.home_e_m = e
+        self.position_ready_us = now_us + self.position_ready_delay_us
+        self._start()
+        for port in self.ports:
+            port.overrides_us.clear()
+            port.next_due_us.clear()
+            self._reschedule(port)
 
     # ---------------------------------------------------------------- links and sending
 
@@ -188,7 +243,8 @@ class RoverAutopilot:
     def send(self, port: Port, msg, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send `msg` on `port` (to `peer`, or all); `droppable` marks streamed telemetry,
         which a peer whose output is backed up does not get (`MavlinkLink.send`)."""
-        port.link.send(port.encoder.encode(msg), peer, droppable)
+        if self.transmitting:
+            port.link.send(port.encoder.encode(msg), peer, droppable)
 
     def broadcast(self, msg) -> None:
         for port in self.ports:
@@ -213,7 +269,9 @@ class RoverAutopilot:
     # ---------------------------------------------------------------- state helpers
 
     def position_ready(self, now_us: int | None = None) -> bool:
-        return (self.now_us if now_us is None else now_us) >= self.position_ready_us
+        """The position estimate is usable: the boot's wait is over and the GPS has a fix."""
+        return (self.now_us if now_us is None else now_us) >= self.position_ready_us \
+            and bool(self.fleet.gps_ok[self.index])
 
     def _set_target(self, kind: TargetKind, **values: float) -> None:
         ctl, i = self.fleet.ctl, self.index
@@ -895,6 +953,7 @@ class RoverAutopilot:
                 timeout_s = self.params.get("GUID_TIMEOUT")
                 if now_us - self.guided_last_us > timeout_s * 1e6:
                     self.guided_attitude_target = False
+                    self.counters.guided_timeouts += 1
                     self.send_text(M.MAV_SEVERITY_WARNING,
                                    f"target not received last {timeout_s:g}secs, stopping")
                     self._loiter_here()
@@ -913,6 +972,7 @@ class RoverAutopilot:
             self._auto_start_item()
             self.broadcast(telemetry.mission_current(self, now_us))
         self._gcs_failsafe_check(now_us)
+        self._ekf_failsafe_check(now_us)
         self._battery_failsafe_check(now_us)
         up = self.mission.upload
         if up is not None and now_us >= up.deadline_us:
@@ -957,6 +1017,43 @@ class RoverAutopilot:
                     self.set_mode(RoverMode.HOLD)
             elif action in (2, 4):
                 self.set_mode(RoverMode.HOLD)
+
+    def _ekf_failsafe_check(self, now_us: int) -> None:
+        """`Rover::ekf_check` (10 Hz): while armed, each check with an unusable position
+        estimate counts up; the 10th (1 s) is the EKF failsafe ("EKF variance", at most every
+        30 s, then "EKF failsafe!"), and with FS_EKF_ACTION 1 a mode that needs a position
+        switches to HOLD. Good checks count back down, and at 0 it clears ("EKF failsafe
+        cleared"); disarmed, or with FS_EKF_THRESH <= 0, it clears at once. The mode is not
+        restored: the GCS asks again."""
+        if not self.armed or self.params.get("FS_EKF_THRESH") <= 0:
+            self.ekf_fail_count = 0
+            self._ekf_failsafe_off()
+            return
+        if not self.position_ready(now_us):
+            if self.ekf_fail_count < EKF_CHECK_ITERATIONS:
+                self.ekf_fail_count += 1
+                if self.ekf_fail_count == EKF_CHECK_ITERATIONS:
+                    if self._ekf_warned_us is None or now_us - self._ekf_warned_us > EKF_WARNING_US:
+                        self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF variance")
+                        self._ekf_warned_us = now_us
+                    self._ekf_failsafe_on()
+        elif self.ekf_fail_count > 0:
+            self.ekf_fail_count -= 1
+            if self.ekf_fail_count == 0:
+                self._ekf_failsafe_off()
+
+    def _ekf_failsafe_on(self) -> None:
+        if self.ekf_failsafe:
+            return
+        self.ekf_failsafe = True
+        self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe!")
+        if self.mode in POSITION_MODES and int(self.params.get("FS_EKF_ACTION")) != 0:
+            self.set_mode(RoverMode.HOLD)
+
+    def _ekf_failsafe_off(self) -> None:
+        if self.ekf_failsafe:
+            self.ekf_failsafe = False
+            self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
 
     def _battery_failsafe_check(self, now_us: int) -> None:
         """`AP_BattMonitor::check_failsafes` + `Rover::handle_battery_failsafe`: on reaching

@@ -43,6 +43,8 @@ class Fleet:
         self.dyn = FleetDynamics(models, hulls, north_m, east_m, yaw_rad)
         self.ctl = FleetController(n)
         self.armed = np.zeros(n, dtype=bool)
+        #: Whether each boat's GPS has a fix; without one its estimate holds (fault injection).
+        self.gps_ok = np.ones(n, dtype=bool)
         self.battery = FleetBattery(n)
         self.gps_sigma_m = np.full(n, gps.noise_sigma_m)
         self.gps_vel_sigma_mps = np.full(n, gps.velocity_sigma_mps)
@@ -65,7 +67,7 @@ class Fleet:
         ctl.step(self.dyn, self.est_n_m, self.est_e_m, dt_s, self.armed)
         self.dyn.step(dt_s, self.current, self.wind)
         self.battery.step(self.dyn.throttle, dt_s)
-        due = np.flatnonzero(self._gps_due_us <= now_us)
+        due = np.flatnonzero((self._gps_due_us <= now_us) & self.gps_ok)
         if due.size:
             self._fix(due, now_us)
 

@@ -87,6 +87,11 @@ class FleetConfig:
     environment: EnvironmentConfig = EnvironmentConfig()
     #: Unix time of sim time 0 in lock-step runs (SYSTEM_TIME, signing clock).
     epoch_unix_s: float = field(default=1798761600.0, metadata=bounds(ge=1420070400))
+    #: Initial parameter values of every boat (a boat's own `params` win), bounded as theirs.
+    params: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_initial_params(self.params)
 
     def resolved_boats(self) -> tuple[BoatConfig, ...]:
         if self.boats:

@@ -161,8 +161,8 @@ class SitlHost(TickLoop):
             ready = sorted(dict(self._polled + self._woken).items())
             self._woken = []
         for _order, (link, port, boat) in ready:
-            frames = link.poll()  # a stopped boat's input is still drained (and dropped)
-            if boat.index in failures:
+            frames = link.poll()  # a stopped (or unpowered, or deaf) boat's input is drained and dropped
+            if boat.index in failures or not (boat.powered and boat.radio_rx):
                 continue
             for peer, frame in frames:
                 msg = self._decode(link, frame)
@@ -184,7 +184,7 @@ class SitlHost(TickLoop):
                 target = getattr(msg, "target_system", 0)
                 targets = list(self._live) if target == 0 else [by_sysid.get(target)]
                 for boat in targets:
-                    if boat is None or boat.index in failures:
+                    if boat is None or boat.index in failures or not (boat.powered and boat.radio_rx):
                         continue
                     try:
                         boat.receive(ports[boat.index], peer, frame, msg, now)
@@ -192,6 +192,8 @@ class SitlHost(TickLoop):
                         self._contain(boat, f"handling {msg.get_type()}", exc)
         if now >= self._next_update_us:
             for boat in list(self._live):
+                if not boat.powered:
+                    continue
                 try:
                     boat.update(now)
                 except Exception as exc:  # contained to this boat, reported
@@ -203,7 +205,7 @@ class SitlHost(TickLoop):
             self.clock.advance_us(self.dt_us)
         self.streams.send_due(self.now_us, self._contain)
         for boat in self._live:
-            if boat.listing_params:
+            if boat.listing_params and boat.transmitting:
                 try:
                     boat.send_param_lists()
                 except Exception as exc:  # contained to this boat, reported
@@ -222,12 +224,12 @@ class SitlHost(TickLoop):
         """
         self.failures[boat.index] = f"{doing}: {type(exc).__name__}: {exc}"
         self._live = [b for b in self._live if b is not boat]
-        boat.silent = True
         with contextlib.suppress(Exception):  # a boat too broken to report is stopped anyway
             boat.disarm()
         with contextlib.suppress(Exception):
             boat.send_text(M.MAV_SEVERITY_CRITICAL,
                            f"Internal Error: {type(exc).__name__} {doing}; autopilot stopped")
+        boat.silent = True
 
     @staticmethod
     def _decode(link: MavlinkLink, frame):

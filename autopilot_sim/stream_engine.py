@@ -58,7 +58,7 @@ class StreamEngine:
         by_msg: dict[int, list[tuple[RoverAutopilot, Port]]] = {}
         for slot in due.tolist():
             boat, port = self.entries[slot]
-            if boat.silent:
+            if not boat.transmitting:
                 continue
             boat.now_us = now_us
             nxt = NEVER_US
@@ -89,7 +89,7 @@ class StreamEngine:
                         on_error(row[0], f"building message {msgid}", exc)
             droppable = msgid != telemetry.M.MAVLINK_MSG_ID_HEARTBEAT  # heartbeats always queue
             for (boat, port), frame in built:
-                if frame is None or boat.silent:
+                if frame is None or not boat.transmitting:
                     continue
                 entry = out.setdefault(port.slot, (port, [], []))
                 entry[1].append(frame)

@@ -35,12 +35,16 @@ class WorldPublisher:
         self.truth_pub = plane.publisher("truth") if world else None
         self.state_period_us = int(round(1e6 / state_rate_hz)) if speaks else 0
         self._next_state_us = 0
+        #: Sysids of boats with no position fix: they cannot place what they sense, so their
+        #: detection batches are not published (fault injection, GPS loss).
+        self.unplaced: set[int] = set()
 
     def step(self, now_us: int) -> None:
         f = self.snapshot()
         if self.world is not None:
             for batch in self.world.step(now_us, f.true_ne_m, f.reported_ne_m):
-                self.detection_pubs[batch.sysid].put(batch)
+                if batch.sysid not in self.unplaced:
+                    self.detection_pubs[batch.sysid].put(batch)
             if self.world.truth_changed or self.truth_pub.seq == 0:  # and once at the start
                 self.truth_pub.put(self.world.truth(now_us))
         if self.state_pubs and now_us >= self._next_state_us:

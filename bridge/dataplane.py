@@ -77,6 +77,11 @@ class StreamCounters:
     late: int = 0
     lost: int = 0
     restarts: int = 0
+    #: Samples a publisher with its radio down did not send (their sequence numbers are
+    #: used: receivers count them lost), and samples a receiver with its radio down did not
+    #: hear (fault injection, `usv_swarm.faults`).
+    muted: int = 0
+    unheard: int = 0
     #: Dropped samples by reason (`bridge.payload.REASONS`, `PLANE_REASONS`).
     rejected: dict[str, int] = field(default_factory=dict)
 
@@ -131,13 +136,23 @@ class StreamPublisher:
         self._pub = plane.pubsub.publisher(key, STREAM_QOS[stream])
         self._type = STREAM_TYPE[stream]
         self.seq = 0
+        #: Samples put on the wire (`seq` less the muted ones): what lock-step waits count.
+        self.sent = 0
+        #: The sender's radio is down: `put` uses a sequence number and sends nothing.
+        self.muted = False
 
     def put(self, msg: codec.Message) -> None:
         if not isinstance(msg, self._type):
             raise TypeError(f"{self.stream} stream carries {self._type.__name__}, got {type(msg).__name__}")
+        counters = self._plane.counters[self.stream]
+        if self.muted:
+            self.seq += 1
+            counters.muted += 1
+            return
         self._pub.put(codec.encode(msg, self.seq))
         self.seq += 1
-        self._plane.counters[self.stream].published += 1
+        self.sent += 1
+        counters.published += 1
 
     def wait_matched(self, timeout_s: float) -> bool:
         """Up to `timeout_s` of wall time until some subscriber matches (Zenoh), so the
@@ -161,6 +176,10 @@ class StreamSubscription:
         #: Samples that reached this subscription per source sysid (0: the truth stream),
         #: before link emulation and decoding: what lock-step waits count.
         self.arrived_from: dict[int, int] = {}
+        #: The receiver's radio (or its process) is down: samples arrive (counted for
+        #: lock-step waits, through their links) and `poll` hands none out, counting them
+        #: `unheard` (fault injection, `usv_swarm.faults`).
+        self.deaf = False
 
     def prefetch(self) -> None:
         """Decode what has arrived and keep it for the next `poll` (`received_from` counts
@@ -175,10 +194,22 @@ class StreamSubscription:
         if before_us is None:
             out, self._staged = staged, []
         else:
-            out = [m for m in staged if m.time_us < before_us]
-            self._staged = [m for m in staged if m.time_us >= before_us]
-        self._plane.counters[self.stream].received += len(out)
-        return out
+            out = [e for e in staged if e[0].time_us < before_us]
+            self._staged = [e for e in staged if e[0].time_us >= before_us]
+        # Decided and counted when handed out: when a sample is read depends on the deployment.
+        counters = self._plane.counters[self.stream]
+        if self.deaf and out:
+            counters.unheard += len(out)
+            return []
+        trackers = self._plane._seq[self.stream]
+        for msg, key, seq in out:
+            tracker = trackers.get(key)
+            if tracker is None:
+                trackers[key] = _SeqTracker(seq)
+            elif not tracker.see(seq):
+                counters.late += 1
+        counters.received += len(out)
+        return [e[0] for e in out]
 
     def _read(self) -> list:
         out: list = []
@@ -213,14 +244,8 @@ class StreamSubscription:
         if key != plane.canonical_key(self.stream, msg.sysid):  # usv/f/abc/state, another sysid...
             counters.reject("key_mismatch")
             return
-        trackers = self._plane._seq[self.stream]
-        tracker = trackers.get(key)
-        if tracker is None:
-            trackers[key] = _SeqTracker(seq)
-        elif not tracker.see(seq):
-            counters.late += 1
         self.received_from[msg.sysid] = self.received_from.get(msg.sysid, 0) + 1
-        out.append(msg)
+        out.append((msg, key, seq))
 
     def wait(self, timeout_s: float) -> bool:
         return self._sub.wait(timeout_s)

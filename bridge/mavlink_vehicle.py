@@ -91,6 +91,18 @@ class MavlinkVehicle:
         self._velocity: tuple[float, float] | None = None
         self._next_setpoint_us = 0
 
+    def forget(self) -> None:
+        """A restarted GCS knows nothing of the boat until its next heartbeat (then asks for
+        streams, GUIDED and arming again) and has commanded nothing; counters are kept."""
+        self.mode, self.armed = None, False
+        self.last_heartbeat_us = self.position_us = -1
+        self.north_m = self.east_m = math.nan
+        self.vn_mps = self.ve_mps = 0.0
+        self.last_text = self.last_refusal = ""
+        self._interval_acked = False
+        self._next_try_us = self._next_setpoint_us = 0
+        self._velocity = None
+
     # ------------------------------------------------------------ what the planner reads
 
     def alive(self, now_us: int) -> bool:
@@ -240,6 +252,12 @@ class GcsLink:
                 log.info("%s: boat sysid %d joined", self.name, frame.sysid)
             if frame.compid == v.compid:
                 v.handle(msg, now_us)
+
+    def restart(self) -> None:
+        """The GCS process started again: it heartbeats at once and re-learns every vehicle."""
+        self._next_heartbeat_us = 0
+        for v in self.vehicles.values():
+            v.forget()
 
     def close(self) -> None:
         self.link.close()

@@ -27,6 +27,13 @@ class CentralPlanner:
         self.last_plan: Plan | None = None
         self.last_target_ne_m: np.ndarray = np.zeros((0, 2))  # per row of last_ids; NaN: searching
 
+    def restart(self, planner: SwarmPlanner) -> None:
+        """Start again with nothing in memory (a restarted station): `planner` fresh, no plan."""
+        self.planner = planner
+        self._next_us = 0
+        self.last_ids, self.last_plan = np.zeros(0, dtype=int), None
+        self.last_target_ne_m = np.zeros((0, 2))
+
     def vehicles(self) -> list[BoatPort]:
         return [v for link in self.links for v in link.vehicles.values()]
 

@@ -41,6 +41,15 @@ class BoatPlanner:
         self.last_plan: Plan | None = None
         self.last_target_ne_m = np.full(2, math.nan)
 
+    def restart(self, planner: SwarmPlanner) -> None:
+        """Start again with nothing in memory (a restarted process): `planner` fresh, no
+        neighbours, no plan; the data-plane ends stay, so sequence numbers go on."""
+        self.planner = planner
+        self.neighbours = {}
+        self._next_us = self._next_state_us = 0
+        self.last_plan = None
+        self.last_target_ne_m = np.full(2, math.nan)
+
     @property
     def vehicle(self):
         return self.link.vehicles.get(self.sysid)

@@ -16,6 +16,7 @@ from bridge.geodesy import LocalTangentPlane
 from bridge.rng import RngStreams
 from swarm_planner.ports import BoatSpec
 from usv_swarm.external import ExternalFleet
+from usv_swarm.faults import BoatFaults, FaultMonitor, FaultSchedule
 from usv_swarm.mission_config import MissionConfig
 from usv_swarm.recorder import TruthRecorder
 
@@ -70,11 +71,28 @@ class BoatsSide:
         self.period_us = int(round(cfg.planner.iteration_s * 1e6))
         self._next_us = 0
         self._turned = np.zeros(len(self.world.targets), dtype=bool)  # heading changes since the last iteration
+        self.faults = self.monitor = None
+        if cfg.faults and not cfg.external:  # real boats' faults are their own
+            end_us = int(cfg.duration_s * 1e6)
+            self.faults = BoatFaults(FaultSchedule(cfg.faults, end_us), self.host, self.publisher, self.sysids,
+                                     cfg.mode == "central")
+            self.monitor = FaultMonitor(cfg.faults, end_us, self.host.boats, self.sysids)
+
+    def faults_report(self) -> list[dict]:
+        """summary.json `faults`: the events, and the simulated boats' reactions."""
+        if self.monitor is not None:
+            return self.monitor.report()
+        return [dataclasses.asdict(ev) for ev in self.cfg.faults]
 
     def after_step(self, now_us: int) -> None:
+        if self.faults is not None:
+            self.faults.apply(now_us)
         self.publisher.step(now_us)
         if self.world.truth_changed:
             self._turned |= self.world.targets.turned
+        if self.monitor is not None:
+            dyn = self.host.fleet.dyn
+            self.monitor.sample(now_us, lambda i: float(np.hypot(dyn.vn_mps[i], dyn.ve_mps[i])))
         if now_us >= self._next_us:
             self._next_us = now_us + self.period_us
             if self.recorder is not None:

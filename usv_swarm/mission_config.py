@@ -16,6 +16,7 @@ from bridge.mavlink_vehicle import GcsConfig
 from swarm_planner.planner import PlannerConfig
 from swarm_planner.tracking.tracker import TrackerConfig
 from usv_swarm.external import ExternalBoat, external_sysids
+from usv_swarm.faults import FaultEvent, check_faults
 
 #: A mission addresses boats by MAVLink system id.
 MAX_BOATS = 255
@@ -63,11 +64,15 @@ class MissionConfig:
     #: (`bridge.link_classes.with_radio`): one knob to sweep loss and latency fairly across
     #: central and per-boat planning.
     radio: LinkModel | None = None
+    #: Faults on purpose, timed in sim time (`usv_swarm.faults`): planner crashes and
+    #: restarts, boat reboots, GPS losses, radio outages, boats falling silent.
+    faults: tuple[FaultEvent, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.fleet.resolved_boats())
         if not self.external and not 1 <= n <= MAX_BOATS:
             raise ValueError(f"fleet: a mission needs 1 to {MAX_BOATS} boats (MAVLink system ids), got {n}")
+        check_faults(self.faults, self.mode, self.sysids(), self.duration_s, bool(self.external))
 
     def link_sections(self) -> tuple[MavlinkLinkConfig, DataplaneLinkConfig]:
         """The effective `mavlink_link` and `dataplane_link`, the radio filled in."""

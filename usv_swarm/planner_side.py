@@ -21,6 +21,7 @@ from swarm_planner.ports import BoatSpec, TargetSource
 from swarm_planner.tracking.measurement import SensorModel
 from swarm_planner.tracking.metrics import Gospa, TrackScorer
 from swarm_planner.tracking.picture import BoatPicture, CentralPicture
+from usv_swarm.faults import CENTRAL, FaultSchedule, PlannerFaults, RadioEnds
 from usv_swarm.mission_config import MissionConfig
 from usv_swarm.recorder import PlannerRecorder
 
@@ -54,6 +55,7 @@ class PlannerSide:
         station) hears the data plane over (None: ideal); `link_columns()` the link figures
         of the iteration for timeseries.csv."""
         self.cfg = cfg
+        self.rng = rng
         self._links_for = links_for or (lambda receiver: None)
         self._link_columns = link_columns or dict
         self.sysids = list(sysids)
@@ -93,6 +95,7 @@ class PlannerSide:
         self.recorder = PlannerRecorder() if record else None
         self.period_us = int(round(cfg.planner.iteration_s * 1e6))
         self._next_us = 0
+        self.faults = PlannerFaults(FaultSchedule(cfg.faults, int(cfg.duration_s * 1e6)), self) if cfg.faults else None
 
     def _plane(self, factory: DataPlaneFactory, receiver: int | None):
         plane = factory.open(self._links_for(receiver), STATION if receiver is None else boat_identity(receiver))
@@ -108,35 +111,90 @@ class PlannerSide:
             subs.append(bp.state_sub)
         return subs
 
+    @property
+    def down(self) -> set:
+        """Planners a `planner_crash` holds now (sysids; CENTRAL: the central planner)."""
+        return self.faults.down if self.faults is not None else set()
+
     def step(self, now_us: int) -> None:
         for batch in self.truth_sub.poll():
             self.truth = batch
+        down = self.down
         for key, picture in self.pictures.items():
-            if key not in self.killed:
+            if key not in self.killed and key not in down:
                 picture.step(now_us)
         if self.central is not None:
-            self.central.step(now_us)
+            if CENTRAL in down:
+                for link in self.links:  # a dead station's input is lost
+                    link.link.poll()
+            else:
+                self.central.step(now_us)
         for p in self.boat_planners:
-            if p.sysid not in self.killed:
+            if p.sysid in down:
+                p.link.link.poll()
+            elif p.sysid not in self.killed:
                 p.step(now_us)
         if now_us >= self._next_us:
             self._next_us = now_us + self.period_us
             self._iteration_end(now_us)
+        if self.faults is not None:  # for the next tick: both deployments read this tick alike
+            self.faults.apply(now_us)
+
+    def restart(self, key: int | None, now_us: int) -> None:
+        """Planner `key` (a sysid; CENTRAL: the central one) starts again after a crash, with
+        nothing in memory: a fresh swarm state (its own RNG streams,
+        `planner/<sysid|station>/restart/<now_us>`), no tracks, and GCS links that re-learn
+        the boats."""
+        cfg, area = self.cfg, self.cfg.world.area
+        name = f"planner/{'station' if key is CENTRAL else key}/restart/{now_us}"
+        fresh = SwarmPlanner(cfg.planner, area, self.sysids, self.rng, name)
+        if key is CENTRAL:
+            self.central.restart(fresh)
+            links = self.links
+        else:
+            bp = next(p for p in self.boat_planners if p.sysid == key)
+            bp.restart(fresh)
+            links = [bp.link]
+        if key in self.pictures:
+            self.pictures[key].restart()
+        for link in links:
+            link.restart()
+
+    def radio_ends(self) -> dict[int | None, RadioEnds]:
+        """Each planner's data-plane ends: over the radio (state and shared tracks; the
+        station's detections) and on board (a boat's own detections)."""
+        ends: dict[int | None, RadioEnds] = {}
+        if self.central is not None:
+            pic = self.pictures.get(CENTRAL)
+            ends[CENTRAL] = RadioEnds([], pic.subscriptions() if pic is not None else [], [])
+        for bp in self.boat_planners:
+            pic = self.pictures.get(bp.sysid)
+            subs = pic.subscriptions() if pic is not None else []
+            ends[bp.sysid] = RadioEnds([bp.state_pub] + ([pic.tracks_pub] if pic is not None else []),
+                                       [bp.state_sub] + [s for s in subs if s.source != bp.sysid],
+                                       [s for s in subs if s.source == bp.sysid])
+        return ends
 
     def _iteration_end(self, now_us: int) -> None:
-        """Score the pictures against the latest truth and record the iteration."""
+        """Score the pictures against the latest truth and record the iteration. A boat's
+        planner that is down is not scored (the mean is over the planners that are up); a
+        central station that is down leaves the swarm with no picture, scored as empty."""
         scores, tracks = [], []
+        down = self.down
         for key, scorer in self.scorers.items():
-            if key in self.killed or self.truth is None:
+            if key in self.killed or self.truth is None or (key in down and key is not CENTRAL):
                 continue
             picture = self.pictures[key]
-            if isinstance(picture, CentralPicture):
+            if key in down:
+                ids, x, P = np.zeros(0, dtype=int), np.zeros((0, 4)), np.zeros((0, 4, 4))
+            elif isinstance(picture, CentralPicture):
                 ids, x, P = picture.tracks(now_us)
             else:  # a fused picture has no track ids of its own: rows stand in (no switch count)
                 x, P = picture.tracks(now_us)
                 ids = np.arange(len(x))
             scores.append(scorer.score(now_us, self.truth.target_id, self.truth.pos_ne_m, ids, x[:, :2]))
-            tracks.append(("central" if key is None else str(key), ids, x, P))
+            if key not in down:
+                tracks.append(("central" if key is None else str(key), ids, x, P))
         if self.recorder is not None:
             self.recorder.iteration(now_us / 1e6, self.inertia(), tracks, mean_gospa(scores), self.message_counts(),
                                     self._link_columns(), self.assignments())
@@ -145,9 +203,11 @@ class PlannerSide:
         """(sysid, north-east m of the target estimate it heads for; NaN: searching) of each
         boat this side planned at its last iteration."""
         if self.central is not None:
+            if CENTRAL in self.down:
+                return []
             return list(zip(self.central.last_ids.tolist(), self.central.last_target_ne_m))
         return [(p.sysid, p.last_target_ne_m) for p in self.boat_planners
-                if p.last_plan is not None and p.sysid not in self.killed]
+                if p.last_plan is not None and p.sysid not in self.killed and p.sysid not in self.down]
 
     def inertia(self) -> float:
         if self.central is not None:
@@ -175,6 +235,12 @@ class PlannerSide:
         """Sequence restarts seen on this side's sessions (a publisher restarted, or a forgery)."""
         return sum(c["restarts"] for plane in self.planes for c in plane.snapshot().values())
 
+    def radio_down(self) -> tuple[int, int]:
+        """Data-plane samples not sent (a publisher's radio down) and not heard (a receiver's
+        radio or process down), over this side's sessions."""
+        snaps = [c for plane in self.planes for c in plane.snapshot().values()]
+        return sum(c["muted"] for c in snaps), sum(c["unheard"] for c in snaps)
+
     def vehicles(self) -> dict:
         return {v.sysid: v for link in self.links for v in link.vehicles.values()}
 
@@ -188,6 +254,7 @@ class PlannerSide:
             "messages": self.message_counts(),
             "rejected": self.rejections(),
             "restarts": self.restarts(),
+            "radio_down": self.radio_down(),
             "frames_out": sum(lk.link.counters.frames_out for lk in self.links),
             "frames_in": sum(lk.link.counters.frames_in for lk in self.links),
             "setpoints_sent": sum(v.counters.setpoints_sent for v in vehicles.values()),

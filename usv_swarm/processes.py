@@ -218,7 +218,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         side.step(go["now_us"])
         ack.put(json.dumps({"k": go["k"], "frames": {str(s): _frames_sent(lk, t)
                                                      for lk, t, s in zip(links, transports, mine)},
-                            "published": {k: p.seq for k, p in pubs.items()}}).encode())
+                            "published": {k: p.sent for k, p in pubs.items()}}).encode())
 
 
 def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
@@ -302,8 +302,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             if observer is not None and len(boats.recorder.rows) > told:
                 told = len(boats.recorder.rows)
                 observer.iteration(record)
-            published = {f"detections/{s}": p.seq for s, p in boats.publisher.detection_pubs.items()}
-            published["truth/0"] = boats.publisher.truth_pub.seq
+            published = {f"detections/{s}": p.sent for s, p in boats.publisher.detection_pubs.items()}
+            published["truth/0"] = boats.publisher.truth_pub.sent
             published.update(published_by_planners)
             go = {"k": k, "now_us": host.now_us, "published": published,
                   "frames": {str(s): host.own_link(i).counters.frames_out for i, s in enumerate(boats.sysids)}}

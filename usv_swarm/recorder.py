@@ -108,8 +108,8 @@ class PlannerRecorder:
         g = score
         self.rows.append({**(links or {}),
             "inertia": inertia, "gospa_m": g.distance if g else math.nan,
-            "gospa_localisation": g.localisation if g else math.nan, "gospa_missed": g.missed if g else 0,
-            "gospa_false": g.false if g else 0, "messages_sent": messages[0], "messages_received": messages[1],
+            "gospa_localisation": g.localisation if g else math.nan, "gospa_missed": g.missed if g else math.nan,
+            "gospa_false": g.false if g else math.nan, "messages_sent": messages[0], "messages_received": messages[1],
             "messages_lost": messages[2]})
         for label, ids, x, P in tracks:
             for k, row, cov in zip(ids.tolist(), x, P):

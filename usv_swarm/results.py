@@ -70,6 +70,7 @@ def summarise(cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: 
         "boats": [{"sysid": s, "radius_m": float(r), "max_speed_mps": boats.specs[s].max_speed_mps}
                   for s, r in zip(boats.sysids, boats.world.sensors.radius_m)],
         "targets": len(boats.world.targets),
+        **({"faults": boats.faults_report()} if cfg.faults else {}),
         "metrics": {**boats.recorder.metrics(), **tracking_metrics(reports, len(boats.world.targets)),
                     "convergence_iteration": converged,
                     "convergence_time_s": None if converged is None else converged * cfg.planner.iteration_s},
@@ -77,6 +78,10 @@ def summarise(cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: 
                      "dataplane_lost": sum(m[2] for m in msgs),
                      "dataplane_rejected": rejected,
                      "dataplane_restarts": sum(r.get("restarts", 0) for r in reports),
+                     # faults: samples a radio that was down did not send, or did not hear
+                     "dataplane_muted": sum(r["radio_down"][0] for r in reports)
+                     + sum(c["muted"] for c in boats.plane.snapshot().values()),
+                     "dataplane_unheard": sum(r["radio_down"][1] for r in reports),
                      "mavlink_frames_out": sum(r["frames_out"] for r in reports),
                      "mavlink_frames_in": sum(r["frames_in"] for r in reports),
                      "setpoints_sent": sum(r["setpoints_sent"] for r in reports),

@@ -31,7 +31,12 @@ from swarm_planner.tracking.tracker import MultiTargetTracker, TrackerConfig
 class CentralPicture:
     def __init__(self, plane: DataPlane, cfg: TrackerConfig, sensor: SensorModel | None = None) -> None:
         self.tracker = MultiTargetTracker(cfg, sensor)
+        self._sensor = sensor
         self._sub = plane.subscribe("detections")
+
+    def restart(self) -> None:
+        """Forget every track, as a restarted process would (the subscription stays)."""
+        self.tracker = MultiTargetTracker(self.tracker.cfg, self._sensor)
 
     def subscriptions(self) -> list:
         return [self._sub]
@@ -54,6 +59,7 @@ class BoatPicture:
                  neighbour_timeout_s: float, sensor: SensorModel | None = None) -> None:
         self.sysid = sysid
         self.tracker = MultiTargetTracker(cfg, sensor)
+        self._sensor = sensor
         self.shared_model = LinearMotionModel(1, self.tracker.filter.q)
         self._own = plane.subscribe("detections", sysid)
         self._theirs = plane.subscribe("tracks")
@@ -65,6 +71,13 @@ class BoatPicture:
 
     def subscriptions(self) -> list:
         return [self._own, self._theirs]
+
+    def restart(self) -> None:
+        """Forget every track and every neighbour's picture, as a restarted process would
+        (subscriptions and publisher stay, so sequence numbers go on)."""
+        self.tracker = MultiTargetTracker(self.tracker.cfg, self._sensor)
+        self.neighbours = {}
+        self._next_share_us = 0
 
     def step(self, now_us: int) -> None:
         for batch in self._own.poll():
