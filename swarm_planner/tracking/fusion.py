@@ -50,18 +50,22 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
     """Per row, argmin over [0, 1] of f(w) = sum_i c_i / (1 + w g_i) (c_i >= 0, 1 + w g_i >
     0 there): an end if f slopes away from the interval there, else the root of f' (f is
     convex) by Newton's method kept inside a shrinking bracket."""
-    def slope(w):
-        return -np.sum(c * g / (1.0 + w[:, None] * g) ** 2, axis=1)
+    cg, cgg2 = c * g, 2.0 * c * g * g
+
+    def slope(den):
+        return -np.sum(cg / den ** 2, axis=1)
 
     n = len(c)
     flat = np.all(np.abs(g) < 1e-9, axis=1)  # equal covariances: any w is as good; weigh evenly
-    at0, at1 = (slope(np.zeros(n)) >= 0.0) & ~flat, (slope(np.ones(n)) <= 0.0) & ~flat
+    at0 = (slope(1.0 + np.zeros(n)[:, None] * g) >= 0.0) & ~flat
+    at1 = (slope(1.0 + np.ones(n)[:, None] * g) <= 0.0) & ~flat
     lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
     for _ in range(iterations):
-        d1 = slope(w)
+        den = 1.0 + w[:, None] * g  # 1 + w g_i, shared by the slope and the curvature
+        d1 = slope(den)
         hi = np.where(d1 > 0, w, hi)
         lo = np.where(d1 > 0, lo, w)
-        d2 = np.sum(2.0 * c * g * g / (1.0 + w[:, None] * g) ** 3, axis=1)
+        d2 = np.sum(cgg2 / den ** 3, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             step = w - d1 / d2
         inside = (d2 > 0) & (step > lo) & (step < hi)
@@ -77,7 +81,8 @@ def _positive_definite(P: np.ndarray) -> np.ndarray:
     """Which covariances of (n, d, d) are symmetric positive definite."""
     if len(P) == 0:
         return np.zeros(0, dtype=bool)
-    sym = np.all(np.isclose(P, np.swapaxes(P, 1, 2)), axis=(1, 2))
+    Pt = np.swapaxes(P, 1, 2)  # np.isclose's test (rtol 1e-5, atol 1e-8), without its overhead
+    sym = np.all((P == Pt) | (np.abs(P - Pt) <= 1e-8 + 1e-5 * np.abs(Pt)), axis=(1, 2))
     return sym & np.all(np.linalg.eigvalsh(0.5 * (P + np.swapaxes(P, 1, 2))) > 0, axis=1)
 
 
@@ -98,6 +103,7 @@ def fuse_pictures(x: np.ndarray, P: np.ndarray, others: list[tuple[np.ndarray, n
         rows, cols = gnn(mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]), threshold)
         if len(rows):
             x[rows], P[rows], _ = covariance_intersection_many(x[rows], P[rows], xo[cols], Po[cols])
-        rest = np.setdiff1d(np.arange(len(xo)), cols)
+        rest = np.ones(len(xo), dtype=bool)  # the neighbour's tracks no own track matched
+        rest[cols] = False
         x, P = np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]])
     return x, P
