@@ -33,6 +33,8 @@ from bridge.rng import RngStreams
 
 TargetMotion = Literal["static", "random_heading", "evasive", "waypoints"]
 MOTIONS = ("static", "random_heading", "evasive", "waypoints")
+#: A turn interval beyond this many steps (30 years of 1 s steps) is no turn: refused.
+MAX_TURN_EVERY_STEPS = 10**9
 
 
 @dataclass(frozen=True)
@@ -45,7 +47,7 @@ class TargetConfig:
     east_m: float | None = None
     speed_mps: float = field(default=1.0, metadata=bounds(ge=0))
     heading_deg: float | None = None
-    turn_every_steps: int = field(default=20, metadata=bounds(ge=1))
+    turn_every_steps: int = field(default=20, metadata=bounds(ge=1, le=MAX_TURN_EVERY_STEPS))
     waypoints: tuple[tuple[float, float], ...] = ()
     loop: bool = True
 

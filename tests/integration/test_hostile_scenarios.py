@@ -18,11 +18,11 @@ from hypothesis import strategies as st
 from bridge.config import ConfigError, from_dict, load_yaml_mapping
 from usv_swarm.cli import _check_buildable
 from usv_swarm.mission_config import MissionConfig
+from usv_swarm.scenario_library import entries
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = Path(sys.executable).parent / "usv-swarm"
-MISSIONS = [p for p in sorted((ROOT / "configs").glob("*.yaml"))
-            if p.name not in ("sweep_loss_latency.yaml", "sitl_fleet.yaml", "sitl_world.yaml")]
+MISSIONS = [e.path for e in entries() if e.kind == "mission"]  # sweeps and sitl fleets are other kinds
 ABSURD = st.one_of(
     st.sampled_from([0, -1, 2**63, -(2**63), 10**400, 1e308, -1e308, math.inf, math.nan, "", "x" * 10_000,
                      [], {}, [[[]]], None, True, "1e12", "nan", {"count": 10**9}, list(range(300))]),
