@@ -195,92 +195,103 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="soak-") as tmpdir:
         tmp = Path(tmpdir)
         proc, urls, router, fleet, creds_file = start_sitl(tmp)
-        stop = threading.Event()
-        watches = {s: Watch(urls[s - 1], stop) for s in (1, 2, 4)}
-        for w in watches.values():
-            w.start()
-        creds = read_credentials(creds_file)
-        zcfg = ZenohConfig(connect=(router,))
-        attacker = open_zenoh(zcfg, identity=boat_identity(1), credentials=creds)
-        consumer = DataPlane(open_zenoh(zcfg, identity=STATION, credentials=creds), fleet)
-        subs = [consumer.subscribe(s) for s in ("state", "detections", "tracks")]
-        pubs: dict[str, object] = {}
-        host, port = urls[0][4:].rsplit(":", 1)
-        raw = socket.create_connection((host, int(port)), timeout=5)
-        host3, port3 = urls[2][4:].rsplit(":", 1)
-        raw3 = socket.create_connection((host3, int(port3)), timeout=5)
-        for s in (raw, raw3):
-            s.setblocking(False)
-        mav = M.MAVLink(None, srcSystem=77, srcComponent=1)
-        mav.robust_parsing = True
-        base = load_yaml_mapping(resolve("quickstart"))
-        tried = dict.fromkeys(("garbage_bytes", "absurd_frames", "param_extremes", "dataplane_samples",
-                               "scenario_files"), 0)
-        loader_crashes: list[str] = []
-        time.sleep(2.0)  # the watchers' first heartbeats
-        rss0, rss_max = rss_mb(proc.pid), 0.0
-        watch = Stopwatch()
-        extremes = param_extremes(mav, 3)
-        while watch.elapsed_s < args.duration_s and proc.poll() is None:
-            for _ in range(50):
+        try:
+            soak(args, rng, tmp, proc, urls, router, fleet, creds_file)
+        finally:  # whatever happened here, the sitl does not outlive the soak
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def soak(args, rng, tmp: Path, proc: subprocess.Popen, urls: list[str], router: str, fleet: str,
+         creds_file: str) -> None:
+    """Throw the corpus at the running sitl for `args.duration_s` and print the report."""
+    stop = threading.Event()
+    watches = {s: Watch(urls[s - 1], stop) for s in (1, 2, 4)}
+    for w in watches.values():
+        w.start()
+    creds = read_credentials(creds_file)
+    zcfg = ZenohConfig(connect=(router,))
+    attacker = open_zenoh(zcfg, identity=boat_identity(1), credentials=creds)
+    consumer = DataPlane(open_zenoh(zcfg, identity=STATION, credentials=creds), fleet)
+    subs = [consumer.subscribe(s) for s in ("state", "detections", "tracks")]
+    pubs: dict[str, object] = {}
+    host, port = urls[0][4:].rsplit(":", 1)
+    raw = socket.create_connection((host, int(port)), timeout=5)
+    host3, port3 = urls[2][4:].rsplit(":", 1)
+    raw3 = socket.create_connection((host3, int(port3)), timeout=5)
+    for s in (raw, raw3):
+        s.setblocking(False)
+    mav = M.MAVLink(None, srcSystem=77, srcComponent=1)
+    mav.robust_parsing = True
+    base = load_yaml_mapping(resolve("quickstart"))
+    tried = dict.fromkeys(("garbage_bytes", "absurd_frames", "param_extremes", "dataplane_samples",
+                           "scenario_files"), 0)
+    loader_crashes: list[str] = []
+    time.sleep(2.0)  # the watchers' first heartbeats
+    rss0, rss_max = rss_mb(proc.pid), 0.0
+    watch = Stopwatch()
+    extremes = param_extremes(mav, 3)
+    while watch.elapsed_s < args.duration_s and proc.poll() is None:
+        for _ in range(50):
+            try:
+                raw.send(garbage(rng))
+                tried["garbage_bytes"] += 1
+                raw.send(absurd_frame(rng, mav, 1))
+                tried["absurd_frames"] += 1
+            except BlockingIOError:  # the boat reads at its own pace: a full socket is fine
+                time.sleep(0.001)
+            except OSError:
+                break
+        for frame in extremes[tried["param_extremes"] % len(extremes):][:20]:
+            try:
+                raw3.send(frame)
+                tried["param_extremes"] += 1
+            except BlockingIOError:
+                break
+        for key, payload in hostile_samples(rng, fleet):
+            pub = pubs.get(key) or pubs.setdefault(key, attacker.publisher(key))
+            pub.put(payload)
+            tried["dataplane_samples"] += 1
+        for sub in subs:
+            sub.poll()
+        if tried["scenario_files"] < 4000:
+            for f in hostile_scenarios(rng, base, tmp):
                 try:
-                    raw.send(garbage(rng))
-                    tried["garbage_bytes"] += 1
-                    raw.send(absurd_frame(rng, mav, 1))
-                    tried["absurd_frames"] += 1
-                except BlockingIOError:  # the boat reads at its own pace: a full socket is fine
-                    time.sleep(0.001)
-                except OSError:
-                    break
-            for frame in extremes[tried["param_extremes"] % len(extremes):][:20]:
-                try:
-                    raw3.send(frame)
-                    tried["param_extremes"] += 1
-                except BlockingIOError:
-                    break
-            for key, payload in hostile_samples(rng, fleet):
-                pub = pubs.get(key) or pubs.setdefault(key, attacker.publisher(key))
-                pub.put(payload)
-                tried["dataplane_samples"] += 1
-            for sub in subs:
-                sub.poll()
-            if tried["scenario_files"] < 4000:
-                for f in hostile_scenarios(rng, base, tmp):
-                    try:
-                        from_dict(MissionConfig, load_yaml_mapping(f), source=str(f))
-                    except (ConfigError, ValueError):
-                        pass
-                    except Exception as exc:  # what the loader must never do
-                        loader_crashes.append(f"{type(exc).__name__}: {exc}"[:200])
-                    tried["scenario_files"] += 1
-            for s in (raw, raw3):  # drain the boats' replies
-                try:
-                    while s.recv(65536):
-                        pass
-                except (BlockingIOError, OSError):
+                    from_dict(MissionConfig, load_yaml_mapping(f), source=str(f))
+                except (ConfigError, ValueError):
                     pass
-            rss_max = max(rss_max, rss_mb(proc.pid))
-        alive = proc.poll() is None
-        rss1 = rss_mb(proc.pid) if alive else math.nan
-        stop.set()
-        for w in watches.values():
-            w.join(timeout=5)
-        counters = consumer.snapshot()
-        report = {
-            "duration_s": round(watch.elapsed_s, 1), "inputs": tried,
-            "crashes": {"sitl_exited": None if alive else proc.returncode,
-                        "boats_stopped_by_internal_error": sum(w.errors for w in watches.values()),
-                        "loader_crashes": len(loader_crashes), "loader_examples": loader_crashes[:3]},
-            "heartbeat_gap_max_s": {f"boat{s}": round(w.gap_s, 3) for s, w in watches.items()},
-            "consumer": {k: {"received": c["received"], "rejected": c["rejected"]} for k, c in counters.items()},
-            "rss_mb": {"start": round(rss0, 1), "end": round(rss1, 1), "max": round(rss_max, 1),
-                       "growth": round(rss1 - rss0, 1)},
-        }
-        print(json.dumps(report, indent=1), flush=True)
-        attacker.close()
-        consumer.close()
-        proc.terminate()
-        proc.wait(timeout=20)
+                except Exception as exc:  # what the loader must never do
+                    loader_crashes.append(f"{type(exc).__name__}: {exc}"[:200])
+                tried["scenario_files"] += 1
+        for s in (raw, raw3):  # drain the boats' replies
+            try:
+                while s.recv(65536):
+                    pass
+            except (BlockingIOError, OSError):
+                pass
+        rss_max = max(rss_max, rss_mb(proc.pid))
+    alive = proc.poll() is None
+    rss1 = rss_mb(proc.pid) if alive else math.nan
+    stop.set()
+    for w in watches.values():
+        w.join(timeout=5)
+    counters = consumer.snapshot()
+    report = {
+        "duration_s": round(watch.elapsed_s, 1), "inputs": tried,
+        "crashes": {"sitl_exited": None if alive else proc.returncode,
+                    "boats_stopped_by_internal_error": sum(w.errors for w in watches.values()),
+                    "loader_crashes": len(loader_crashes), "loader_examples": loader_crashes[:3]},
+        "heartbeat_gap_max_s": {f"boat{s}": round(w.gap_s, 3) for s, w in watches.items()},
+        "consumer": {k: {"received": c["received"], "rejected": c["rejected"]} for k, c in counters.items()},
+        "rss_mb": {"start": round(rss0, 1), "end": round(rss1, 1), "max": round(rss_max, 1),
+                   "growth": round(rss1 - rss0, 1)},
+    }
+    print(json.dumps(report, indent=1), flush=True)
+    attacker.close()
+    consumer.close()
 
 
 if __name__ == "__main__":

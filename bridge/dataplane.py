@@ -202,7 +202,7 @@ class StreamSubscription:
             counters.unheard += len(out)
             return []
         trackers = self._plane._seq[self.stream]
-        for msg, key, seq in out:
+        for _msg, key, seq in out:
             tracker = trackers.get(key)
             if tracker is None:
                 trackers[key] = _SeqTracker(seq)

@@ -209,7 +209,7 @@ class FaultMonitor:
         if now_us < self._next_us:
             return
         self._next_us = now_us + self.SAMPLE_US
-        for ev, (start, stop), row, timeouts in zip(self.events, self.windows, self.rows, self._timeouts):
+        for (start, stop), row, timeouts in zip(self.windows, self.rows, self._timeouts):
             if now_us < start:
                 continue
             for s, r in row.items():
@@ -230,7 +230,7 @@ class FaultMonitor:
     def report(self) -> list[dict]:
         """summary.json `faults`: each event as configured, and each boat's reaction."""
         out = []
-        for ev, (start, stop), row in zip(self.events, self.windows, self.rows):
+        for ev, (_start, stop), row in zip(self.events, self.windows, self.rows):
             out.append({"kind": ev.kind, "at_s": ev.at_s, "until_s": None if stop > self.end_us else stop / 1e6,
                         "boats": list(ev.boats) or "station",
                         "reactions": {str(s): r for s, r in row.items()}})
