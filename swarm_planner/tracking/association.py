@@ -15,6 +15,7 @@ JPDA (`jpda`) is in `jpda.py`.
 
 from __future__ import annotations
 
+import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Literal
@@ -76,33 +77,62 @@ def gnn(d2: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
 def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """GNN over gated candidate pairs (track, det, d2), one 2-D assignment per `group` (the
     sensor scan each detection came from). Pairs without rivals - their track has no other
-    candidate in that group and their detection no other track - are taken directly; a
-    group whose contest is one track or one detection takes its nearest pair; other
-    contested groups go to `linear_sum_assignment`."""
+    candidate in that group and their detection no other track - are taken directly.
+    Contested groups are solved as `linear_sum_assignment` on d^2 with forbidden pairs at
+    1e12 would: the most pairs, then the least total d^2; contests of up to 3 x 3 by trying
+    every assignment in plain Python, larger ones (and near ties) by the solver itself."""
     if track.size == 0:
         return track, det
     key = track.astype(np.int64) * (int(group.max()) + 1) + group
     alone = (np.bincount(key)[key] == 1) & (np.bincount(det)[det] == 1)
     if alone.all():
         return track, det
-    rows, cols = [track[alone]], [det[alone]]
-    contested: dict[int, list[int]] = {}  # group -> its contested pairs, in pair order
     rivals = np.flatnonzero(~alone)
-    for k, g in zip(rivals.tolist(), group[rivals].tolist()):
-        contested.setdefault(g, []).append(k)
+    contested: dict[int, dict[tuple[int, int], float]] = {}  # group -> {(track, det): d2}
+    for t, d, g, c in zip(track[rivals].tolist(), det[rivals].tolist(), group[rivals].tolist(), d2[rivals].tolist()):
+        contested.setdefault(g, {})[(t, d)] = c
+    taken: list[tuple[int, int]] = []
     for g in sorted(contested):
-        sel = contested[g]
-        tu, du = sorted(set(track[sel].tolist())), sorted(set(det[sel].tolist()))
-        if len(tu) == 1 or len(du) == 1:  # one track or one detection: the nearest pair
-            best = sel[int(np.argmin(d2[sel]))]
-            rows.append(track[best:best + 1])
-            cols.append(det[best:best + 1])
-            continue
-        t_at, d_at = {t: i for i, t in enumerate(tu)}, {d: i for i, d in enumerate(du)}
-        cost = np.full((len(tu), len(du)), 1e12)
-        cost[[t_at[t] for t in track[sel].tolist()], [d_at[d] for d in det[sel].tolist()]] = d2[sel]
-        r, c = linear_sum_assignment(cost)
-        ok = cost[r, c] < 1e12
-        rows.append(np.array(tu, dtype=track.dtype)[r[ok]])
-        cols.append(np.array(du, dtype=det.dtype)[c[ok]])
-    return np.concatenate(rows), np.concatenate(cols)
+        cost = contested[g]
+        tu, du = sorted({t for t, _ in cost}), sorted({d for _, d in cost})
+        best = _small_assignment(cost, tu, du)
+        if best is None:
+            t_at, d_at = {t: i for i, t in enumerate(tu)}, {d: i for i, d in enumerate(du)}
+            matrix = np.full((len(tu), len(du)), 1e12)
+            for (t, d), c in cost.items():
+                matrix[t_at[t], d_at[d]] = c
+            r, c = linear_sum_assignment(matrix)
+            best = [(tu[i], du[j]) for i, j in zip(r.tolist(), c.tolist()) if matrix[i, j] < 1e12]
+        taken.extend(best)
+    rows = np.array([t for t, _ in taken], dtype=track.dtype)
+    cols = np.array([d for _, d in taken], dtype=det.dtype)
+    return np.concatenate([track[alone], rows]), np.concatenate([det[alone], cols])
+
+
+#: contests up to this many tracks and detections are tried exhaustively
+SMALL_CONTEST = 3
+
+
+def _small_assignment(cost: dict[tuple[int, int], float], tu: list[int],
+                      du: list[int]) -> list[tuple[int, int]] | None:
+    """The assignment of a small contest with the most gated pairs, then the least total d^2,
+    as (track, det) in track order; None if it is too large, or if the runner-up is within
+    what the solver's 1e12-padded sums could not tell apart."""
+    if len(tu) > SMALL_CONTEST or len(du) > SMALL_CONTEST:
+        return None
+    if len(tu) == 1 or len(du) == 1:  # one track or one detection: the nearest pair
+        return [min(cost, key=cost.__getitem__)]
+    options: dict[frozenset, tuple[int, float]] = {}
+    if len(tu) <= len(du):
+        matchings = ([(t, d) for t, d in zip(tu, perm)] for perm in itertools.permutations(du, len(tu)))
+    else:
+        matchings = ([(t, d) for t, d in zip(perm, du)] for perm in itertools.permutations(tu, len(du)))
+    for matching in matchings:
+        chosen = frozenset(p for p in matching if p in cost)
+        options[chosen] = (-len(chosen), sum(cost[p] for p in chosen))
+    ranked = sorted(options.items(), key=lambda kv: kv[1])
+    (best, (size, total)), runner_up = ranked[0], ranked[1:2]
+    full = -size == min(len(tu), len(du))
+    if runner_up and runner_up[0][1][0] == size and runner_up[0][1][1] - total < (1e-9 if full else 1e-2):
+        return None
+    return sorted(best)

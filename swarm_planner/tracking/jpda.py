@@ -126,15 +126,13 @@ class JpdaAssociator(Associator):
             if not t.size:
                 continue
             pd, clutter = self._pd_and_clutter(pos, scan.group[d], scan)
-            rows, tl = np.unique(t, return_inverse=True)
-            cols, dl = np.unique(d, return_inverse=True)
-            miss = np.empty(len(rows))
-            miss[tl] = 1.0 - pd * self.gate_probability
-            w = pd * np.exp(-0.5 * d2 - LOG_2PI - 0.5 * np.log(det)) / clutter / miss[tl]
-            beta, beta_miss = marginals(tl, dl, w, len(rows), len(cols), self.cfg)
-            filt.update_mixture(tracks, rows, beta_miss, tl, scan.z[d], scan.R[d], beta)
-            taken = beta > beta_miss[tl]
-            hit[rows[tl[taken]]] = True
+            miss = 1.0 - pd * self.gate_probability  # per pair: in a layer a track has one sensor
+            w = pd * np.exp(-0.5 * d2 - LOG_2PI - 0.5 * np.log(det)) / clutter / miss
+            beta, beta_miss = marginals(t, d, w, len(tracks), len(scan), self.cfg)
+            rows = np.unique(t)
+            filt.update_mixture(tracks, rows, beta_miss[rows], np.searchsorted(rows, t), scan.z[d], scan.R[d], beta)
+            taken = beta > beta_miss[t]
+            hit[t[taken]] = True
             used[d[taken]] = True
 
 
@@ -157,7 +155,8 @@ def layers(track: np.ndarray, batch: np.ndarray) -> np.ndarray:
 def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
               cfg: JpdaConfig) -> tuple[np.ndarray, np.ndarray]:
     """Association probabilities of pairs (t (k,) in [0, n), d (k,) in [0, m)) with
-    miss-normalised weights w (k,): (beta (k,), beta_miss (n,)); module docstring.
+    miss-normalised weights w (k,): (beta (k,), beta_miss (n,), meaningful for the tracks
+    that have pairs); module docstring.
 
     A cluster with two tracks and two detections or more holds a pair whose track and
     detection both have other candidates (the middle of any track-detection-track-detection
@@ -168,13 +167,15 @@ def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
     col = np.bincount(d, w, m)
     shared = d_degree[d] > 1  # star around a detection (else around a track, or one pair)
     beta = np.where(shared, w / (1.0 + col[d]), w / (1.0 + row[t]))
-    beta_miss = np.empty(n)
+    beta_miss = np.ones(n)
     beta_miss[t] = np.where(shared, (1.0 + col[d] - w) / (1.0 + col[d]), 1.0 / (1.0 + row[t]))
     core = (t_degree[t] > 1) & shared
     if not core.any():
         return beta, beta_miss
-    _, label = components(n + m, t, n + d)
-    cluster = label[t]
+    paired, t_node = np.unique(t, return_inverse=True)  # the graph of the tracks and detections in pairs
+    _, d_node = np.unique(d, return_inverse=True)
+    _, label = components(len(paired) + int(d_node.max()) + 1, t_node, len(paired) + d_node)
+    cluster = label[t_node]
     for c in np.unique(cluster[core]).tolist():
         k = np.flatnonzero(cluster == c)
         rows, tl = np.unique(t[k], return_inverse=True)

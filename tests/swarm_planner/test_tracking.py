@@ -271,3 +271,32 @@ def test_equal_covariances_are_weighed_evenly_and_a_degenerate_neighbour_track_i
     bad[1, 0, 1] = bad[1, 1, 0] = 2.0  # ...but is indefinite
     fx, fP = fuse_pictures(own_x, own_P, [(np.zeros((2, 4)), bad)], threshold=9.0)
     assert np.array_equal(fx, own_x) and np.array_equal(fP, own_P)
+
+
+def _gnn_by_solver(track, det, group, d2):
+    """The definition gnn_sparse must reproduce: per group, linear_sum_assignment with
+    forbidden pairs at 1e12, pairs in track order."""
+    from scipy.optimize import linear_sum_assignment
+    out = []
+    for g in np.unique(group):
+        sel = group == g
+        tu, ti = np.unique(track[sel], return_inverse=True)
+        du, di = np.unique(det[sel], return_inverse=True)
+        cost = np.full((len(tu), len(du)), 1e12)
+        cost[ti, di] = d2[sel]
+        r, c = linear_sum_assignment(cost)
+        out += [(int(tu[i]), int(du[j])) for i, j in zip(r, c) if cost[i, j] < 1e12]
+    return sorted(out)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 7), st.integers(1, 7), st.integers(1, 3), st.floats(0.1, 0.9))
+def test_gnn_matches_one_assignment_solve_per_batch(seed, n_tracks, n_dets, n_groups, density):
+    from swarm_planner.tracking.association import gnn_sparse
+    rng = np.random.default_rng(seed)
+    dets_group = rng.integers(0, n_groups, n_dets)
+    gate = rng.random((n_tracks, n_dets)) < density
+    track, det = np.nonzero(gate)
+    d2 = rng.uniform(0, 13.8, len(track))
+    rows, cols = gnn_sparse(track, det, dets_group[det], d2)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == _gnn_by_solver(track, det, dets_group[det], d2)
