@@ -364,19 +364,26 @@ class FtpServer:
         reply.opcode, reply.size, reply.data = Op.ACK, 4, struct.pack("<I", size & 0xFFFFFFFF)
 
     @staticmethod
-    def _read(session: _Session, req: Packet, reply: Packet) -> None:
+    def _chunk(session: _Session, offset: int, size: int, reply: Packet) -> bytes | None:
+        """Up to `size` bytes of the session's file at `offset`; None after NAKing `reply`
+        (FAIL_ERRNO with the errno, or EOF past the end)."""
+        try:
+            data = session.file.read(offset, size)
+        except FsError as exc:
+            _nak(reply, FtpError.FAIL_ERRNO, exc.errno)
+            return None
+        if not data:
+            _nak(reply, FtpError.EOF)
+            return None
+        return data
+
+    def _read(self, session: _Session, req: Packet, reply: Packet) -> None:
         if session.file is None:
             _nak(reply, FtpError.FILE_NOT_FOUND)
             return
-        try:
-            data = session.file.read(req.offset, min(DATA_LEN, req.size))
-        except FsError as exc:
-            _nak(reply, FtpError.FAIL_ERRNO, exc.errno)
-            return
-        if not data:
-            _nak(reply, FtpError.EOF)
-            return
-        reply.opcode, reply.offset, reply.size, reply.data = Op.ACK, req.offset, len(data), data
+        data = self._chunk(session, req.offset, min(DATA_LEN, req.size), reply)
+        if data is not None:
+            reply.opcode, reply.offset, reply.size, reply.data = Op.ACK, req.offset, len(data), data
 
     def _burst_read(self, session: _Session, req: Packet, reply: Packet) -> list[Packet]:
         """BurstReadFile: packets of `size` bytes (0 = 239) from `offset` on, each with the
@@ -389,13 +396,8 @@ class FtpServer:
         out: list[Packet] = []
         pos = req.offset
         for i in range(BURST_PACKETS_MAX):
-            try:
-                data = session.file.read(pos, max_read)
-            except FsError as exc:
-                _nak(reply, FtpError.FAIL_ERRNO, exc.errno)
-                break
-            if not data:
-                _nak(reply, FtpError.EOF)
+            data = self._chunk(session, pos, max_read, reply)
+            if data is None:
                 break
             reply.opcode, reply.size, reply.data = Op.ACK, len(data), data
             reply.offset = req.offset + i * max_read

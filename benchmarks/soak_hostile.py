@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import re
+import select
 import socket
 import subprocess
 import sys
@@ -92,6 +93,7 @@ class Watch(threading.Thread):
         self.conn = mavutil.mavlink_connection(url, source_system=254, source_component=190)
         self.stop, self.gap_s, self.errors = stop, 0.0, 0
         self.last: float | None = None
+        self.heard = threading.Event()  # set at the first heartbeat
 
     def run(self) -> None:
         while not self.stop.is_set():
@@ -102,6 +104,7 @@ class Watch(threading.Thread):
                 if self.last is not None:
                     self.gap_s = max(self.gap_s, now - self.last)
                 self.last = now
+                self.heard.set()
             elif msg is not None and msg.get_type() == "STATUSTEXT" and "Internal Error" in msg.text:
                 self.errors += 1
         if self.last is not None:
@@ -225,12 +228,13 @@ def soak(args, rng, tmp: Path, proc: subprocess.Popen, urls: list[str], router: 
     for s in (raw, raw3):
         s.setblocking(False)
     mav = M.MAVLink(None, srcSystem=77, srcComponent=1)
-    mav.robust_parsing = True
     base = load_yaml_mapping(resolve("quickstart"))
     tried = dict.fromkeys(("garbage_bytes", "absurd_frames", "param_extremes", "dataplane_samples",
                            "scenario_files"), 0)
     loader_crashes: list[str] = []
-    time.sleep(2.0)  # the watchers' first heartbeats
+    for w in watches.values():  # the watchers' first heartbeats: gaps are timed from there
+        if not w.heard.wait(timeout=20):
+            raise SystemExit("soak: a watched boat never sent a heartbeat")
     rss0, rss_max = rss_mb(proc.pid), 0.0
     watch = Stopwatch()
     extremes = param_extremes(mav, 3)
@@ -241,8 +245,8 @@ def soak(args, rng, tmp: Path, proc: subprocess.Popen, urls: list[str], router: 
                 tried["garbage_bytes"] += 1
                 raw.send(absurd_frame(rng, mav, 1))
                 tried["absurd_frames"] += 1
-            except BlockingIOError:  # the boat reads at its own pace: a full socket is fine
-                time.sleep(0.001)
+            except BlockingIOError:  # the boat reads at its own pace: wait until it has
+                select.select([], [raw], [], 0.01)
             except OSError:
                 break
         for frame in extremes[tried["param_extremes"] % len(extremes):][:20]:

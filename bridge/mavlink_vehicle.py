@@ -77,31 +77,21 @@ class MavlinkVehicle:
         self.sysid = sysid
         self.compid = compid
         self.counters = VehicleCounters()
-        self.mode: int | None = None
-        self.armed = False
-        self.last_heartbeat_us = -1
-        self.position_us = -1
-        self.north_m = self.east_m = math.nan
-        self.vn_mps = self.ve_mps = 0.0
         self.heading_rad = 0.0
-        self.last_text = ""
-        self.last_refusal = ""
-        self._interval_acked = False
-        self._next_try_us = 0
-        self._velocity: tuple[float, float] | None = None
-        self._next_setpoint_us = 0
+        self.forget()
 
     def forget(self) -> None:
         """A restarted GCS knows nothing of the boat until its next heartbeat (then asks for
         streams, GUIDED and arming again) and has commanded nothing; counters are kept."""
-        self.mode, self.armed = None, False
+        self.mode: int | None = None
+        self.armed = False
         self.last_heartbeat_us = self.position_us = -1
         self.north_m = self.east_m = math.nan
         self.vn_mps = self.ve_mps = 0.0
         self.last_text = self.last_refusal = ""
         self._interval_acked = False
         self._next_try_us = self._next_setpoint_us = 0
-        self._velocity = None
+        self._velocity: tuple[float, float] | None = None
 
     # ------------------------------------------------------------ what the planner reads
 

@@ -74,9 +74,9 @@ class BoatsSide:
         self.faults = self.monitor = None
         if cfg.faults and not cfg.external:  # real boats' faults are their own
             end_us = int(cfg.duration_s * 1e6)
-            self.faults = BoatFaults(FaultSchedule(cfg.faults, end_us), self.host, self.publisher, self.sysids,
-                                     cfg.mode == "central")
-            self.monitor = FaultMonitor(cfg.faults, end_us, self.host.boats, self.sysids)
+            schedule = FaultSchedule(cfg.faults, end_us)
+            self.faults = BoatFaults(schedule, self.host, self.publisher, self.sysids, cfg.mode == "central")
+            self.monitor = FaultMonitor(schedule, end_us, self.host, self.sysids)
 
     def faults_report(self) -> list[dict]:
         """summary.json `faults`: the events, and the simulated boats' reactions."""
@@ -91,8 +91,7 @@ class BoatsSide:
         if self.world.truth_changed:
             self._turned |= self.world.targets.turned
         if self.monitor is not None:
-            dyn = self.host.fleet.dyn
-            self.monitor.sample(now_us, lambda i: float(np.hypot(dyn.vn_mps[i], dyn.ve_mps[i])))
+            self.monitor.sample(now_us)
         if now_us >= self._next_us:
             self._next_us = now_us + self.period_us
             if self.recorder is not None:

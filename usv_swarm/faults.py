@@ -30,6 +30,7 @@ the same seed gives the same run in process and across processes.
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -137,7 +138,7 @@ class BoatFaults:
                 boat.radio_tx = s not in out and s not in quiet
                 boat.radio_rx = s not in out
                 self.publisher.detection_pubs[s].muted = not boat.radio_tx
-        self.publisher.unplaced = {s for s in no_fix if s is not None}
+        self.publisher.unplaced = no_fix
 
 
 class PlannerFaults:
@@ -193,44 +194,45 @@ class FaultMonitor:
 
     SAMPLE_US = 100_000
 
-    def __init__(self, events: tuple[FaultEvent, ...], end_us: int, boats, sysids: list[int]) -> None:
-        self.events = events
-        self.windows = [ev.window_us(end_us) for ev in events]
+    def __init__(self, schedule: FaultSchedule, end_us: int, host, sysids: list[int]) -> None:
+        self.windows = schedule.windows
         self.end_us = end_us
-        self.boats = boats
+        self.boats = host.boats
+        self.dyn = host.fleet.dyn
         self.index = {s: i for i, s in enumerate(sysids)}
         self.rows = [{s: {"guided_timeout_after_s": None, "failsafe_after_s": None, "stopped_after_s": None,
-                          "resumed_after_s": None} for s in (ev.boats or sysids)} for ev in events]
+                          "resumed_after_s": None} for s in (ev.boats or sysids)} for ev, _, _ in self.windows]
         self._timeouts = [{s: None for s in row} for row in self.rows]  # GUIDED timeouts at the start
         self._next_us = 0
 
-    def sample(self, now_us: int, speed_mps) -> None:
-        """`speed_mps(i)`: boat i's true speed now."""
+    def sample(self, now_us: int) -> None:
         if now_us < self._next_us:
             return
         self._next_us = now_us + self.SAMPLE_US
-        for (start, stop), row, timeouts in zip(self.windows, self.rows, self._timeouts):
+        dyn = self.dyn
+        for (_ev, start, stop), row, timeouts in zip(self.windows, self.rows, self._timeouts):
             if now_us < start:
                 continue
             for s, r in row.items():
-                boat = self.boats[self.index[s]]
+                i = self.index[s]
+                boat, speed_mps = self.boats[i], math.hypot(dyn.vn_mps[i], dyn.ve_mps[i])
                 after = (now_us - start) / 1e6
                 if timeouts[s] is None:
                     timeouts[s] = boat.counters.guided_timeouts
                 if r["guided_timeout_after_s"] is None and boat.counters.guided_timeouts > timeouts[s]:
                     r["guided_timeout_after_s"] = round(after, 3)
-                if r["stopped_after_s"] is None and speed_mps(self.index[s]) < STOPPED_MPS:
+                if r["stopped_after_s"] is None and speed_mps < STOPPED_MPS:
                     r["stopped_after_s"] = round(after, 3)
                 if r["failsafe_after_s"] is None and (boat.failsafe_triggered or boat.ekf_failsafe):
                     r["failsafe_after_s"] = round(after, 3)
                 if (r["resumed_after_s"] is None and stop <= now_us and boat.mode == RoverMode.GUIDED
-                        and boat.armed and speed_mps(self.index[s]) > MOVING_MPS):
+                        and boat.armed and speed_mps > MOVING_MPS):
                     r["resumed_after_s"] = round((now_us - stop) / 1e6, 3)
 
     def report(self) -> list[dict]:
         """summary.json `faults`: each event as configured, and each boat's reaction."""
         out = []
-        for ev, (_start, stop), row in zip(self.events, self.windows, self.rows):
+        for (ev, _start, stop), row in zip(self.windows, self.rows):
             out.append({"kind": ev.kind, "at_s": ev.at_s, "until_s": None if stop > self.end_us else stop / 1e6,
                         "boats": list(ev.boats) or "station",
                         "reactions": {str(s): r for s, r in row.items()}})

@@ -57,8 +57,8 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
 
     n = len(c)
     flat = np.all(np.abs(g) < 1e-9, axis=1)  # equal covariances: any w is as good; weigh evenly
-    at0 = (slope(1.0 + np.zeros(n)[:, None] * g) >= 0.0) & ~flat
-    at1 = (slope(1.0 + np.ones(n)[:, None] * g) <= 0.0) & ~flat
+    at0 = (slope(1.0 + 0.0 * g) >= 0.0) & ~flat  # the slope at w = 0 and w = 1
+    at1 = (slope(1.0 + g) <= 0.0) & ~flat
     lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
     for _ in range(iterations):
         den = 1.0 + w[:, None] * g  # 1 + w g_i, shared by the slope and the curvature

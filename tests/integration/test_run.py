@@ -15,19 +15,12 @@ import yaml
 from pymavlink import mavutil
 
 from bridge.config import from_dict
+from tests.integration.small import SMALL
 from usv_swarm.inprocess import run_mission
 from usv_swarm.mission_config import MissionConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = Path(sys.executable).parent / "usv-swarm"
-SMALL = {
-    "name": "small", "seed": 4, "duration_s": 60,
-    "fleet": {"count": 4, "spacing_m": 10},
-    "world": {"area": {"north_min_m": -80, "north_max_m": 80, "east_min_m": -80, "east_max_m": 80},
-              "target_count": 2, "target_defaults": {"motion": "random_heading", "speed_mps": 0.8},
-              "sensing": {"sensor": {"radius_m": 40, "clutter_per_scan": 0.2}}},
-    "planner": {"max_boats_per_target": 2},
-}
 
 
 def _run(tmp_path: Path, name: str, **over) -> tuple[Path, dict]:
