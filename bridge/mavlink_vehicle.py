@@ -39,6 +39,7 @@ GUIDED = 15
 VELOCITY_ONLY_MASK = 3527  # ignore position, acceleration, yaw, yaw rate
 VEHICLE_TYPES = (M.MAV_TYPE_SURFACE_BOAT, M.MAV_TYPE_GROUND_ROVER)
 HEARTBEAT_PERIOD_US = 1_000_000
+NEVER_US = 2**62  # a send time that never comes
 GLOBAL_POSITION_INT = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 #: What a vehicle reads; other frames (attitude, local position...) are left undecoded.
 HANDLED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_COMMAND_ACK,
@@ -171,6 +172,16 @@ class MavlinkVehicle:
             self._next_try_us = now_us + int(self.gcs.cfg.command_retry_s * 1e6)
         self._maybe_setpoint(now_us)
 
+    def quiet_until_us(self, now_us: int) -> int:
+        """The earliest sim time after `now_us` at which this vehicle may send, if what it
+        hears until then changes nothing it knows (heartbeats of the same mode and arming,
+        positions, acks, texts): its next setpoint refresh once it is settled (alive, streams
+        set, GUIDED, armed and placed); else the next microsecond (what it hears next may
+        make it retry a command at once)."""
+        if not (self._interval_acked and self.ready and self.alive(now_us)):
+            return now_us + 1
+        return max(now_us + 1, self._next_setpoint_us) if self._velocity is not None else NEVER_US
+
     def _command(self, command: int, p1: float = 0.0, p2: float = 0.0) -> None:
         self.counters.commands_sent += 1
         self.gcs.send(M.MAVLink_command_long_message(self.sysid, self.compid, command, 0, p1, p2, 0, 0, 0, 0, 0))
@@ -214,6 +225,14 @@ class GcsLink:
             self._next_heartbeat_us = now_us + HEARTBEAT_PERIOD_US
         for v in self.vehicles.values():
             v.step(now_us)
+
+    def quiet_until_us(self, now_us: int) -> int:
+        """The earliest sim time after `now_us` at which this link may send (its heartbeat
+        or a vehicle's; see `MavlinkVehicle.quiet_until_us`); the next microsecond while it
+        knows no vehicle (a first heartbeat is answered at once)."""
+        if not self.vehicles:
+            return now_us + 1
+        return min(self._next_heartbeat_us, *(v.quiet_until_us(now_us) for v in self.vehicles.values()))
 
     def _receive(self, frames: list, now_us: int) -> None:
         """What the link brought this tick, in arrival order: position reports decoded in

@@ -47,6 +47,11 @@ class CentralPlanner:
             self._next_us = now_us + self.iteration_us
             self._iterate(now_us)
 
+    def quiet_until_us(self, now_us: int) -> int:
+        """The earliest sim time after `now_us` at which this planner may command a boat:
+        its next iteration, or a link's own send (heartbeat, retry, setpoint refresh)."""
+        return min(max(now_us + 1, self._next_us), *(link.quiet_until_us(now_us) for link in self.links))
+
     def _iterate(self, now_us: int) -> None:
         boats = self.active(now_us)
         if not boats:

@@ -74,6 +74,11 @@ class BoatPlanner:
             self._next_state_us = now_us + self.state_period_us
             self._announce(v, now_us)
 
+    def quiet_until_us(self, now_us: int) -> int:
+        """The earliest sim time after `now_us` at which this planner may send: its next
+        iteration or state announcement, or its link's own send."""
+        return min(max(now_us + 1, min(self._next_us, self._next_state_us)), self.link.quiet_until_us(now_us))
+
     def _iterate(self, v, now_us: int) -> None:
         heard = [Neighbour(m.sysid, np.array([m.north_m, m.east_m]), np.array([m.target_north_m, m.target_east_m]))
                  for m, _ in sorted(self.neighbours.values(), key=lambda e: e[0].sysid)]

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 
+from autopilot_sim.modes import RoverMode
 from autopilot_sim.sitl_host import SitlHost
 from autopilot_sim.world import World
 from autopilot_sim.world_publisher import WorldPublisher
@@ -83,6 +84,12 @@ class BoatsSide:
         if self.monitor is not None:
             return self.monitor.report()
         return [dataclasses.asdict(ev) for ev in self.cfg.faults]
+
+    def settled(self) -> bool:
+        """Every simulated boat GUIDED, armed and on the air: then nothing it tells a planner
+        makes the planner answer at once (heartbeats of the same mode, positions), so the
+        planners' lookahead holds (the processes deployment's clock protocol)."""
+        return all(b.mode == RoverMode.GUIDED and b.armed and b.transmitting for b in self.host.boats)
 
     def after_step(self, now_us: int) -> None:
         if self.faults is not None:

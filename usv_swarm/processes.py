@@ -1,16 +1,27 @@
 """The `processes` deployment: the boats side in this process (SITL host, world, the embedded
 Zenoh router), the planner side in other processes (one central, or one per boat), MAVLink
-over TCP on loopback and the data plane over Zenoh, stepped lock-step by a clock protocol.
+over TCP on loopback and the data plane over Zenoh, stepped by a conservative clock
+protocol with lookahead (as in parallel discrete-event simulation).
 
 Clock protocol (JSON on Zenoh, keys `usv/<fleet>/clock/go` and `usv/<fleet>/clock/ack/<n>`):
 each tick the coordinator waits until the boats hold every command frame the planners
 reported sending, steps the boats, then announces `go` with the sim time and what the boats
 side has sent so far - MAVLink frames per boat link, data-plane samples per stream and source
 (plus what the planners reported publishing) - and the boats' true positions (the range of
-emulated links). Each planner waits until its links and
-subscriptions hold all of that, steps, and acknowledges with what it sent. The next tick
-starts only when everything of the last has arrived, so a run is the same run as in-process:
-the same seed gives the same summary.json and timeseries.csv.
+emulated links). Each planner waits until its links and subscriptions hold all of that,
+steps, and acknowledges with what it sent and its lookahead: the earliest sim time at which
+it may next send anything (its next planner iteration, setpoint refresh, heartbeat, state
+or track share; `PlannerSide.quiet_until_us`). Until then it sends nothing, so the
+coordinator steps the boats on without waiting, and the planner acknowledges again only
+when its lookahead is reached or a `go` says `sync`. The two sides then run side by side,
+the planners a few ticks behind, and a run is still the same run as in process: the same
+seed gives the same summary.json and timeseries.csv.
+
+The lookahead assumes that what the planners hear changes nothing that makes them answer at
+once. That holds while every boat is GUIDED, armed and on the air (`BoatsSide.settled`), so
+a tick in which one is not is a `sync` tick, lock-step as before; so is every tick of a run
+with emulated links (a frame in flight can arrive later) or scheduled faults. A planner that
+sends before the lookahead it announced fails the run rather than let it differ.
 
 Emulated links run in the planner processes, on the tick's sim time: the waits count what
 reached a link (frames before the inbound emulator, samples before the stream links) and
@@ -191,8 +202,11 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
 
 
 def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions) -> None:
-    """Step the planner side on each `go` until the coordinator's stop (lock-step: wait for
-    the tick's frames and samples, step, acknowledge with what was sent)."""
+    """Step the planner side on each `go` until the coordinator's stop: wait for the tick's
+    frames and samples, step, and acknowledge with what was sent and the new lookahead when
+    the last one is reached or the tick is a sync point (between the two, nothing is sent)."""
+    promised_us = 0  # the lookahead of the last acknowledgement
+    said = None  # what that acknowledgement reported sending
     while True:
         _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
         if clock.stopped:
@@ -216,9 +230,22 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         if clock.stopped:
             break
         side.step(go["now_us"])
-        ack.put(json.dumps({"k": go["k"], "frames": {str(s): _frames_sent(lk, t)
-                                                     for lk, t, s in zip(links, transports, mine)},
-                            "published": {k: p.sent for k, p in pubs.items()}}).encode())
+        sent = ({str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)},
+                {k: p.sent for k, p in pubs.items()})
+        if go["now_us"] < promised_us and not go["sync"]:
+            if sent != said:  # the boats have run on: the runs would differ
+                raise RuntimeError(f"processes deployment: the planner side sent at tick {go['k']} "
+                                   f"({go['now_us']} us), before the lookahead it announced ({promised_us} us)")
+            continue
+        promised_us, said = side.quiet_until_us(go["now_us"]), sent
+        ack.put(json.dumps({"k": go["k"], "frames": sent[0], "published": sent[1],
+                            "quiet_until_us": promised_us}).encode())
+
+
+def _covers(ack: dict, k: int, now_us: int, sync: bool) -> bool:
+    """Whether a planner's latest acknowledgement covers tick `k` (at `now_us`): it is that
+    tick's, or it promised to send nothing until later and the tick is no sync point."""
+    return ack.get("k") == k or (not sync and ack.get("quiet_until_us", 0) > now_us)
 
 
 def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
@@ -271,7 +298,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             n = int(sample.key.rsplit("/", 1)[1])
             latest[n] = json.loads(sample.payload)
 
+    def covered(k: int, now_us: int, sync: bool) -> bool:
+        return all(_covers(latest.get(n, {}), k, now_us, sync) for n in range(len(groups)))
+
     end = RunEnd()
+    k = waits = 0  # ticks stepped, and those that waited for the planners' acknowledgements
     try:
         supervisor.wait(lambda: collect() or len(latest) == len(groups), "the planner processes to start",
                         START_TIMEOUT_S * 2)
@@ -279,7 +310,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             supervisor.wait(lambda pub=pub: pub.wait_matched(MATCH_STEP_S), "the planners' subscriptions",
                             START_TIMEOUT_S)
         end_us = int(cfg.duration_s * 1e6)
-        k = 0
+        lookahead = not emulated and not cfg.faults  # else every tick is a sync point (lock-step)
+        was_settled = False
         told = 0
         record = RunRecord(boats.recorder.truth_rows, [], [], boats.recorder.rows, [],
                            {s: spec.radius_m for s, spec in boats.specs.items()})
@@ -305,13 +337,19 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             published = {f"detections/{s}": p.sent for s, p in boats.publisher.detection_pubs.items()}
             published["truth/0"] = boats.publisher.truth_pub.sent
             published.update(published_by_planners)
-            go = {"k": k, "now_us": host.now_us, "published": published,
+            settled = lookahead and boats.settled()
+            sync = not (settled and was_settled) or host.now_us >= end_us  # the last tick: every report
+            was_settled = settled
+            go = {"k": k, "now_us": host.now_us, "published": published, "sync": sync,
                   "frames": {str(s): host.own_link(i).counters.frames_out for i, s in enumerate(boats.sysids)}}
             if emulated:  # range models in the planner processes need where the boats are
                 go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
             go_pub.put(json.dumps(go).encode())
-            supervisor.wait(lambda k=k: collect() or all(latest.get(n, {}).get("k") == k for n in range(len(groups))),
-                            f"tick {k} acknowledgements", SILENT_PLANNER_S)
+            collect()
+            if not covered(k, host.now_us, sync):
+                waits += 1
+                supervisor.wait(lambda k=k, now_us=host.now_us, sync=sync: collect() or covered(k, now_us, sync),
+                                f"tick {k} acknowledgements", SILENT_PLANNER_S)
             k += 1
             if progress is not None and k % 50 == 0:
                 progress(host.now_us / 1e6, cfg.duration_s, host.now_us / 1e6 / max(watch.elapsed_s, 1e-9))
@@ -335,7 +373,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
         link_recs = [e for r in reports for e in r["links"]]
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
-                                {"never_ready": [], "links": class_totals(link_recs)})
+                                {"never_ready": [], "links": class_totals(link_recs)},
+                                {"ticks": k, "ticks_waited": waits})
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
         host.close()

@@ -90,10 +90,13 @@ def summarise(cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: 
 
 
 def write_results(out: Path, cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: float,
-                  end: RunEnd, wall_s: float, extra: dict) -> dict:
+                  end: RunEnd, wall_s: float, extra: dict, wall_extra: dict | None = None) -> dict:
+    """Summarise and write the run directory; `wall_extra` joins summary.json `wall`, the
+    figures of how the run ran (they differ between deployments of the same run)."""
     summary = summarise(cfg, boats, reports, sim_s, end)
     summary.update(extra)
-    summary["wall"] = {"seconds": round(wall_s, 3), "realtime_factor": round(sim_s / max(wall_s, 1e-9), 2)}
+    summary["wall"] = {"seconds": round(wall_s, 3), "realtime_factor": round(sim_s / max(wall_s, 1e-9), 2),
+                       **(wall_extra or {})}
     rows = merge_planner_rows([r["rows"] for r in reports])
     tracks = sorted((row for r in reports for row in r["track_rows"]), key=lambda row: (row[0], row[1], row[2]))
     assignments = sorted((row for r in reports for row in r.get("assignment_rows", [])), key=lambda row: (row[0], row[1]))

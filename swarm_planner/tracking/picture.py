@@ -92,6 +92,11 @@ class BoatPicture:
             ids, x, P = self.tracker.confirmed(now_us)
             self.tracks_pub.put(TrackBatch(self.sysid, now_us, ids.astype(np.uint32), x[:, :4], P[:, :4, :4]))
 
+    def quiet_until_us(self, now_us: int) -> int:
+        """The earliest sim time after `now_us` at which this picture publishes (its next
+        share of confirmed tracks)."""
+        return max(now_us + 1, self._next_share_us)
+
     def tracks(self, now_us: int) -> tuple[np.ndarray, np.ndarray]:
         """(x, P) of the fused picture at `now_us`, [n, e, vn, ve]."""
         _, x, P = self.tracker.confirmed(now_us)

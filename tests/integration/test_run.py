@@ -16,7 +16,7 @@ from pymavlink import mavutil
 
 from bridge.config import from_dict
 from tests.integration.small import SMALL
-from usv_swarm.inprocess import run_mission
+from usv_swarm.inprocess import Mission, run_mission
 from usv_swarm.mission_config import MissionConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -193,6 +193,8 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio):
     a = run_mission(cfg, tmp_path / "a", figures=False)
     b = run_processes(cfg, tmp_path / "b", figures=False)
     assert _without_wall(a) == _without_wall(b)
+    if radio is None:  # the boats ran ahead to the planners' lookahead most ticks
+        assert b["wall"]["ticks_waited"] < b["wall"]["ticks"] / 3, b["wall"]
     assert bool(a["links"]) == (radio is not None)
     if radio is not None:
         assert all(c["lost"] > 0 and c["delivered"] > 0 for c in a["links"].values())
@@ -200,6 +202,37 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio):
     for name in ("timeseries.csv", "tracks.csv", "truth.csv", "assignments.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert sorted(p.name for p in (tmp_path / "b" / "mavlink").glob("*.tlog")) == [f"boat{i}.tlog" for i in (1, 2, 3, 4)]
+
+
+@pytest.mark.parametrize("mode", ["central", "per_boat"])
+def test_the_planner_side_sends_nothing_before_its_lookahead(mode):
+    """The processes deployment lets the boats run ahead to the planner side's lookahead
+    (`quiet_until_us`). In process, every tick: while the boats stay settled, the side sends
+    no frame and no sample before the lookahead it gave at its last sync; and the boats do
+    settle, so most ticks are checked."""
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 30}, source="test")
+    m = Mission(cfg)
+    side = m.planner
+    pubs = [p.state_pub for p in side.boat_planners] + [pic.tracks_pub for k, pic in side.pictures.items() if k]
+    seen = {"promised_us": 0, "said": None, "was_settled": False, "checked": 0, "ticks": 0}
+
+    def audit(now_us: int) -> None:
+        sent = ([lk.link.counters.frames_out for lk in side.links], [p.sent for p in pubs])
+        settled = m.boats.settled()
+        if settled and seen["was_settled"] and now_us < seen["promised_us"]:
+            assert sent == seen["said"], f"sent at {now_us} us, before the lookahead {seen['promised_us']} us"
+            seen["checked"] += 1
+        else:
+            seen["promised_us"], seen["said"] = side.quiet_until_us(now_us), sent
+        seen["was_settled"] = settled
+        seen["ticks"] += 1
+
+    m.host.tick_hooks.append(audit)
+    try:
+        m.run_for(cfg.duration_s)
+    finally:
+        m.close()
+    assert seen["checked"] > 0.6 * seen["ticks"], seen
 
 
 def test_the_cli_runs_the_processes_deployment(tmp_path):
