@@ -2,7 +2,9 @@
 
 All sockets are non-blocking; `poll()` drains what the kernel holds, except that a TCP server
 reads at most `recv_budget_bytes` per connection per poll, so one flooding client cannot starve
-the others (fair service). A TCP peer that goes
+the others (fair service). TCP transports ask the kernel once per poll which sockets hold
+input (epoll) and read only those: a poll of an idle link is one system call, not a failed
+accept and a failed read per connection. A TCP peer that goes
 away, or a UDP send refused by the peer's kernel, is counted and dropped, never raised, so a
 vanishing client cannot disturb other links.
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import errno
 import os
+import selectors
 import socket
 import termios
 import tty
@@ -102,11 +105,15 @@ class _TcpConnection:
         self.backlog = bytearray()
 
 
+_LISTENER = 0  # the listening socket's key in a TCP server's selector (connections count from 1)
+
+
 class _TcpBase:
     """Connections keyed by number, with per-connection send backlog (never blocks)."""
 
     def __init__(self, recv_budget_bytes: int | None = None) -> None:
         self.counters = TransportCounters()
+        self._selector = selectors.DefaultSelector()
         self._conns: dict[int, _TcpConnection] = {}
         self._next_id = 1
         self._gone: list[int] = []
@@ -121,11 +128,13 @@ class _TcpBase:
         cid = self._next_id
         self._next_id += 1
         self._conns[cid] = _TcpConnection(sock)
+        self._selector.register(sock, selectors.EVENT_READ, cid)
         return cid
 
     def _drop(self, cid: int) -> None:
         conn = self._conns.pop(cid, None)
         if conn is not None:
+            self._selector.unregister(conn.sock)
             conn.sock.close()
             self._gone.append(cid)
 
@@ -173,7 +182,13 @@ class _TcpBase:
                 return
             self._write(peer, conn, data)  # type: ignore[arg-type]
 
-    def _read_all(self) -> list[tuple[PeerId, bytes]]:
+    def _ready(self) -> set[int]:
+        """The keys of the sockets the kernel holds input (or a hang-up) for now."""
+        return {key.data for key, _ in self._selector.select(0)}
+
+    def _read_all(self, ready: set[int]) -> list[tuple[PeerId, bytes]]:
+        """Flush every send backlog, and read the connections in `ready` (within the budget,
+        until a short read: the kernel held no more)."""
         out: list[tuple[PeerId, bytes]] = []
         budget = self.recv_budget_bytes
         for cid, conn in list(self._conns.items()):
@@ -181,10 +196,13 @@ class _TcpBase:
                 self._flush(cid, conn)
                 if cid not in self._conns:
                     continue
+            if cid not in ready:
+                continue
             left = budget if budget is not None else -1
             while left != 0:
+                asked = _RECV_BYTES if left < 0 else left
                 try:
-                    data = conn.sock.recv(_RECV_BYTES if left < 0 else left)
+                    data = conn.sock.recv(asked)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:
@@ -198,6 +216,8 @@ class _TcpBase:
                 out.append((cid, data))
                 if left > 0:
                     left -= len(data)
+                if len(data) < asked:
+                    break
         out.extend((cid, b"") for cid in self._gone)
         self._gone.clear()
         return out
@@ -213,6 +233,7 @@ class _TcpBase:
         for cid in list(self._conns):
             self._drop(cid)
         self._gone.clear()
+        self._selector.close()
 
 
 class TcpServerTransport(_TcpBase):
@@ -236,9 +257,18 @@ class TcpServerTransport(_TcpBase):
         self._listener.bind((endpoint.host, endpoint.port))
         self._listener.listen(16)
         self._listener.setblocking(False)
+        self._selector.register(self._listener, selectors.EVENT_READ, _LISTENER)
         self.local_address = self._listener.getsockname()[:2]
 
     def poll(self) -> list[tuple[PeerId, bytes]]:
+        ready = self._ready()
+        if _LISTENER in ready and self._accept_all():
+            ready |= self._ready()  # a client that connected and sent at once is read now
+        return self._read_all(ready)
+
+    def _accept_all(self) -> bool:
+        """Take every pending connection; whether there was one."""
+        accepted = False
         while True:
             try:
                 sock, _ = self._listener.accept()
@@ -252,7 +282,8 @@ class TcpServerTransport(_TcpBase):
             if self.send_buffer_bytes is not None:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.send_buffer_bytes)
             self._add(sock)
-        return self._read_all()
+            accepted = True
+        return accepted
 
     def fileno(self) -> int:
         return self._listener.fileno()
@@ -280,7 +311,7 @@ class TcpClientTransport(_TcpBase):
         self.local_address = sock.getsockname()[:2]
 
     def poll(self) -> list[tuple[PeerId, bytes]]:
-        return self._read_all()
+        return self._read_all(self._ready())
 
 
 _BAUD_CONSTANTS = {b: getattr(termios, f"B{b}") for b in (

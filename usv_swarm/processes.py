@@ -40,7 +40,6 @@ import json
 import multiprocessing as mp
 import os
 import signal
-import time
 from pathlib import Path
 
 import yaml
@@ -64,10 +63,9 @@ from usv_swarm.mission_config import MissionConfig
 from usv_swarm.planner_side import PlannerSide
 from usv_swarm.results import RunEnd, failed_by, write_results
 from usv_swarm.run_observer import RunObserver, RunRecord
-from usv_swarm.supervise import RunStopped, Supervisor, exit_with_parent
+from usv_swarm.supervise import RunStopped, Supervisor, exit_with_parent, poll_until
 
 CLOCK_QOS = QoS(congestion="block", priority="real_time", express=True)
-WAIT_STEP_S = 0.0  # yield, not sleep: a sleep costs ~0.4 ms here, several per tick
 START_TIMEOUT_S = 30.0
 SILENT_PLANNER_S = 60.0  # a live planner process that says nothing for this long fails the run
 SILENT_COORDINATOR_S = 120.0  # a planner whose coordinator says nothing for this long gives up
@@ -81,12 +79,10 @@ def _keys(fleet: str) -> tuple[str, str]:
 
 
 def _wait(cond, what: str, timeout_s: float = 60.0) -> None:
-    """Spin (short sleeps) until `cond()`; a participant that stays silent is an error."""
-    watch = Stopwatch()
-    while not cond():
-        if watch.elapsed_s > timeout_s:
-            raise TimeoutError(f"processes deployment: timed out waiting for {what}")
-        time.sleep(WAIT_STEP_S)
+    """Poll until `cond()` (`poll_until`: a planner that has caught up leaves the CPU to the
+    boats' side it waits for); a participant that stays silent for `timeout_s` is an error."""
+    if not poll_until(cond, timeout_s):
+        raise TimeoutError(f"processes deployment: timed out waiting for {what}")
 
 
 def _received(sub) -> int:

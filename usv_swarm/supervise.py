@@ -27,6 +27,24 @@ from bridge.clock import Stopwatch
 
 PARENT_POLL_S = 0.2  # how often a child checks that its parent lives
 CHECK_EVERY_S = 0.05  # how often a wait looks at the children (a select call per look)
+SPIN_POLLS = 20  # a wait polls this many times at once before it sleeps ...
+IDLE_SLEEP_S = 0.0005  # ... this long between polls (a sleep costs ~0.4 ms here: not at every poll)
+
+
+def poll_until(cond: Callable[[], bool], timeout_s: float, between: Callable[[], None] = lambda: None) -> bool:
+    """Poll `cond()` until it holds (True) or `timeout_s` of wall time has passed (False): a
+    few times at once (what a lock-step wait waits for is usually almost there), then with
+    short sleeps, so a waiting process leaves the CPU to the one it waits for. `between()`
+    runs after each failed poll (it may raise)."""
+    watch = Stopwatch()
+    polls = 0
+    while not cond():
+        between()
+        if watch.elapsed_s > timeout_s:
+            return False
+        polls += 1
+        time.sleep(0.0 if polls < SPIN_POLLS else IDLE_SLEEP_S)
+    return True
 
 
 class RunStopped(Exception):
@@ -102,15 +120,11 @@ class Supervisor:
             if process.sentinel in ready:
                 raise self._lost(name, process, conn)
 
-    def wait(self, cond: Callable[[], bool], what: str, timeout_s: float, step_s: float = 0.0) -> None:
-        """Spin until `cond()`; raises `Interrupted`, `ParticipantLost`, or `Silent` after
-        `timeout_s` of wall time."""
-        watch = Stopwatch()
-        while not cond():
-            self.check()
-            if watch.elapsed_s > timeout_s:
-                raise Silent(f"nothing from the planner processes for {timeout_s:g} s while waiting for {what}")
-            time.sleep(step_s)
+    def wait(self, cond: Callable[[], bool], what: str, timeout_s: float) -> None:
+        """Poll until `cond()` (`poll_until`); raises `Interrupted`, `ParticipantLost`, or
+        `Silent` after `timeout_s` of wall time."""
+        if not poll_until(cond, timeout_s, self.check):
+            raise Silent(f"nothing from the planner processes for {timeout_s:g} s while waiting for {what}")
 
     def collect(self, timeout_s: float, started: set[str] | None = None) -> tuple[dict[str, object], list[str]]:
         """Each child's next message within `timeout_s` (wall time, for all together), from
