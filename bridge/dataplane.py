@@ -11,9 +11,10 @@ restarts: a jump of more than `SEQ_WINDOW` either way is a publisher that restar
 forgery), not `2^32` lost samples.
 
 QoS per stream (rationale in docs/dataplane.md): neighbour state is superseded by the next one,
-so it drops under congestion rather than stall a control loop, is sent express (no batching
-delay) at high data priority; detections, tracks and truth each carry information that is not
-repeated, so they block instead of drop.
+so it drops under congestion rather than stall a control loop, at high data priority;
+detections, tracks and truth each carry information that is not repeated, so they block
+instead of drop. None is express: an express put costs about 10x the CPU of a batched one,
+and batching adds only tens of microseconds.
 """
 
 from __future__ import annotations
@@ -36,9 +37,9 @@ from bridge.zenoh_security import SIM, generate_credentials, read_credentials, r
 Stream = Literal["state", "detections", "tracks", "truth"]
 STREAM_QOS: dict[str, QoS] = {
     "state": QoS(congestion="drop", priority="data_high", express=False),
-    "detections": QoS(congestion="block", priority="data", express=True),
-    "tracks": QoS(congestion="block", priority="data", express=True),
-    "truth": QoS(congestion="block", priority="data_low", express=True),
+    "detections": QoS(congestion="block", priority="data", express=False),
+    "tracks": QoS(congestion="block", priority="data", express=False),
+    "truth": QoS(congestion="block", priority="data_low", express=False),
 }
 STREAM_TYPE = {"state": codec.NeighbourState, "detections": codec.DetectionBatch,
                "tracks": codec.TrackBatch, "truth": codec.TruthBatch}

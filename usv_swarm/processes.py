@@ -65,7 +65,7 @@ from usv_swarm.results import RunEnd, failed_by, write_results
 from usv_swarm.run_observer import RunObserver, RunRecord
 from usv_swarm.supervise import RunStopped, Supervisor, exit_with_parent, poll_until
 
-CLOCK_QOS = QoS(congestion="block", priority="real_time", express=True)
+CLOCK_QOS = QoS(congestion="block", priority="real_time")  # batched: an express put costs 10x the CPU
 START_TIMEOUT_S = 30.0
 SILENT_PLANNER_S = 60.0  # a live planner process that says nothing for this long fails the run
 SILENT_COORDINATOR_S = 120.0  # a planner whose coordinator says nothing for this long gives up
