@@ -68,6 +68,7 @@ class BoatPicture:
         self.timeout_us = int(neighbour_timeout_s * 1e6)
         self._next_share_us = 0
         self.neighbours: dict[int, tuple[TrackBatch, int]] = {}
+        self._fused: tuple[int, np.ndarray, np.ndarray] | None = None  # (now_us, x, P) since the last step
 
     def subscriptions(self) -> list:
         return [self._own, self._theirs]
@@ -78,8 +79,10 @@ class BoatPicture:
         self.tracker = MultiTargetTracker(self.tracker.cfg, self._sensor)
         self.neighbours = {}
         self._next_share_us = 0
+        self._fused = None
 
     def step(self, now_us: int) -> None:
+        self._fused = None
         for batch in self._own.poll():
             self.tracker.add(batch)
         self.tracker.step(now_us)
@@ -98,7 +101,16 @@ class BoatPicture:
         return max(now_us + 1, self._next_share_us)
 
     def tracks(self, now_us: int) -> tuple[np.ndarray, np.ndarray]:
-        """(x, P) of the fused picture at `now_us`, [n, e, vn, ve]."""
+        """(x, P) of the fused picture at `now_us`, [n, e, vn, ve], read-only. Fused once per
+        step and time: the planner's targets and the scoring of one tick ask for the same."""
+        if self._fused is not None and self._fused[0] == now_us:
+            return self._fused[1], self._fused[2]
+        x, P = self._fuse(now_us)
+        x.flags.writeable = P.flags.writeable = False
+        self._fused = (now_us, x, P)
+        return x, P
+
+    def _fuse(self, now_us: int) -> tuple[np.ndarray, np.ndarray]:
         _, x, P = self.tracker.confirmed(now_us)
         x, P = x[:, :4], P[:, :4, :4]
         others = []
