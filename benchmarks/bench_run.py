@@ -1,8 +1,9 @@
 """Wall time and real-time factor of `configs/paper_20_targets.yaml` (20 boats, 20 moving
-targets, 600 s), in process and as separate processes. Targets: in process <= 15 s wall
-(>= 40x real time); processes within 3x of in process.
+targets, 600 s), in process and as separate processes, central or per boat. Targets (issue
+13): in process >= 200x real time central, >= 50x per boat; processes within 1.5x of in
+process. The processes run's `ticks_waited` says how often the boats waited for the planners.
 
-    python benchmarks/bench_run.py [--duration-s S]
+    python benchmarks/bench_run.py [--duration-s S] [--mode central|per_boat]
 """
 
 from __future__ import annotations
@@ -24,15 +25,17 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration-s", type=float, default=None, help="override the 600 s")
+    ap.add_argument("--mode", choices=("central", "per_boat"), default="central")
     args = ap.parse_args()
     cfg = load_yaml(ROOT / "configs" / "paper_20_targets.yaml", MissionConfig)
+    cfg = dataclasses.replace(cfg, mode=args.mode)
     if args.duration_s:
         cfg = dataclasses.replace(cfg, duration_s=args.duration_s)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, run in (("inprocess", run_mission), ("processes", run_processes)):
             s = run(cfg, Path(tmp) / name, figures=False)
-            rows.append({"deploy": name, "sim_s": s["sim_time_s"], **s["wall"]})
+            rows.append({"deploy": name, "mode": args.mode, "sim_s": s["sim_time_s"], **s["wall"]})
             print(json.dumps(rows[-1]), flush=True)
     print(json.dumps({"processes_over_inprocess": round(rows[1]["seconds"] / rows[0]["seconds"], 2)}))
 
