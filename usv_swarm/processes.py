@@ -321,10 +321,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                 published_by_planners.update(a.get("published", {}))
             for i, s in enumerate(boats.sysids):
                 link, want = host.own_link(i), sent.get(s, 0)
+                if link.counters.frames_in >= want:
+                    continue
                 # read ahead only while frames are missing: the host's own poll must see the
                 # link exactly as in process (a client's arrival included)
-                supervisor.wait(lambda link=link, want=want: link.counters.frames_in >= want
-                                or link.prefetch() or link.counters.frames_in >= want,
+                supervisor.wait(lambda link=link, want=want: link.prefetch() or link.counters.frames_in >= want,
                                 f"boat {s}'s commands", SILENT_PLANNER_S)
             host.step()
             if observer is not None and len(boats.recorder.rows) > told:
