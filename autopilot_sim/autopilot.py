@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -32,16 +31,12 @@ from autopilot_sim.mission import (
 )
 from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
 from autopilot_sim.params import SIM_HULL_PARAMS, STREAM_RATE_MAX_HZ, ParamTable, build_specs
+from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
+from autopilot_sim.services.signing import Signing
+from autopilot_sim.services.vehicle import BoatCounters, Handler
 from bridge.geodesy import LocalTangentPlane
-from bridge.mavlink_codec import (
-    SIGNING_FUTURE_WINDOW,
-    Frame,
-    MavlinkEncoder,
-    SignatureVerifier,
-    SigningKey,
-    signing_timestamp_from_unix,
-)
+from bridge.mavlink_codec import Frame, MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
 
@@ -58,8 +53,6 @@ BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
 GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
                            M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                            M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
-#: Unsigned messages a signing boat still accepts (as ArduPilot does for RADIO_STATUS).
-UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
 #: PARAM_VALUEs of requested lists sent per link per loop tick (500/s at 50 Hz: one client's
 #: 75-value list in 0.16 s).
 PARAM_LIST_PER_TICK = 10
@@ -68,57 +61,6 @@ FAILSAFE_GCS = 1 << 2
 #: "EKF variance" text goes out at most every 30 s.
 EKF_CHECK_ITERATIONS = 10
 EKF_WARNING_US = 30_000_000
-
-
-@dataclass
-class BoatCounters:
-    """Inputs this boat refused, by reason; and the GUIDED timeouts it took."""
-
-    foreign_target: int = 0
-    bad_setpoints: int = 0
-    unsigned_rejected: int = 0
-    signature_failures: int = 0
-    setpoints_ignored: int = 0
-    commands: int = 0
-    guided_timeouts: int = 0
-
-
-class Port:
-    """A boat's presence on one link: its encoder (sequence numbers, signing) and the
-    telemetry schedule of that channel (`SRn_*` rates plus per-message overrides)."""
-
-    def __init__(self, link: MavlinkLink, channel: int, encoder: MavlinkEncoder) -> None:
-        self.link = link
-        self.channel = channel
-        self.encoder = encoder
-        self.overrides_us: dict[int, int] = {}
-        self.schedule: list[tuple[int, int]] = []
-        self.next_due_us: dict[int, int] = {}
-        self._next_any_us = 0
-        #: Parameter lists in progress on this link: peer -> index of the next value to send.
-        self.param_cursor: dict[PeerId, int] = {}
-        self._engine = None
-        self.slot = -1
-
-    @property
-    def next_any_us(self) -> int:
-        """The soonest time any streamed message is due here (kept by the host's
-        `StreamEngine` once the port is registered with it)."""
-        return int(self._engine.next_any_us[self.slot]) if self._engine is not None else self._next_any_us
-
-    @next_any_us.setter
-    def next_any_us(self, t_us: int) -> None:
-        if self._engine is not None:
-            self._engine.next_any_us[self.slot] = t_us
-        else:
-            self._next_any_us = t_us
-
-    def attach_schedule(self, engine, slot: int) -> None:
-        self._engine, self.slot = engine, slot
-
-    def detach_schedule(self) -> None:
-        self._next_any_us = 1 << 62
-        self._engine = None
 
 
 class RoverAutopilot:
@@ -158,12 +100,16 @@ class RoverAutopilot:
         self.ports: list[Port] = []
         #: Called with (canonical name, value) after a PARAM_SET is stored (persistence).
         self.on_param_saved: Callable[[str, float], None] | None = None
-        self.signing: SigningKey | None = None
-        self.verifier: SignatureVerifier | None = None
         self.now_us = 0
+        self.signing = Signing(self)
         if boat.signing_key_hex:
-            self._set_signing_key(bytes.fromhex(boat.signing_key_hex), 0)
+            self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
         self._text_id = 0
+        #: Message id -> the handler of the service that serves it.
+        self._handlers: dict[int, Handler] = {
+            **self.signing.handlers(),
+            **{getattr(M, f"MAVLINK_MSG_ID_{name}"): getattr(self, method) for name, method in _HANDLERS.items()},
+        }
         self._start()
 
     def _start(self) -> None:
@@ -231,14 +177,11 @@ class RoverAutopilot:
 
     def add_port(self, link: MavlinkLink, channel: int) -> Port:
         """Serve MAVLink on `link` as stream channel `channel` (0..3, `SRn_*`)."""
-        enc = MavlinkEncoder(self.sysid, AUTOPILOT_COMPID, self.signing, self._signing_clock)
+        enc = MavlinkEncoder(self.sysid, AUTOPILOT_COMPID, self.signing.key, self.signing.clock)
         port = Port(link, channel, enc)
         self.ports.append(port)
         self._reschedule(port)
         return port
-
-    def _signing_clock(self) -> int:
-        return signing_timestamp_from_unix(self.epoch_unix_s + self.now_us / 1e6)
 
     def send(self, port: Port, msg, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send `msg` on `port` (to `peer`, or all); `droppable` marks streamed telemetry,
@@ -409,7 +352,8 @@ class RoverAutopilot:
     def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
         """Handle one decoded message that arrived on `port` from `peer`."""
         self.now_us = now_us
-        if self.verifier is not None and not self._signature_ok(port, frame):
+        signing = self.signing
+        if signing.verifier is not None and not signing.accepts(port, frame):
             return
         target = getattr(msg, "target_system", None)
         if target is not None and target not in (0, self.sysid):
@@ -419,44 +363,9 @@ class RoverAutopilot:
         if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
             self.counters.foreign_target += 1
             return
-        handler = _HANDLERS.get(msg.get_type())
+        handler = self._handlers.get(frame.msgid)
         if handler is not None:
-            handler(self, port, peer, msg)
-
-    def _signature_ok(self, port: Port, frame: Frame) -> bool:
-        verifier = self.verifier
-        assert verifier is not None
-        if not frame.signed:
-            if frame.msgid in UNSIGNED_ALLOWED:
-                return True
-            self.counters.unsigned_rejected += 1
-            port.link.counters.unsigned_rejected += 1
-            return False
-        verifier.timestamp = max(verifier.timestamp, self._signing_clock())
-        if verifier.check(frame.raw, frame.sysid, frame.compid) is not None:
-            self.counters.signature_failures += 1
-            port.link.counters.signature_failures += 1
-            return False
-        return True
-
-    def _set_signing_key(self, secret: bytes, initial_timestamp: int) -> None:
-        """Install `secret` (all zeros: signing off). The outgoing stamps start at
-        `initial_timestamp`, held between the boat's signing clock and 1 h ahead of it; the
-        verifier runs on the boat's clock alone, so a far-future initial stamp cannot make
-        every client's stream look stale."""
-        if secret == bytes(32):
-            self.signing = self.verifier = None
-        else:
-            clock = self._signing_clock()
-            ts = min(max(initial_timestamp, clock), clock + SIGNING_FUTURE_WINDOW)
-            self.signing = SigningKey(secret, 0, ts)
-            self.verifier = SignatureVerifier(secret, clock)
-        for port in self.ports:
-            if self.signing is not None:
-                port.encoder.signing = SigningKey(self.signing.secret, port.channel,
-                                                  self.signing.timestamp)
-            else:
-                port.encoder.signing = None
+            handler(port, peer, msg)
 
     # ---- handlers (one per message type)
 
@@ -1089,16 +998,6 @@ class RoverAutopilot:
             if self.set_mode(mode):
                 return
 
-    def _on_setup_signing(self, port: Port, peer: PeerId, msg) -> None:
-        """Once signing is on, accepted only signed with the current key (the signature check
-        ran in `receive`). While it is off the message is unauthenticated, so it is accepted
-        only from a disarmed boat: a stranger cannot lock the owner out of a boat under way.
-        An all-zero key turns signing off."""
-        if self.verifier is None and self.armed:
-            self.send_text(M.MAV_SEVERITY_WARNING, "Signing setup refused: unsigned while armed")
-            return
-        self._set_signing_key(bytes(msg.secret_key), msg.initial_timestamp)
-
 
 #: Battery failsafe actions (Rover's FailsafeAction) as the modes tried in turn.
 _BATTERY_ACTIONS = {
@@ -1112,24 +1011,23 @@ _BATTERY_ACTIONS = {
 _BATTERY_PRIORITIES = (5, 2, 1, 4, 3, 0)
 
 _HANDLERS = {
-    "HEARTBEAT": RoverAutopilot._on_heartbeat,
-    "SET_MODE": RoverAutopilot._on_set_mode,
-    "COMMAND_LONG": RoverAutopilot._on_command_long,
-    "COMMAND_INT": RoverAutopilot._on_command_int,
-    "SET_POSITION_TARGET_LOCAL_NED": RoverAutopilot._on_set_position_target_local_ned,
-    "SET_POSITION_TARGET_GLOBAL_INT": RoverAutopilot._on_set_position_target_global_int,
-    "PARAM_REQUEST_LIST": RoverAutopilot._on_param_request_list,
-    "PARAM_REQUEST_READ": RoverAutopilot._on_param_request_read,
-    "PARAM_SET": RoverAutopilot._on_param_set,
-    "REQUEST_DATA_STREAM": RoverAutopilot._on_request_data_stream,
-    "MISSION_COUNT": RoverAutopilot._on_mission_count,
-    "MISSION_ITEM_INT": RoverAutopilot._on_mission_item_int,
-    "MISSION_ITEM": RoverAutopilot._on_mission_item_int,
-    "MISSION_REQUEST_LIST": RoverAutopilot._on_mission_request_list,
-    "MISSION_REQUEST_INT": RoverAutopilot._on_mission_request_int,
-    "MISSION_REQUEST": RoverAutopilot._on_mission_request_int,
-    "MISSION_CLEAR_ALL": RoverAutopilot._on_mission_clear_all,
-    "MISSION_SET_CURRENT": RoverAutopilot._on_mission_set_current,
-    "SETUP_SIGNING": RoverAutopilot._on_setup_signing,
-    "FILE_TRANSFER_PROTOCOL": RoverAutopilot._on_file_transfer_protocol,
+    "HEARTBEAT": "_on_heartbeat",
+    "SET_MODE": "_on_set_mode",
+    "COMMAND_LONG": "_on_command_long",
+    "COMMAND_INT": "_on_command_int",
+    "SET_POSITION_TARGET_LOCAL_NED": "_on_set_position_target_local_ned",
+    "SET_POSITION_TARGET_GLOBAL_INT": "_on_set_position_target_global_int",
+    "PARAM_REQUEST_LIST": "_on_param_request_list",
+    "PARAM_REQUEST_READ": "_on_param_request_read",
+    "PARAM_SET": "_on_param_set",
+    "REQUEST_DATA_STREAM": "_on_request_data_stream",
+    "MISSION_COUNT": "_on_mission_count",
+    "MISSION_ITEM_INT": "_on_mission_item_int",
+    "MISSION_ITEM": "_on_mission_item_int",
+    "MISSION_REQUEST_LIST": "_on_mission_request_list",
+    "MISSION_REQUEST_INT": "_on_mission_request_int",
+    "MISSION_REQUEST": "_on_mission_request_int",
+    "MISSION_CLEAR_ALL": "_on_mission_clear_all",
+    "MISSION_SET_CURRENT": "_on_mission_set_current",
+    "FILE_TRANSFER_PROTOCOL": "_on_file_transfer_protocol",
 }

@@ -20,9 +20,10 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from autopilot_sim.autopilot import Port, RoverAutopilot
+from autopilot_sim.autopilot import RoverAutopilot
 from autopilot_sim.fleet import Fleet
 from autopilot_sim.param_store import ParamStore
+from autopilot_sim.port import Port
 from autopilot_sim.scenario import FleetConfig
 from autopilot_sim.stream_engine import StreamEngine
 from bridge.clock import LockstepClock, WallClock

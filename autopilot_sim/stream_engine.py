@@ -22,7 +22,8 @@ from autopilot_sim import telemetry
 from bridge.mavlink_batch import batch_layout, encode_rows
 
 if TYPE_CHECKING:
-    from autopilot_sim.autopilot import Port, RoverAutopilot
+    from autopilot_sim.autopilot import RoverAutopilot
+    from autopilot_sim.port import Port
 
 NEVER_US = 1 << 62
 

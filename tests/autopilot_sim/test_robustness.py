@@ -66,12 +66,12 @@ def test_setup_signing_enables_and_all_zero_key_disables(tcp_rig):
     c = rig.client
     c.send(c.mav.setup_signing_encode(1, 1, list(KEY), NOW_TS))
     rig.host.run_for(0.2)
-    assert rig.host.boats[0].verifier is not None
+    assert rig.host.boats[0].signing.verifier is not None
     assert command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15) is None  # unsigned now refused
     signed = _signed_client(rig.port_of(0), timestamp=NOW_TS + 5)
     signed.send(signed.mav.setup_signing_encode(1, 1, [0] * 32, 0))
     rig.host.run_for(0.2)
-    assert rig.host.boats[0].verifier is None
+    assert rig.host.boats[0].signing.verifier is None
     assert command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15).result == M.MAV_RESULT_ACCEPTED
     signed.close()
 
@@ -88,13 +88,13 @@ def test_unsigned_setup_signing_to_an_armed_boat_is_refused(tcp_rig):
     stranger.mav.signing.sign_outgoing = False
     stranger.send(stranger.mav.setup_signing_encode(1, 1, list(stranger_key), NOW_TS))
     rig.host.run_for(0.2)
-    assert boat.verifier is None
+    assert boat.signing.verifier is None
     assert "Signing setup refused: unsigned while armed" in texts(rig)
     assert set_mode(rig, 4).result == M.MAV_RESULT_ACCEPTED  # the owner still commands
     assert command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
     owner.send(owner.mav.setup_signing_encode(1, 1, list(KEY), NOW_TS))
     rig.host.run_for(0.2)
-    assert boat.verifier is not None
+    assert boat.signing.verifier is not None
     stranger.mav.signing.sign_outgoing = True
     stranger.send(stranger.mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196,
                                                    0, 0, 0, 0, 0))
@@ -115,7 +115,7 @@ def test_far_future_stamps_do_not_lock_out_a_fresh_client():
     owner.send(owner.mav.setup_signing_encode(1, 1, list(KEY), NOW_TS + day))
     host.run_for(0.2)
     boat = host.boats[0]
-    assert boat.verifier is not None
+    assert boat.signing.verifier is not None
     clients = {}
     for sysid, (name, ts, mode, applied) in enumerate((("day_ahead", NOW_TS + day, 4, False),
                                                        ("half_hour_ahead", NOW_TS + half_hour, 15, True),

@@ -1,0 +1,122 @@
+"""What a boat's MAVLink microservices may use of it (`Vehicle`), what they give it back
+(`Service.handlers`), and the counters they keep on it.
+
+A service sends through the vehicle, reads and changes the boat through these members alone,
+and never reaches into another service: `RoverAutopilot` implements `Vehicle` and wires the
+services together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from autopilot_sim.control import TargetKind
+from autopilot_sim.mission import Mission
+from autopilot_sim.modes import RoverMode
+from autopilot_sim.params import ParamTable
+from autopilot_sim.port import Port
+from bridge.geodesy import LocalTangentPlane
+from bridge.transport import PeerId
+
+#: Handles one received message: (port it came on, peer that sent it, the message).
+Handler = Callable[[Port, PeerId, Any], None]
+#: Runs one COMMAND_LONG / COMMAND_INT: (port, peer, the command) -> MAV_RESULT.
+CommandHandler = Callable[[Port, PeerId, Any], int]
+
+
+@dataclass
+class BoatCounters:
+    """Inputs this boat refused, by reason; and the GUIDED timeouts it took."""
+
+    foreign_target: int = 0
+    bad_setpoints: int = 0
+    unsigned_rejected: int = 0
+    signature_failures: int = 0
+    setpoints_ignored: int = 0
+    commands: int = 0
+    guided_timeouts: int = 0
+
+
+class Service(Protocol):
+    """A microservice: the messages it handles, by message id."""
+
+    def handlers(self) -> dict[int, Handler]: ...
+
+
+class Vehicle(Protocol):
+    """The boat as its services see it. Positions are fleet NE metres (`plane` converts),
+    times sim microseconds."""
+
+    params: ParamTable
+    #: The stored mission (items, current item) that AUTO flies.
+    mission: Mission
+    counters: BoatCounters
+    #: Its links, in the order they were added.
+    ports: list[Port]
+    plane: LocalTangentPlane
+    sysid: int
+    #: Sim time of the message or loop step being handled.
+    now_us: int
+    #: Unix time (s) at sim time 0: the signing clock and SYSTEM_TIME count from it.
+    epoch_unix_s: float
+    mode: RoverMode
+    armed: bool
+    home_n_m: float
+    home_e_m: float
+    #: Home altitude AMSL (mm).
+    home_alt_mm: int
+    #: The EKF origin: LOCAL_NED setpoints and reports are relative to it.
+    origin_n_m: float
+    origin_e_m: float
+
+    def send(self, port: Port, msg: Any, peer: PeerId | None = None, droppable: bool = False) -> None: ...
+
+    def broadcast(self, msg: Any) -> None:
+        """`msg` on every link."""
+
+    def send_text(self, severity: int, text: str) -> None: ...
+
+    def ack(self, port: Port, peer: PeerId, msg: Any, command: int, result: int) -> None:
+        """COMMAND_ACK of `command` with `result` to the sender of `msg`."""
+
+    def message(self, msgid: int) -> Any:
+        """Telemetry message `msgid` as it stands now (None when the boat would send nothing);
+        KeyError for a message it cannot build."""
+
+    def position_ready(self, now_us: int | None = None) -> bool: ...
+
+    def estimate_ne(self) -> tuple[float, float]:
+        """The position estimate."""
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading, rad from north, clockwise."""
+
+    @property
+    def max_speed_mps(self) -> float:
+        """The hull's top speed."""
+
+    def speed_default_mps(self) -> float: ...
+
+    def set_mode(self, mode_number: int) -> bool:
+        """Change mode; False (with STATUSTEXT) if refused."""
+
+    def arm(self, force: bool) -> tuple[bool, str]:
+        """Arm; (False, why) if a pre-arm check fails."""
+
+    def disarm(self) -> None: ...
+
+    def apply_params(self) -> None:
+        """Take the parameters' current values into the controllers, hull and schedules."""
+
+    def set_nav_speed(self, speed_mps: float) -> None:
+        """Drive at `speed_mps` until the next mode change (DO_CHANGE_SPEED)."""
+
+    def guide(self, kind: TargetKind, **values: float) -> None:
+        """A GUIDED target from the GCS: a WAYPOINT, or a heading or turn rate with a speed
+        that must be refreshed within GUID_TIMEOUT."""
+
+    def restart_mission_item(self) -> None:
+        """The current mission item was moved: AUTO starts it afresh."""
