@@ -30,10 +30,11 @@ from autopilot_sim.mission import (
     item_from_message,
 )
 from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
-from autopilot_sim.params import SIM_HULL_PARAMS, STREAM_RATE_MAX_HZ, ParamTable, build_specs
+from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
 from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
 from autopilot_sim.services.signing import Signing
+from autopilot_sim.services.stream_config import StreamConfig
 from autopilot_sim.services.vehicle import BoatCounters, Handler
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_codec import Frame, MavlinkEncoder
@@ -102,14 +103,17 @@ class RoverAutopilot:
         self.on_param_saved: Callable[[str, float], None] | None = None
         self.now_us = 0
         self.signing = Signing(self)
+        self.stream_config = StreamConfig(self)
         if boat.signing_key_hex:
             self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
         self._text_id = 0
         #: Message id -> the handler of the service that serves it.
         self._handlers: dict[int, Handler] = {
             **self.signing.handlers(),
+            **self.stream_config.handlers(),
             **{getattr(M, f"MAVLINK_MSG_ID_{name}"): getattr(self, method) for name, method in _HANDLERS.items()},
         }
+        self._service_commands = self.stream_config.commands()
         self._start()
 
     def _start(self) -> None:
@@ -169,9 +173,7 @@ class RoverAutopilot:
         self.position_ready_us = now_us + self.position_ready_delay_us
         self._start()
         for port in self.ports:
-            port.overrides_us.clear()
-            port.next_due_us.clear()
-            self._reschedule(port)
+            self.stream_config.reset(port)
 
     # ---------------------------------------------------------------- links and sending
 
@@ -180,7 +182,7 @@ class RoverAutopilot:
         enc = MavlinkEncoder(self.sysid, AUTOPILOT_COMPID, self.signing.key, self.signing.clock)
         port = Port(link, channel, enc)
         self.ports.append(port)
-        self._reschedule(port)
+        self.stream_config.reschedule(port)
         return port
 
     def send(self, port: Port, msg, peer: PeerId | None = None, droppable: bool = False) -> None:
@@ -290,7 +292,7 @@ class RoverAutopilot:
             for port in self.ports:
                 port.encoder.sysid = new_sysid
         for port in self.ports:
-            self._reschedule(port)
+            self.stream_config.reschedule(port)
 
     # ---------------------------------------------------------------- modes and arming
 
@@ -408,14 +410,6 @@ class RoverAutopilot:
                 self.disarm()
                 return M.MAV_RESULT_ACCEPTED
             return M.MAV_RESULT_UNSUPPORTED
-        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_message_interval(port, int(p[0]), p[1])
-        if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msgid = int(p[0])
-            if not self._schedulable(msgid):
-                return M.MAV_RESULT_DENIED
-            self.send(port, M.MAVLink_message_interval_message(msgid, self._interval_us(port, msgid)), peer)
-            return M.MAV_RESULT_ACCEPTED
         if c == M.MAV_CMD_REQUEST_MESSAGE:
             return self._send_once(port, peer, int(p[0]))
         if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -438,7 +432,8 @@ class RoverAutopilot:
             return self._set_home(p[0] == 1.0, msg, is_int)
         if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             return self._set_mission_current(int(p[0]))
-        return M.MAV_RESULT_UNSUPPORTED
+        handler = self._service_commands.get(c)
+        return M.MAV_RESULT_UNSUPPORTED if handler is None else handler(port, peer, msg)
 
     def _set_home(self, use_current: bool, msg, is_int: bool) -> int:
         if use_current:
@@ -662,64 +657,6 @@ class RoverAutopilot:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         for payload in self.ftp.handle(bytes(msg.payload), (port, peer, *src), self.now_us):
             self.send(port, M.MAVLink_file_transfer_protocol_message(0, *src, payload), peer)
-
-    # ---- telemetry rates
-
-    def _interval_us(self, port: Port, msgid: int) -> int:
-        """Current interval of `msgid` on `port` (-1 = off)."""
-        if msgid in port.overrides_us:
-            return port.overrides_us[msgid]
-        if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return telemetry.HEARTBEAT_INTERVAL_US
-        group = telemetry.STREAM_OF.get(msgid)
-        if group is None:
-            return -1
-        rate = self.params.get(f"SR{min(port.channel, 3)}_{group}")
-        return int(1e6 / rate) if rate > 0 else -1
-
-    def _reschedule(self, port: Port) -> None:
-        loop_us = 20_000
-        sched = []
-        for msgid in telemetry.STREAMED:
-            interval = self._interval_us(port, msgid)
-            if interval > 0:
-                interval = max(interval, loop_us)
-                sched.append((msgid, interval))
-                # A faster rate starts now, not after the slower rate's next send.
-                due = port.next_due_us.get(msgid, self.now_us)
-                port.next_due_us[msgid] = min(due, self.now_us + interval)
-        port.schedule = sched
-        port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
-
-    @staticmethod
-    def _schedulable(msgid: int) -> bool:
-        return msgid in telemetry.STREAM_OF or msgid in telemetry.INTERVAL_ONLY \
-            or msgid == M.MAVLINK_MSG_ID_HEARTBEAT
-
-    def _set_message_interval(self, port: Port, msgid: int, interval_us: float) -> int:
-        if not self._schedulable(msgid):
-            return M.MAV_RESULT_DENIED
-        if interval_us == 0:
-            port.overrides_us.pop(msgid, None)
-        elif interval_us < 0:
-            port.overrides_us[msgid] = -1
-        else:
-            port.overrides_us[msgid] = int(interval_us)
-            port.next_due_us[msgid] = self.now_us
-        self._reschedule(port)
-        return M.MAV_RESULT_ACCEPTED
-
-    def _on_request_data_stream(self, port: Port, peer: PeerId, msg) -> None:
-        groups = telemetry.DATA_STREAM_GROUPS.get(msg.req_stream_id)
-        if groups is None:
-            return
-        rate = min(msg.req_message_rate, STREAM_RATE_MAX_HZ) if msg.start_stop else 0
-        for g in groups:
-            self.params.set(f"SR{min(port.channel, 3)}_{g}", rate)
-        for msgid, group in telemetry.STREAM_OF.items():
-            if group in groups:
-                port.overrides_us.pop(msgid, None)
-        self._reschedule(port)
 
     # ---- missions
 
@@ -1020,7 +957,6 @@ _HANDLERS = {
     "PARAM_REQUEST_LIST": "_on_param_request_list",
     "PARAM_REQUEST_READ": "_on_param_request_read",
     "PARAM_SET": "_on_param_set",
-    "REQUEST_DATA_STREAM": "_on_request_data_stream",
     "MISSION_COUNT": "_on_mission_count",
     "MISSION_ITEM_INT": "_on_mission_item_int",
     "MISSION_ITEM": "_on_mission_item_int",

@@ -1,0 +1,114 @@
+"""Telemetry rates of one boat, per link: the `SRn_*` stream-rate parameters of the port's
+channel, MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL overrides of one message, and
+REQUEST_DATA_STREAM, as ArduPilot's `GCS_MAVLINK` streams them.
+
+The rates become each port's schedule (`Port.schedule`, `next_due_us`), which the host's
+`StreamEngine` sends from; this service only rewrites it when a rate changes. Nothing
+streams faster than 50 Hz; HEARTBEAT goes at 1 Hz unless overridden.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot_sim import telemetry
+from autopilot_sim.params import STREAM_RATE_MAX_HZ
+from autopilot_sim.port import Port
+from autopilot_sim.services.vehicle import CommandHandler, Handler, Vehicle
+from bridge.transport import PeerId
+
+#: The shortest interval anything streams at (50 Hz).
+MIN_INTERVAL_US = 20_000
+
+
+class StreamConfig:
+    """Keeps every port's schedule in step with its rates; holds no state of its own (the
+    overrides and due times are the port's)."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self._vehicle = vehicle
+
+    def handlers(self) -> dict[int, Handler]:
+        return {M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._on_request_data_stream}
+
+    def commands(self) -> dict[int, CommandHandler]:
+        return {M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
+                M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval}
+
+    def interval_us(self, port: Port, msgid: int) -> int:
+        """Current interval of `msgid` on `port` (-1 = off)."""
+        if msgid in port.overrides_us:
+            return port.overrides_us[msgid]
+        if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return telemetry.HEARTBEAT_INTERVAL_US
+        group = telemetry.STREAM_OF.get(msgid)
+        if group is None:
+            return -1
+        rate = self._vehicle.params.get(f"SR{min(port.channel, 3)}_{group}")
+        return int(1e6 / rate) if rate > 0 else -1
+
+    def reschedule(self, port: Port) -> None:
+        """Rebuild `port`'s schedule from its current intervals."""
+        now_us = self._vehicle.now_us
+        sched = []
+        for msgid in telemetry.STREAMED:
+            interval = self.interval_us(port, msgid)
+            if interval > 0:
+                interval = max(interval, MIN_INTERVAL_US)
+                sched.append((msgid, interval))
+                # A faster rate starts now, not after the slower rate's next send.
+                due = port.next_due_us.get(msgid, now_us)
+                port.next_due_us[msgid] = min(due, now_us + interval)
+        port.schedule = sched
+        port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
+
+    def reset(self, port: Port) -> None:
+        """Back to the `SRn_*` rates alone, everything due now (a boot)."""
+        port.overrides_us.clear()
+        port.next_due_us.clear()
+        self.reschedule(port)
+
+    @staticmethod
+    def _schedulable(msgid: int) -> bool:
+        return msgid in telemetry.STREAM_OF or msgid in telemetry.INTERVAL_ONLY \
+            or msgid == M.MAVLINK_MSG_ID_HEARTBEAT
+
+    def _set_message_interval(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """param1 the message id, param2 the interval (us; 0 the default rate, -1 off)."""
+        msgid, interval_us = int(msg.param1), msg.param2
+        if not self._schedulable(msgid):
+            return M.MAV_RESULT_DENIED
+        if interval_us == 0:
+            port.overrides_us.pop(msgid, None)
+        elif interval_us < 0:
+            port.overrides_us[msgid] = -1
+        else:
+            port.overrides_us[msgid] = int(interval_us)
+            port.next_due_us[msgid] = self._vehicle.now_us
+        self.reschedule(port)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _get_message_interval(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """MESSAGE_INTERVAL of the message id in param1 back to the sender."""
+        msgid = int(msg.param1)
+        if not self._schedulable(msgid):
+            return M.MAV_RESULT_DENIED
+        self._vehicle.send(port, M.MAVLink_message_interval_message(msgid, self.interval_us(port, msgid)), peer)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _on_request_data_stream(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """Sets the group's `SRn_*` rates (held to `STREAM_RATE_MAX_HZ`; stop: 0) and drops
+        the per-message overrides of its messages."""
+        groups = telemetry.DATA_STREAM_GROUPS.get(msg.req_stream_id)
+        if groups is None:
+            return
+        rate = min(msg.req_message_rate, STREAM_RATE_MAX_HZ) if msg.start_stop else 0
+        params = self._vehicle.params
+        for g in groups:
+            params.set(f"SR{min(port.channel, 3)}_{g}", rate)
+        for msgid, group in telemetry.STREAM_OF.items():
+            if group in groups:
+                port.overrides_us.pop(msgid, None)
+        self.reschedule(port)
