@@ -10,7 +10,6 @@ navigation target and talks MAVLink.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -19,7 +18,7 @@ from autopilot_sim.battery import BatteryFailsafe, BatteryMonitor
 from autopilot_sim.control import TargetKind
 from autopilot_sim.fleet import Fleet
 from autopilot_sim.ftp import FtpServer
-from autopilot_sim.ftp_files import BoatFilesystem, ParamRow
+from autopilot_sim.ftp_files import BoatFilesystem
 from autopilot_sim.hull import wrap_pi
 from autopilot_sim.mission import (
     REQUEST_RETRIES,
@@ -33,6 +32,7 @@ from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
 from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
 from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
+from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
 from autopilot_sim.services.vehicle import BoatCounters, Handler
@@ -54,9 +54,6 @@ BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
 GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
                            M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                            M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
-#: PARAM_VALUEs of requested lists sent per link per loop tick (500/s at 50 Hz: one client's
-#: 75-value list in 0.16 s).
-PARAM_LIST_PER_TICK = 10
 FAILSAFE_GCS = 1 << 2
 #: `Rover::ekf_check`: 10 checks at 10 Hz (1 s) of a bad estimate is the EKF failsafe, and its
 #: "EKF variance" text goes out at most every 30 s.
@@ -99,10 +96,9 @@ class RoverAutopilot:
         self.radio_tx = True
         self.radio_rx = True
         self.ports: list[Port] = []
-        #: Called with (canonical name, value) after a PARAM_SET is stored (persistence).
-        self.on_param_saved: Callable[[str, float], None] | None = None
         self.now_us = 0
         self.signing = Signing(self)
+        self.param_protocol = ParamProtocol(self)
         self.stream_config = StreamConfig(self)
         if boat.signing_key_hex:
             self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
@@ -110,6 +106,7 @@ class RoverAutopilot:
         #: Message id -> the handler of the service that serves it.
         self._handlers: dict[int, Handler] = {
             **self.signing.handlers(),
+            **self.param_protocol.handlers(),
             **self.stream_config.handlers(),
             **{getattr(M, f"MAVLINK_MSG_ID_{name}"): getattr(self, method) for name, method in _HANDLERS.items()},
         }
@@ -123,7 +120,7 @@ class RoverAutopilot:
         self.mode = RoverMode.MANUAL
         self.armed = False
         self.fleet.armed[self.index] = False
-        self.ftp = FtpServer(BoatFilesystem(self._ftp_params, self._ftp_mission))
+        self.ftp = FtpServer(BoatFilesystem(self.param_protocol.ftp_rows, self._ftp_mission))
         # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
         self.guided_attitude_target = False
         self.guided_last_us = 0
@@ -143,7 +140,7 @@ class RoverAutopilot:
         self.battery_priority = len(_BATTERY_PRIORITIES)  # rank of the last battery action taken
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m
-        self._apply_params()
+        self.apply_params()
         self._set_target(TargetKind.MOTORS_OFF)
 
     # ---------------------------------------------------------------- power (fault injection)
@@ -265,7 +262,7 @@ class RoverAutopilot:
         wp = self.params.get("WP_SPEED")
         return wp if wp > 0 else self.params.get("CRUISE_SPEED")
 
-    def _apply_params(self) -> None:
+    def apply_params(self) -> None:
         """Mirror parameters into the controllers and hull at once (a set takes effect now)."""
         p, f, i = self.params, self.fleet, self.index
         ctl, dyn = f.ctl, f.dyn
@@ -317,7 +314,7 @@ class RoverAutopilot:
         self.mode = mode
         self.guided_attitude_target = False
         self.nav_speed_mps = None
-        self._apply_params()
+        self.apply_params()
         if mode in (RoverMode.MANUAL, RoverMode.HOLD):
             self._set_target(TargetKind.MOTORS_OFF)
         elif mode in (RoverMode.LOITER, RoverMode.GUIDED):
@@ -549,104 +546,7 @@ class RoverAutopilot:
         self.guided_attitude_target = True
         self.guided_last_us = self.now_us
 
-    # ---- parameters
-
-    def _param_value(self, spec, asked_name: str | None = None):
-        name = asked_name or self.params.listed_name(spec)
-        return M.MAVLink_param_value_message(name.encode(), self.params.get(spec.name), spec.mav_type,
-                                             len(self.params), self.params.index_of(spec))
-
-    def _on_param_request_list(self, port: Port, peer: PeerId, msg) -> None:
-        """Start streaming the list to `peer`, or restart it, as ArduPilot's
-        `queued_param_send` does; `send_param_lists` paces it."""
-        port.param_cursor[peer] = 0
-
-    @property
-    def listing_params(self) -> bool:
-        """Some client's parameter list is still being sent."""
-        return any(p.param_cursor for p in self.ports)
-
-    def send_param_lists(self) -> None:
-        """On each link, the next `PARAM_LIST_PER_TICK` values of one list in progress, the
-        clients taking turns (a link's parameter traffic is bounded however many ask, as
-        ArduPilot bounds it per channel). A client whose output is backed up is skipped; one
-        gone is forgotten. So clients asking again and again, and never reading, cost at most
-        one link's budget, not a list per request."""
-        specs = self.params.specs()
-        for port in self.ports:
-            cursors = port.param_cursor
-            if not cursors:
-                continue
-            live = port.link.peers()
-            for peer in list(cursors):
-                if peer not in live:
-                    del cursors[peer]
-                elif port.link.backlog_bytes(peer) == 0:
-                    start = cursors.pop(peer)
-                    end = min(start + PARAM_LIST_PER_TICK, len(specs))
-                    for spec in specs[start:end]:
-                        self.send(port, self._param_value(spec), peer)
-                    if end < len(specs):
-                        cursors[peer] = end  # to the back of the queue
-                    break
-
-    def _on_param_request_read(self, port: Port, peer: PeerId, msg) -> None:
-        if msg.param_index >= 0:
-            spec = self.params.at(msg.param_index)
-            asked = None
-        else:
-            asked = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-            spec = self.params.spec(asked)
-        if spec is not None:
-            self.send(port, self._param_value(spec, asked), peer)
-
-    def _on_param_set(self, port: Port, peer: PeerId, msg) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        spec = self.params.spec(name)
-        if spec is None:
-            self.send_text(M.MAV_SEVERITY_WARNING, f"Param {name}: unknown parameter")
-            return
-        why = spec.bounds.refusal(msg.param_value)
-        if why is not None:
-            # ArduPilot's reply to a set it denies (GCS_Param.cpp): a warning and the
-            # unchanged value to the sender, so its ground station shows nothing changed.
-            self.send_text(M.MAV_SEVERITY_WARNING, f"Param write denied ({name}): {why}")
-            self.send(port, self._param_value(spec, name), peer)
-            return
-        self._store_param(name, msg.param_value)
-        self._apply_params()
-        if self.on_param_saved is not None:
-            self.on_param_saved(spec.name, self.params.get(spec.name))
-        # ArduPilot announces a changed value on every link.
-        self.broadcast(self._param_value(spec, name))
-
-    def _store_param(self, name: str, value: float):
-        """Set a parameter (None if unknown); a sysid outside 1..255 keeps the current one."""
-        spec = self.params.set(name, value)
-        if spec is not None and spec.name == "SYSID_THISMAV" and not 1 <= self.params.get(spec.name) <= 255:
-            self.params.set(spec.name, self.sysid)
-        return spec
-
-    def restore_params(self, values: dict[str, float]) -> tuple[dict[str, float], list[str]]:
-        """Set saved values (by either spelling) and apply them: the values now held, by
-        canonical name, and the names not known."""
-        held: dict[str, float] = {}
-        unknown: list[str] = []
-        for name, value in values.items():
-            spec = self._store_param(name, value)
-            if spec is None:
-                unknown.append(name)
-            else:
-                held[spec.name] = self.params.get(spec.name)
-        self._apply_params()
-        return held, unknown
-
     # ---- FTP (autopilot_sim/ftp.py serves the files these providers describe)
-
-    def _ftp_params(self) -> list[ParamRow]:
-        p = self.params
-        return [ParamRow(p.listed_name(s), s.mav_type, p.get(s.name), p.default(s.name))
-                for s in p.specs()]
 
     def _ftp_mission(self) -> tuple[list[MissionItem], int]:
         """The mission as downloaded (item 0 = home) and its current item."""
@@ -954,9 +854,6 @@ _HANDLERS = {
     "COMMAND_INT": "_on_command_int",
     "SET_POSITION_TARGET_LOCAL_NED": "_on_set_position_target_local_ned",
     "SET_POSITION_TARGET_GLOBAL_INT": "_on_set_position_target_global_int",
-    "PARAM_REQUEST_LIST": "_on_param_request_list",
-    "PARAM_REQUEST_READ": "_on_param_request_read",
-    "PARAM_SET": "_on_param_set",
     "MISSION_COUNT": "_on_mission_count",
     "MISSION_ITEM_INT": "_on_mission_item_int",
     "MISSION_ITEM": "_on_mission_item_int",

@@ -32,13 +32,19 @@ class ParamsLike(Protocol):
     def default(self, name: str) -> float: ...
 
 
+class ParamService(Protocol):
+    """What a store needs of a boat's parameter service: apply saved values, report changes."""
+
+    on_saved: Callable[[str, float], None] | None
+
+    def restore(self, values: dict[str, float]) -> tuple[dict[str, float], list[str]]: ...
+
+
 class Vehicle(Protocol):
-    """What a store needs of a boat: apply saved values, report changes, give defaults."""
+    """What a store needs of a boat: its parameters' defaults and its parameter service."""
 
     params: ParamsLike
-    on_param_saved: Callable[[str, float], None] | None
-
-    def restore_params(self, values: dict[str, float]) -> tuple[dict[str, float], list[str]]: ...
+    param_protocol: ParamService
 
 
 class CorruptParamFile(ValueError):
@@ -118,12 +124,12 @@ class ParamStore:
 
     def attach(self, index: int, boat: Vehicle) -> None:
         """Apply boat `index`'s saved values and save its later changes."""
-        held, unknown = boat.restore_params(self.load(index))
+        held, unknown = boat.param_protocol.restore(self.load(index))
         if unknown:
             self.warn(f"{self.path(index)}: no such parameter {', '.join(unknown)}; dropped")
         self._saved[index] = {k: v for k, v in held.items()
                               if _f32(v) != _f32(boat.params.default(k))}
-        boat.on_param_saved = lambda name, value: self.save(index, name, value,
+        boat.param_protocol.on_saved = lambda name, value: self.save(index, name, value,
                                                             boat.params.default(name))
 
     def save(self, index: int, name: str, value: float, default: float) -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from bridge.mavlink_codec import MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
-from bridge.transport import PeerId
 
 
 class Port:
@@ -21,8 +20,6 @@ class Port:
         self.schedule: list[tuple[int, int]] = []
         self.next_due_us: dict[int, int] = {}
         self._next_any_us = 0
-        #: Parameter lists in progress on this link: peer -> index of the next value to send.
-        self.param_cursor: dict[PeerId, int] = {}
         self._engine = None
         self.slot = -1
 

@@ -206,9 +206,9 @@ class SitlHost(TickLoop):
             self.clock.advance_us(self.dt_us)
         self.streams.send_due(self.now_us, self._contain)
         for boat in self._live:
-            if boat.listing_params and boat.transmitting:
+            if boat.param_protocol.listing and boat.transmitting:
                 try:
-                    boat.send_param_lists()
+                    boat.param_protocol.send_lists()
                 except Exception as exc:  # contained to this boat, reported
                     self._contain(boat, "sending parameters", exc)
         for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it

@@ -81,7 +81,7 @@ def ftp(tcp_rig):
 
 
 def boat_rows(rig):
-    return rig.host.boats[0]._ftp_params()
+    return rig.host.boats[0].param_protocol.ftp_rows()
 
 
 def test_open_read_and_terminate_as_the_mavlink_ftp_sequence(ftp, tcp_rig):
@@ -218,7 +218,7 @@ def test_a_repeated_request_gets_the_same_reply_instead_of_running_again(ftp):
 def test_clients_vanishing_with_param_pck_open_hold_its_four_slots_for_20_s():
     """As on ArduPilot: a session left without TerminateSession keeps its file until it has
     been idle 20 s, and a directory holds 4 open files."""
-    server = FtpServer(BoatFilesystem(_BOAT._ftp_params, lambda: ([], 0)))
+    server = FtpServer(BoatFilesystem(_BOAT.param_protocol.ftp_rows, lambda: ([], 0)))
     name = b"@PARAM/param.pck"
 
     def open_from(sender: str, now_us: int) -> Packet:
@@ -318,7 +318,7 @@ _MISSION = [MissionItem(i, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 
 @given(st.lists(st.tuples(st.integers(0, 2), PAYLOADS, st.integers(0, 5_000_000)), max_size=20))
 def test_any_request_sequence_from_any_senders_gets_well_formed_replies(steps):
     """Random and near-valid payloads, interleaved between three senders over sim time."""
-    server = FtpServer(BoatFilesystem(_BOAT._ftp_params, lambda: (_MISSION, 1)))
+    server = FtpServer(BoatFilesystem(_BOAT.param_protocol.ftp_rows, lambda: (_MISSION, 1)))
     now = 0
     last: dict[int, bytes] = {}
     for sender, payload, dt_us in steps:

@@ -169,7 +169,7 @@ def test_without_a_store_a_host_is_stateless(state, monkeypatch, tmp_path):
     try:
         c.send(c.mav.param_set_encode(1, 1, b"WP_SPEED", 3.0, M.MAV_PARAM_TYPE_REAL32))
         assert run_until(host, [c], lambda: c.of_type("PARAM_VALUE"), 1.0)
-        assert host.boats[0].on_param_saved is None
+        assert host.boats[0].param_protocol.on_saved is None
         assert list(tmp_path.iterdir()) == []
     finally:
         c.close()

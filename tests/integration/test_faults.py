@@ -87,7 +87,7 @@ def test_a_boat_reboot_keeps_its_parameters_and_boots_as_ardupilot(tmp_path):
         boat = m.host.boats[2]
         m.run_for(9.0)
         assert boat.mode == RoverMode.GUIDED and boat.armed
-        boat._store_param("WP_SPEED", 3.5)  # as a PARAM_SET would (kept in storage)
+        boat.param_protocol.store("WP_SPEED", 3.5)  # as a PARAM_SET would (kept in storage)
         heard = m.vehicles()[3].last_heartbeat_us
         m.run_for(3.0)  # powered off: nothing sent, motors off
         assert not boat.powered and not boat.armed and m.vehicles()[3].last_heartbeat_us <= heard + 1_000_000
