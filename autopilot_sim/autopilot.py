@@ -20,18 +20,12 @@ from autopilot_sim.fleet import Fleet
 from autopilot_sim.ftp import FtpServer
 from autopilot_sim.ftp_files import BoatFilesystem
 from autopilot_sim.hull import wrap_pi
-from autopilot_sim.mission import (
-    REQUEST_RETRIES,
-    REQUEST_RETRY_US,
-    Mission,
-    MissionItem,
-    Upload,
-    item_from_message,
-)
+from autopilot_sim.mission import Mission
 from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
 from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
 from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
+from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
@@ -99,6 +93,7 @@ class RoverAutopilot:
         self.now_us = 0
         self.signing = Signing(self)
         self.param_protocol = ParamProtocol(self)
+        self.mission_protocol = MissionProtocol(self)
         self.stream_config = StreamConfig(self)
         if boat.signing_key_hex:
             self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
@@ -107,10 +102,11 @@ class RoverAutopilot:
         self._handlers: dict[int, Handler] = {
             **self.signing.handlers(),
             **self.param_protocol.handlers(),
+            **self.mission_protocol.handlers(),
             **self.stream_config.handlers(),
             **{getattr(M, f"MAVLINK_MSG_ID_{name}"): getattr(self, method) for name, method in _HANDLERS.items()},
         }
-        self._service_commands = self.stream_config.commands()
+        self._service_commands = {**self.stream_config.commands(), **self.mission_protocol.commands()}
         self._start()
 
     def _start(self) -> None:
@@ -120,7 +116,7 @@ class RoverAutopilot:
         self.mode = RoverMode.MANUAL
         self.armed = False
         self.fleet.armed[self.index] = False
-        self.ftp = FtpServer(BoatFilesystem(self.param_protocol.ftp_rows, self._ftp_mission))
+        self.ftp = FtpServer(BoatFilesystem(self.param_protocol.ftp_rows, self.mission_protocol.ftp_mission))
         # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
         self.guided_attitude_target = False
         self.guided_last_us = 0
@@ -135,7 +131,7 @@ class RoverAutopilot:
         self.nav_speed_mps: float | None = None
         self._rtl_holding = False
         self._auto_done = False
-        self.mission.upload = None
+        self.mission_protocol.restart()
         self.battery_monitor = BatteryMonitor()
         self.battery_priority = len(_BATTERY_PRIORITIES)  # rank of the last battery action taken
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
@@ -207,6 +203,11 @@ class RoverAutopilot:
     def ack(self, port: Port, peer: PeerId, msg, command: int, result: int) -> None:
         self.send(port, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                       msg.get_srcComponent()), peer)
+
+    def message(self, msgid: int):
+        """Telemetry message `msgid` as it stands now (None when the boat would send nothing);
+        KeyError for a message it cannot build."""
+        return telemetry.BUILDERS[msgid](self, self.now_us)
 
     # ---------------------------------------------------------------- state helpers
 
@@ -427,8 +428,6 @@ class RoverAutopilot:
             return M.MAV_RESULT_ACCEPTED
         if c == M.MAV_CMD_DO_SET_HOME:
             return self._set_home(p[0] == 1.0, msg, is_int)
-        if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            return self._set_mission_current(int(p[0]))
         handler = self._service_commands.get(c)
         return M.MAV_RESULT_UNSUPPORTED if handler is None else handler(port, peer, msg)
 
@@ -548,116 +547,17 @@ class RoverAutopilot:
 
     # ---- FTP (autopilot_sim/ftp.py serves the files these providers describe)
 
-    def _ftp_mission(self) -> tuple[list[MissionItem], int]:
-        """The mission as downloaded (item 0 = home) and its current item."""
-        items = self.mission.items
-        return [self._home_item(), *items[1:]] if items else [], self.mission.current_seq
-
     def _on_file_transfer_protocol(self, port: Port, peer: PeerId, msg) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         for payload in self.ftp.handle(bytes(msg.payload), (port, peer, *src), self.now_us):
             self.send(port, M.MAVLink_file_transfer_protocol_message(0, *src, payload), peer)
 
-    # ---- missions
-
-    def _on_mission_count(self, port: Port, peer: PeerId, msg) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype != M.MAV_MISSION_TYPE_MISSION:
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_UNSUPPORTED, mtype)
-            return
-        if msg.count == 0:
-            self.mission.items = []
-            self.mission.current_seq = 0
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
-            return
-        if msg.count > 700:
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_NO_SPACE)
-            return
-        self.mission.upload = Upload(port, peer, msg.get_srcSystem(), msg.get_srcComponent(),
-                                     msg.count, [], self.now_us + REQUEST_RETRY_US)
-        self._request_item(self.mission.upload)
-
-    def _request_item(self, up: Upload) -> None:
-        self.send(up.port, M.MAVLink_mission_request_int_message(up.sysid, up.compid, len(up.items),
-                                                                 M.MAV_MISSION_TYPE_MISSION), up.peer)
-        up.deadline_us = self.now_us + REQUEST_RETRY_US
-
-    def _mission_ack(self, port: Port, peer: PeerId, msg, result: int, mtype: int = 0) -> None:
-        self.send(port, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                      result, mtype), peer)
-
-    def _on_mission_item_int(self, port: Port, peer: PeerId, msg) -> None:
-        up = self.mission.upload
-        if up is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
-            return
-        if msg.seq != len(up.items):
-            self._request_item(up)
-            return
-        if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4,
-                                              msg.x, msg.y, msg.z)):
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID)
-            self.mission.upload = None
-            return
-        item = item_from_message(msg)
-        if not (-(1 << 31) <= item.x < 1 << 31 and -(1 << 31) <= item.y < 1 << 31):
-            # a legacy MISSION_ITEM's degrees past int32 after * 1e7: refused, as ArduPilot
-            # refuses coordinates out of range, before it could break every download
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID_PARAM6_Y
-                              if -(1 << 31) <= item.x < 1 << 31 else M.MAV_MISSION_INVALID_PARAM5_X)
-            self.mission.upload = None
-            return
-        up.items.append(item)
-        up.retries = 0
-        if len(up.items) < up.count:
-            self._request_item(up)
-            return
-        self.mission.items = up.items
-        self.mission.upload = None
-        self.mission.current_seq = min(1, len(up.items) - 1) if len(up.items) > 1 else 0
-        self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
-
-    def _on_mission_request_list(self, port: Port, peer: PeerId, msg) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        count = len(self.mission.items) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
-        self.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                        count, mtype), peer)
-
-    def _on_mission_request_int(self, port: Port, peer: PeerId, msg) -> None:
-        items = self.mission.items
-        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE,
-                              getattr(msg, "mission_type", 0))
-            return
-        it = self._home_item() if msg.seq == 0 else items[msg.seq]
-        self.send(port, M.MAVLink_mission_item_int_message(
-            msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command,
-            int(it.seq == self.mission.current_seq), it.autocontinue, it.param1, it.param2,
-            it.param3, it.param4, it.x, it.y, it.z, M.MAV_MISSION_TYPE_MISSION), peer)
-
-    def _home_item(self) -> MissionItem:
-        lat, lon = self.plane.ned_to_latlon_e7(self.home_n_m, self.home_e_m)
-        return MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0,
-                           int(round(float(lat))), int(round(float(lon))), self.home_alt_mm / 1000)
-
-    def _on_mission_clear_all(self, port: Port, peer: PeerId, msg) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype == M.MAV_MISSION_TYPE_MISSION:
-            self.mission.items = []
-            self.mission.current_seq = 0
-        self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED, mtype)
-
-    def _on_mission_set_current(self, port: Port, peer: PeerId, msg) -> None:
-        self._set_mission_current(msg.seq)
-
-    def _set_mission_current(self, seq: int) -> int:
-        if not 0 <= seq < len(self.mission.items):
-            return M.MAV_RESULT_DENIED
-        self.mission.current_seq = max(seq, 1)
+    def restart_mission_item(self) -> None:
+        """The current mission item was moved: AUTO starts it afresh (other modes start it
+        when AUTO is entered)."""
         if self.mode == RoverMode.AUTO:
             self._auto_done = False
             self._auto_start_item()
-        self.broadcast(telemetry.mission_current(self, self.now_us))
-        return M.MAV_RESULT_ACCEPTED
 
     def _auto_start_item(self) -> None:
         """Begin the current item, running non-navigation items at once."""
@@ -720,15 +620,7 @@ class RoverAutopilot:
         self._gcs_failsafe_check(now_us)
         self._ekf_failsafe_check(now_us)
         self._battery_failsafe_check(now_us)
-        up = self.mission.upload
-        if up is not None and now_us >= up.deadline_us:
-            up.retries += 1
-            if up.retries > REQUEST_RETRIES:
-                self.send(up.port, M.MAVLink_mission_ack_message(
-                    up.sysid, up.compid, M.MAV_MISSION_OPERATION_CANCELLED, 0), up.peer)
-                self.mission.upload = None
-            else:
-                self._request_item(up)
+        self.mission_protocol.check_upload(now_us)
 
     def _gcs_failsafe_check(self, now_us: int) -> None:
         """`Rover::gcs_failsafe_check` + `failsafe_trigger`: the GCS is lost after
@@ -854,13 +746,5 @@ _HANDLERS = {
     "COMMAND_INT": "_on_command_int",
     "SET_POSITION_TARGET_LOCAL_NED": "_on_set_position_target_local_ned",
     "SET_POSITION_TARGET_GLOBAL_INT": "_on_set_position_target_global_int",
-    "MISSION_COUNT": "_on_mission_count",
-    "MISSION_ITEM_INT": "_on_mission_item_int",
-    "MISSION_ITEM": "_on_mission_item_int",
-    "MISSION_REQUEST_LIST": "_on_mission_request_list",
-    "MISSION_REQUEST_INT": "_on_mission_request_int",
-    "MISSION_REQUEST": "_on_mission_request_int",
-    "MISSION_CLEAR_ALL": "_on_mission_clear_all",
-    "MISSION_SET_CURRENT": "_on_mission_set_current",
     "FILE_TRANSFER_PROTOCOL": "_on_file_transfer_protocol",
 }

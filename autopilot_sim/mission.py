@@ -1,11 +1,5 @@
-"""The mission a boat flies in AUTO, and the MAVLink mission protocol that loads it.
-
-Upload: MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1) <-> MISSION_ITEM_INT -> MISSION_ACK.
-A request not answered within `REQUEST_RETRY_US` is sent again, up to `REQUEST_RETRIES` times,
-then the upload is cancelled (MISSION_ACK OPERATION_CANCELLED). Download: MISSION_REQUEST_LIST
--> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_ITEM_INT. As in ArduPilot, item 0 is home.
-Only `MAV_MISSION_TYPE_MISSION` is stored; fence and rally lists are reported empty and
-uploads of them refused with MAV_MISSION_UNSUPPORTED.
+"""The mission a boat flies in AUTO: its stored items (item 0 is home, as in ArduPilot) and
+the current item. `services.mission_protocol` loads and serves it over MAVLink.
 """
 
 from __future__ import annotations
@@ -15,10 +9,6 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim.modes import RoverMode
-from bridge.transport import PeerId
-
-REQUEST_RETRY_US = 1_500_000
-REQUEST_RETRIES = 5
 
 
 @dataclass(frozen=True)
@@ -38,25 +28,16 @@ class MissionItem:
     autocontinue: int = 1
 
 
-@dataclass
-class Upload:
-    port: object
-    peer: PeerId
-    sysid: int
-    compid: int
-    count: int
-    items: list[MissionItem]
-    deadline_us: int
-    retries: int = 0
-
-
 class Mission:
-    """Stored items, the current item and any upload in progress."""
+    """Stored items and the current item."""
 
     def __init__(self) -> None:
         self.items: list[MissionItem] = []
         self.current_seq = 0
-        self.upload: Upload | None = None
+
+    def clear(self) -> None:
+        self.items = []
+        self.current_seq = 0
 
     def has_navigation(self) -> bool:
         return any(it.seq > 0 and it.command in NAV_COMMANDS for it in self.items)
@@ -72,12 +53,3 @@ class Mission:
 NAV_COMMANDS = frozenset({M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
                           M.MAV_CMD_NAV_LOITER_UNLIM})
 
-
-def item_from_message(msg) -> MissionItem:
-    """A stored item from MISSION_ITEM_INT, or legacy MISSION_ITEM (float degrees)."""
-    if msg.get_type() == "MISSION_ITEM":
-        x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
-    else:
-        x, y = msg.x, msg.y
-    return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
-                       msg.param4, x, y, msg.z, msg.autocontinue)

@@ -1,0 +1,202 @@
+"""The mission protocol of one boat: upload, download, clear and the current item, as
+ArduPilot's `MissionItemProtocol` serves them.
+
+Upload: MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1) <-> MISSION_ITEM_INT -> MISSION_ACK.
+A request not answered within `REQUEST_RETRY_US` is sent again, up to `REQUEST_RETRIES` times,
+then the upload is cancelled (MISSION_ACK OPERATION_CANCELLED). Download: MISSION_REQUEST_LIST
+-> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_ITEM_INT. As in ArduPilot, item 0 is home.
+Only `MAV_MISSION_TYPE_MISSION` is stored; fence and rally lists are reported empty and
+uploads of them refused with MAV_MISSION_UNSUPPORTED. Legacy MISSION_ITEM / MISSION_REQUEST
+(float degrees) are served as their _INT twins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot_sim.mission import MissionItem
+from autopilot_sim.port import Port
+from autopilot_sim.services.vehicle import CommandHandler, Handler, Vehicle
+from bridge.transport import PeerId
+
+REQUEST_RETRY_US = 1_500_000
+REQUEST_RETRIES = 5
+#: Items a mission may hold (MISSION_COUNT above it: MAV_MISSION_NO_SPACE).
+MAX_ITEMS = 700
+
+
+@dataclass
+class Upload:
+    """An upload in progress: who sends it, the items so far, when to ask again."""
+
+    port: Port
+    peer: PeerId
+    sysid: int
+    compid: int
+    count: int
+    items: list[MissionItem]
+    deadline_us: int
+    retries: int = 0
+
+
+def item_from_message(msg: Any) -> MissionItem:
+    """A stored item from MISSION_ITEM_INT, or legacy MISSION_ITEM (float degrees)."""
+    if msg.get_type() == "MISSION_ITEM":
+        x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+    else:
+        x, y = msg.x, msg.y
+    return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
+                       msg.param4, x, y, msg.z, msg.autocontinue)
+
+
+class MissionProtocol:
+    """Loads and serves the vehicle's `Mission`; holds the upload in progress (a boot drops
+    it)."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self._vehicle = vehicle
+        self.upload: Upload | None = None
+
+    def handlers(self) -> dict[int, Handler]:
+        return {M.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_count,
+                M.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_mission_item_int,
+                M.MAVLINK_MSG_ID_MISSION_ITEM: self._on_mission_item_int,
+                M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
+                M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request_int,
+                M.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request_int,
+                M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
+                M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_mission_set_current}
+
+    def commands(self) -> dict[int, CommandHandler]:
+        return {M.MAV_CMD_DO_SET_MISSION_CURRENT: self._do_set_mission_current}
+
+    def restart(self) -> None:
+        """A boot: the upload in progress is lost (the stored mission is kept)."""
+        self.upload = None
+
+    def check_upload(self, now_us: int) -> None:
+        """Ask again for an item not received within `REQUEST_RETRY_US`; after
+        `REQUEST_RETRIES` times, cancel the upload."""
+        up = self.upload
+        if up is not None and now_us >= up.deadline_us:
+            up.retries += 1
+            if up.retries > REQUEST_RETRIES:
+                self._vehicle.send(up.port, M.MAVLink_mission_ack_message(
+                    up.sysid, up.compid, M.MAV_MISSION_OPERATION_CANCELLED, 0), up.peer)
+                self.upload = None
+            else:
+                self._request_item(up)
+
+    def set_current(self, seq: int) -> int:
+        """Make item `seq` current (home, 0, means the first item): MAV_RESULT."""
+        v = self._vehicle
+        if not 0 <= seq < len(v.mission.items):
+            return M.MAV_RESULT_DENIED
+        v.mission.current_seq = max(seq, 1)
+        v.restart_mission_item()
+        v.broadcast(v.message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
+        return M.MAV_RESULT_ACCEPTED
+
+    def ftp_mission(self) -> tuple[list[MissionItem], int]:
+        """The mission as downloaded (item 0 = home) and its current item, for FTP's
+        `@MISSION/mission.pck`."""
+        mission = self._vehicle.mission
+        return [self._home_item(), *mission.items[1:]] if mission.items else [], mission.current_seq
+
+    def _home_item(self) -> MissionItem:
+        v = self._vehicle
+        lat, lon = v.plane.ned_to_latlon_e7(v.home_n_m, v.home_e_m)
+        return MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0,
+                           int(round(float(lat))), int(round(float(lon))), v.home_alt_mm / 1000)
+
+    def _request_item(self, up: Upload) -> None:
+        v = self._vehicle
+        v.send(up.port, M.MAVLink_mission_request_int_message(up.sysid, up.compid, len(up.items),
+                                                              M.MAV_MISSION_TYPE_MISSION), up.peer)
+        up.deadline_us = v.now_us + REQUEST_RETRY_US
+
+    def _ack(self, port: Port, peer: PeerId, msg: Any, result: int, mtype: int = 0) -> None:
+        self._vehicle.send(port, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                               result, mtype), peer)
+
+    def _on_mission_count(self, port: Port, peer: PeerId, msg: Any) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype != M.MAV_MISSION_TYPE_MISSION:
+            self._ack(port, peer, msg, M.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if msg.count == 0:
+            self._vehicle.mission.clear()
+            self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
+            return
+        if msg.count > MAX_ITEMS:
+            self._ack(port, peer, msg, M.MAV_MISSION_NO_SPACE)
+            return
+        self.upload = Upload(port, peer, msg.get_srcSystem(), msg.get_srcComponent(),
+                             msg.count, [], self._vehicle.now_us + REQUEST_RETRY_US)
+        self._request_item(self.upload)
+
+    def _on_mission_item_int(self, port: Port, peer: PeerId, msg: Any) -> None:
+        up = self.upload
+        if up is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+            return
+        if msg.seq != len(up.items):
+            self._request_item(up)
+            return
+        if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4,
+                                              msg.x, msg.y, msg.z)):
+            self._ack(port, peer, msg, M.MAV_MISSION_INVALID)
+            self.upload = None
+            return
+        item = item_from_message(msg)
+        if not (-(1 << 31) <= item.x < 1 << 31 and -(1 << 31) <= item.y < 1 << 31):
+            # a legacy MISSION_ITEM's degrees past int32 after * 1e7: refused, as ArduPilot
+            # refuses coordinates out of range, before it could break every download
+            self._ack(port, peer, msg, M.MAV_MISSION_INVALID_PARAM6_Y
+                      if -(1 << 31) <= item.x < 1 << 31 else M.MAV_MISSION_INVALID_PARAM5_X)
+            self.upload = None
+            return
+        up.items.append(item)
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request_item(up)
+            return
+        mission = self._vehicle.mission
+        mission.items = up.items
+        self.upload = None
+        mission.current_seq = min(1, len(up.items) - 1) if len(up.items) > 1 else 0
+        self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
+
+    def _on_mission_request_list(self, port: Port, peer: PeerId, msg: Any) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        count = len(self._vehicle.mission.items) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
+        self._vehicle.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                                 count, mtype), peer)
+
+    def _on_mission_request_int(self, port: Port, peer: PeerId, msg: Any) -> None:
+        mission = self._vehicle.mission
+        items = mission.items
+        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
+            self._ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE, getattr(msg, "mission_type", 0))
+            return
+        it = self._home_item() if msg.seq == 0 else items[msg.seq]
+        self._vehicle.send(port, M.MAVLink_mission_item_int_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command,
+            int(it.seq == mission.current_seq), it.autocontinue, it.param1, it.param2,
+            it.param3, it.param4, it.x, it.y, it.z, M.MAV_MISSION_TYPE_MISSION), peer)
+
+    def _on_mission_clear_all(self, port: Port, peer: PeerId, msg: Any) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype == M.MAV_MISSION_TYPE_MISSION:
+            self._vehicle.mission.clear()
+        self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED, mtype)
+
+    def _on_mission_set_current(self, port: Port, peer: PeerId, msg: Any) -> None:
+        self.set_current(msg.seq)
+
+    def _do_set_mission_current(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """MAV_CMD_DO_SET_MISSION_CURRENT: param1 the item."""
+        return self.set_current(int(msg.param1))
