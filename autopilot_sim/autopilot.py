@@ -19,12 +19,13 @@ from autopilot_sim.control import TargetKind
 from autopilot_sim.fleet import Fleet
 from autopilot_sim.ftp import FtpServer
 from autopilot_sim.ftp_files import BoatFilesystem
-from autopilot_sim.hull import wrap_pi
 from autopilot_sim.mission import Mission
 from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
 from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
 from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
+from autopilot_sim.services.commands import CommandService
+from autopilot_sim.services.guided import GuidedSetpoints
 from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
@@ -36,18 +37,6 @@ from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
 
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
-FORCE_ARM_MAGIC = 21196
-POS_IGNORE = 0x007
-VEL_IGNORE = 0x038
-ACC_IGNORE = 0x1C0
-YAW_IGNORE = 0x400
-YAW_RATE_IGNORE = 0x800
-LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
-                          M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
-BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
-GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
-                           M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                           M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 FAILSAFE_GCS = 1 << 2
 #: `Rover::ekf_check`: 10 checks at 10 Hz (1 s) of a bad estimate is the EKF failsafe, and its
 #: "EKF variance" text goes out at most every 30 s.
@@ -92,9 +81,11 @@ class RoverAutopilot:
         self.ports: list[Port] = []
         self.now_us = 0
         self.signing = Signing(self)
+        self.stream_config = StreamConfig(self)
         self.param_protocol = ParamProtocol(self)
         self.mission_protocol = MissionProtocol(self)
-        self.stream_config = StreamConfig(self)
+        self.commands = CommandService(self, {**self.stream_config.commands(), **self.mission_protocol.commands()})
+        self.setpoints = GuidedSetpoints(self)
         if boat.signing_key_hex:
             self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
         self._text_id = 0
@@ -103,10 +94,11 @@ class RoverAutopilot:
             **self.signing.handlers(),
             **self.param_protocol.handlers(),
             **self.mission_protocol.handlers(),
+            **self.commands.handlers(),
+            **self.setpoints.handlers(),
             **self.stream_config.handlers(),
             **{getattr(M, f"MAVLINK_MSG_ID_{name}"): getattr(self, method) for name, method in _HANDLERS.items()},
         }
-        self._service_commands = {**self.stream_config.commands(), **self.mission_protocol.commands()}
         self._start()
 
     def _start(self) -> None:
@@ -160,7 +152,7 @@ class RoverAutopilot:
         ready again, `position_ready_s` after boot."""
         self.now_us = now_us
         self.powered = True
-        n, e = self._est()
+        n, e = self.estimate_ne()
         self.origin_n_m = self.home_n_m = n
         self.origin_e_m = self.home_e_m = e
         self.position_ready_us = now_us + self.position_ready_delay_us
@@ -219,7 +211,7 @@ class RoverAutopilot:
     def _set_target(self, kind: TargetKind, **values: float) -> None:
         ctl, i = self.fleet.ctl, self.index
         if kind == TargetKind.WAYPOINT:
-            self.leg_origin_n_m, self.leg_origin_e_m = self._est()
+            self.leg_origin_n_m, self.leg_origin_e_m = self.estimate_ne()
         ctl.kind[i] = kind
         for name, v in values.items():
             getattr(ctl, name)[i] = v
@@ -241,16 +233,27 @@ class RoverAutopilot:
         length = math.hypot(tn, te)
         if length < 1e-3:
             return 0.0
-        n, e = self._est()
+        n, e = self.estimate_ne()
         return (tn * (e - self.leg_origin_e_m) - te * (n - self.leg_origin_n_m)) / length
 
-    def _est(self) -> tuple[float, float]:
+    def estimate_ne(self) -> tuple[float, float]:
+        """The position estimate (fleet NE m)."""
         return float(self.fleet.est_n_m[self.index]), float(self.fleet.est_e_m[self.index])
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading, rad from north, clockwise."""
+        return float(self.fleet.dyn.yaw_rad[self.index])
+
+    @property
+    def max_speed_mps(self) -> float:
+        """The hull's top speed."""
+        return float(self.fleet.dyn.max_speed_mps[self.index])
 
     def _loiter_here(self) -> None:
         """Boats stop by loitering at their stopping point (`Mode::stop_vehicle`)."""
         f, i = self.fleet, self.index
-        n, e = self._est()
+        n, e = self.estimate_ne()
         u = float(f.dyn.surge_mps[i])
         accel = max(float(f.ctl.accel_max_mps2[i]), 0.1)
         stop_m = u * abs(u) / (2 * accel)
@@ -347,6 +350,19 @@ class RoverAutopilot:
         self.armed = False
         self.fleet.armed[self.index] = False
 
+    def set_nav_speed(self, speed_mps: float) -> None:
+        """Drive at `speed_mps` until the next mode change (DO_CHANGE_SPEED)."""
+        self.nav_speed_mps = speed_mps
+        self.fleet.ctl.speed_max_mps[self.index] = speed_mps
+
+    def guide(self, kind: TargetKind, **values: float) -> None:
+        """A GUIDED target from the GCS: a WAYPOINT, or a heading or turn rate with a speed
+        that must be refreshed within GUID_TIMEOUT (`update`)."""
+        self._set_target(kind, **values)
+        self.guided_attitude_target = kind != TargetKind.WAYPOINT
+        if self.guided_attitude_target:
+            self.guided_last_us = self.now_us
+
     # ---------------------------------------------------------------- receiving
 
     def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
@@ -372,178 +388,6 @@ class RoverAutopilot:
     def _on_heartbeat(self, port: Port, peer: PeerId, msg) -> None:
         if msg.get_srcSystem() == int(self.params.get("SYSID_MYGCS")):
             self.gcs_last_seen_us = self.now_us
-
-    def _on_set_mode(self, port: Port, peer: PeerId, msg) -> None:
-        result = self._set_mode_common(msg.base_mode, msg.custom_mode)
-        # ArduPilot acks SET_MODE with the message id as the "command" (Mission Planner expects it).
-        self.ack(port, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
-
-    def _set_mode_common(self, base_mode: float, custom_mode: float) -> int:
-        if int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return M.MAV_RESULT_ACCEPTED if self.set_mode(int(custom_mode)) else M.MAV_RESULT_FAILED
-        return M.MAV_RESULT_UNSUPPORTED
-
-    def _on_command_long(self, port: Port, peer: PeerId, msg) -> None:
-        self.counters.commands += 1
-        self.ack(port, peer, msg, msg.command, self._command(port, peer, msg, False))
-
-    def _on_command_int(self, port: Port, peer: PeerId, msg) -> None:
-        self.counters.commands += 1
-        self.ack(port, peer, msg, msg.command, self._command(port, peer, msg, True))
-
-    def _command(self, port: Port, peer: PeerId, msg, is_int: bool) -> int:
-        c = msg.command
-        p = (msg.param1, msg.param2, msg.param3, msg.param4)
-        if not all(math.isfinite(v) for v in p):
-            return M.MAV_RESULT_DENIED
-        if c == M.MAV_CMD_DO_SET_MODE:
-            return self._set_mode_common(p[0], p[1])
-        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] == 1.0:
-                ok, why = self.arm(force=int(p[1]) == FORCE_ARM_MAGIC)
-                if not ok:
-                    self.send_text(M.MAV_SEVERITY_CRITICAL, why)
-                return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
-            if p[0] == 0.0:
-                self.disarm()
-                return M.MAV_RESULT_ACCEPTED
-            return M.MAV_RESULT_UNSUPPORTED
-        if c == M.MAV_CMD_REQUEST_MESSAGE:
-            return self._send_once(port, peer, int(p[0]))
-        if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self._send_once(port, peer, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        if c == M.MAV_CMD_GET_HOME_POSITION:
-            return self._send_once(port, peer, M.MAVLINK_MSG_ID_HOME_POSITION)
-        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return M.MAV_RESULT_ACCEPTED if self.set_mode(RoverMode.RTL) else M.MAV_RESULT_FAILED
-        if c == M.MAV_CMD_MISSION_START:
-            if p[0] != 0 or p[1] != 0:
-                return M.MAV_RESULT_DENIED
-            return M.MAV_RESULT_ACCEPTED if self.set_mode(RoverMode.AUTO) else M.MAV_RESULT_FAILED
-        if c == M.MAV_CMD_DO_CHANGE_SPEED:
-            if int(p[0]) not in (M.SPEED_TYPE_AIRSPEED, M.SPEED_TYPE_GROUNDSPEED) or p[1] <= 0:
-                return M.MAV_RESULT_DENIED
-            self.nav_speed_mps = min(p[1], float(self.fleet.dyn.max_speed_mps[self.index]))
-            self.fleet.ctl.speed_max_mps[self.index] = self.nav_speed_mps
-            return M.MAV_RESULT_ACCEPTED
-        if c == M.MAV_CMD_DO_SET_HOME:
-            return self._set_home(p[0] == 1.0, msg, is_int)
-        handler = self._service_commands.get(c)
-        return M.MAV_RESULT_UNSUPPORTED if handler is None else handler(port, peer, msg)
-
-    def _set_home(self, use_current: bool, msg, is_int: bool) -> int:
-        if use_current:
-            self.home_n_m, self.home_e_m = self._est()
-        else:
-            lat_e7 = msg.x if is_int else msg.param5 * 1e7
-            lon_e7 = msg.y if is_int else msg.param6 * 1e7
-            if not (math.isfinite(lat_e7) and math.isfinite(lon_e7)) or abs(lat_e7) > 9e8 or abs(lon_e7) > 1.8e9:
-                return M.MAV_RESULT_DENIED
-            n, e = self.plane.latlon_e7_to_ned(lat_e7, lon_e7)
-            self.home_n_m, self.home_e_m = float(n), float(e)
-        self.broadcast(telemetry.home_position(self, self.now_us))
-        return M.MAV_RESULT_ACCEPTED
-
-    def _send_once(self, port: Port, peer: PeerId, msgid: int) -> int:
-        builder = telemetry.BUILDERS.get(msgid)
-        if builder is None:
-            return M.MAV_RESULT_DENIED
-        msg = builder(self, self.now_us)
-        if msg is not None:
-            self.send(port, msg, peer)
-        return M.MAV_RESULT_ACCEPTED
-
-    # ---- GUIDED setpoints
-
-    def _accepts_setpoint(self, frame: int, frames: frozenset[int]) -> bool:
-        """Rover silently ignores setpoints outside GUIDED, without a position estimate (EKF
-        origin), or in an unsupported frame; counted here."""
-        if self.mode == RoverMode.GUIDED and self.position_ready() and frame in frames:
-            return True
-        self.counters.setpoints_ignored += 1
-        return False
-
-    def _on_set_position_target_local_ned(self, port: Port, peer: PeerId, msg) -> None:
-        if not self._accepts_setpoint(msg.coordinate_frame, LOCAL_FRAMES):
-            return
-        mask = msg.type_mask
-        body = msg.coordinate_frame in BODY_FRAMES
-        yaw = float(self.fleet.dyn.yaw_rad[self.index])
-        point = None
-        if not mask & POS_IGNORE:
-            x, y = msg.x, msg.y
-            if not self._finite(x, y):
-                return
-            n, e = self._est()
-            if body:
-                point = (n + x * math.cos(yaw) - y * math.sin(yaw), e + x * math.sin(yaw) + y * math.cos(yaw))
-            elif msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
-                point = (n + x, e + y)
-            else:
-                point = (self.origin_n_m + x, self.origin_e_m + y)
-        self._guided_common(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, body, yaw,
-                            "SET_POSITION_TARGET_LOCAL_NED")
-
-    def _on_set_position_target_global_int(self, port: Port, peer: PeerId, msg) -> None:
-        if not self._accepts_setpoint(msg.coordinate_frame, GLOBAL_FRAMES):
-            return
-        point = None
-        if not msg.type_mask & POS_IGNORE:
-            if abs(msg.lat_int) > 900_000_000 or abs(msg.lon_int) > 1_800_000_000:
-                self.counters.bad_setpoints += 1
-                return
-            n, e = self.plane.latlon_e7_to_ned(msg.lat_int, msg.lon_int)
-            point = (float(n), float(e))
-        self._guided_common(msg.type_mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, False,
-                            float(self.fleet.dyn.yaw_rad[self.index]), "SET_POSITION_TARGET_GLOBAL_INT")
-
-    def _finite(self, *values: float) -> bool:
-        if all(math.isfinite(v) for v in values):
-            return True
-        self.counters.bad_setpoints += 1
-        self.send_text(M.MAV_SEVERITY_WARNING, "Ignoring setpoint with NaN/inf value")
-        return False
-
-    def _guided_common(self, mask: int, point, vx: float, vy: float, yaw_sp: float,
-                       yaw_rate_sp: float, body: bool, yaw_now: float, name: str) -> None:
-        """Rover's type_mask handling: a group is ignored if any of its bits is set."""
-        vel_ignore = bool(mask & VEL_IGNORE)
-        yaw_ignore = bool(mask & YAW_IGNORE)
-        rate_ignore = bool(mask & YAW_RATE_IGNORE)
-        used = [v for v, ign in ((vx, vel_ignore), (vy, vel_ignore), (yaw_sp, yaw_ignore),
-                                 (yaw_rate_sp, rate_ignore)) if not ign]
-        if not self._finite(*used):
-            return
-        if not mask & ACC_IGNORE:
-            self.send_text(M.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
-            return
-        speed_max = self.speed_default_mps()
-        speed = heading = 0.0
-        if not vel_ignore:
-            speed = min(math.hypot(vx, vy), speed_max)
-            heading = math.atan2(vy, vx) + (yaw_now if body else 0.0)
-        if not yaw_ignore:
-            heading = yaw_sp + (yaw_now if body else 0.0)
-        if not vel_ignore and (not yaw_ignore or not rate_ignore) and vx < 0:
-            speed = -speed
-        heading = float(wrap_pi(heading))
-        if point is not None:
-            self.guided_attitude_target = False
-            self._set_target(TargetKind.WAYPOINT, point_n_m=point[0], point_e_m=point[1])
-            return
-        if not vel_ignore and rate_ignore:
-            self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=speed)
-        elif not vel_ignore and yaw_ignore and not rate_ignore:
-            self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=speed)
-        elif vel_ignore and not yaw_ignore and rate_ignore:
-            self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=0.0)
-        elif vel_ignore and yaw_ignore and not rate_ignore:
-            self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=0.0)
-        else:
-            self.counters.setpoints_ignored += 1
-            return
-        self.guided_attitude_target = True
-        self.guided_last_us = self.now_us
 
     # ---- FTP (autopilot_sim/ftp.py serves the files these providers describe)
 
@@ -576,8 +420,7 @@ class RoverAutopilot:
                 self._set_target(TargetKind.LOITER, point_n_m=float(n), point_e_m=float(e))
                 return
             if it.command == M.MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-                self.nav_speed_mps = it.param2
-                self.fleet.ctl.speed_max_mps[self.index] = it.param2
+                self.set_nav_speed(it.param2)
             self.mission.current_seq += 1
         self._mission_complete()
 
@@ -610,7 +453,7 @@ class RoverAutopilot:
         elif self.mode == RoverMode.AUTO and not self._auto_done and ctl.arrived[i] \
                 and ctl.kind[i] == TargetKind.WAYPOINT:
             seq = self.mission.current_seq
-            n, e = self._est()
+            n, e = self.estimate_ne()
             dist = math.hypot(float(ctl.point_n_m[i]) - n, float(ctl.point_e_m[i]) - e)
             self.broadcast(M.MAVLink_mission_item_reached_message(seq))
             self.send_text(M.MAV_SEVERITY_INFO, f"Reached waypoint #{seq} dist {int(round(dist))}m")
@@ -741,10 +584,5 @@ _BATTERY_PRIORITIES = (5, 2, 1, 4, 3, 0)
 
 _HANDLERS = {
     "HEARTBEAT": "_on_heartbeat",
-    "SET_MODE": "_on_set_mode",
-    "COMMAND_LONG": "_on_command_long",
-    "COMMAND_INT": "_on_command_int",
-    "SET_POSITION_TARGET_LOCAL_NED": "_on_set_position_target_local_ned",
-    "SET_POSITION_TARGET_GLOBAL_INT": "_on_set_position_target_global_int",
     "FILE_TRANSFER_PROTOCOL": "_on_file_transfer_protocol",
 }

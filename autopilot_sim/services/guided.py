@@ -1,0 +1,142 @@
+"""GUIDED setpoints of one boat: SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT, as Rover's
+`handle_set_position_target_local_ned` / `_global_int` turn them into GUIDED targets.
+
+A setpoint is silently ignored outside GUIDED, without a position estimate, or in a frame it
+does not support (counted). Of its type_mask groups (position, velocity, acceleration, yaw,
+yaw rate) a group is ignored if any of its bits is set. A position becomes a waypoint; else a
+velocity (speed held to WP_SPEED/CRUISE_SPEED) and a heading or turn rate become a heading or
+turn-rate target, which the vehicle stops once it is not refreshed within GUID_TIMEOUT.
+Non-finite values are refused with a warning, and so is a setpoint that uses acceleration.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot_sim.control import TargetKind
+from autopilot_sim.hull import wrap_pi
+from autopilot_sim.modes import RoverMode
+from autopilot_sim.port import Port
+from autopilot_sim.services.vehicle import Handler, Vehicle
+from bridge.transport import PeerId
+
+POS_IGNORE = 0x007
+VEL_IGNORE = 0x038
+ACC_IGNORE = 0x1C0
+YAW_IGNORE = 0x400
+YAW_RATE_IGNORE = 0x800
+LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
+                          M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
+                           M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                           M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+
+
+class GuidedSetpoints:
+    """Turns setpoints into `Vehicle.guide` targets; holds no state (the target's freshness
+    is GUIDED mode's, on the vehicle)."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self._vehicle = vehicle
+
+    def handlers(self) -> dict[int, Handler]:
+        return {M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._on_local_ned,
+                M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: self._on_global_int}
+
+    def _accepts(self, frame: int, frames: frozenset[int]) -> bool:
+        """In GUIDED, with a position estimate (EKF origin), in one of `frames`."""
+        v = self._vehicle
+        if v.mode == RoverMode.GUIDED and v.position_ready() and frame in frames:
+            return True
+        v.counters.setpoints_ignored += 1
+        return False
+
+    def _on_local_ned(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """x/y from the EKF origin (LOCAL_NED), from the boat (LOCAL_OFFSET_NED) or along and
+        across its heading (BODY_*), m; velocities and yaw of BODY_* frames relative to it."""
+        if not self._accepts(msg.coordinate_frame, LOCAL_FRAMES):
+            return
+        v = self._vehicle
+        mask = msg.type_mask
+        body = msg.coordinate_frame in BODY_FRAMES
+        yaw = v.yaw_rad
+        point = None
+        if not mask & POS_IGNORE:
+            x, y = msg.x, msg.y
+            if not self._finite(x, y):
+                return
+            n, e = v.estimate_ne()
+            if body:
+                point = (n + x * math.cos(yaw) - y * math.sin(yaw), e + x * math.sin(yaw) + y * math.cos(yaw))
+            elif msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+                point = (n + x, e + y)
+            else:
+                point = (v.origin_n_m + x, v.origin_e_m + y)
+        self._guide(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, body, yaw,
+                    "SET_POSITION_TARGET_LOCAL_NED")
+
+    def _on_global_int(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """lat_int/lon_int in degrees * 1e7 (out of range: refused, counted)."""
+        if not self._accepts(msg.coordinate_frame, GLOBAL_FRAMES):
+            return
+        v = self._vehicle
+        point = None
+        if not msg.type_mask & POS_IGNORE:
+            if abs(msg.lat_int) > 900_000_000 or abs(msg.lon_int) > 1_800_000_000:
+                v.counters.bad_setpoints += 1
+                return
+            n, e = v.plane.latlon_e7_to_ned(msg.lat_int, msg.lon_int)
+            point = (float(n), float(e))
+        self._guide(msg.type_mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, False, v.yaw_rad,
+                    "SET_POSITION_TARGET_GLOBAL_INT")
+
+    def _finite(self, *values: float) -> bool:
+        if all(math.isfinite(x) for x in values):
+            return True
+        v = self._vehicle
+        v.counters.bad_setpoints += 1
+        v.send_text(M.MAV_SEVERITY_WARNING, "Ignoring setpoint with NaN/inf value")
+        return False
+
+    def _guide(self, mask: int, point: tuple[float, float] | None, vx: float, vy: float,
+               yaw_sp: float, yaw_rate_sp: float, body: bool, yaw_now: float, name: str) -> None:
+        """The target of a setpoint: `point` (fleet NE m) if it has one, else from its
+        velocity (m/s), yaw (rad) and yaw rate (rad/s) as `mask` selects them; `yaw_now` the
+        boat's heading, which `body` frames count from."""
+        vel_ignore = bool(mask & VEL_IGNORE)
+        yaw_ignore = bool(mask & YAW_IGNORE)
+        rate_ignore = bool(mask & YAW_RATE_IGNORE)
+        used = [x for x, ign in ((vx, vel_ignore), (vy, vel_ignore), (yaw_sp, yaw_ignore),
+                                 (yaw_rate_sp, rate_ignore)) if not ign]
+        if not self._finite(*used):
+            return
+        v = self._vehicle
+        if not mask & ACC_IGNORE:
+            v.send_text(M.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
+            return
+        speed_max = v.speed_default_mps()
+        speed = heading = 0.0
+        if not vel_ignore:
+            speed = min(math.hypot(vx, vy), speed_max)
+            heading = math.atan2(vy, vx) + (yaw_now if body else 0.0)
+        if not yaw_ignore:
+            heading = yaw_sp + (yaw_now if body else 0.0)
+        if not vel_ignore and (not yaw_ignore or not rate_ignore) and vx < 0:
+            speed = -speed
+        heading = float(wrap_pi(heading))
+        if point is not None:
+            v.guide(TargetKind.WAYPOINT, point_n_m=point[0], point_e_m=point[1])
+        elif not vel_ignore and rate_ignore:
+            v.guide(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=speed)
+        elif not vel_ignore and yaw_ignore and not rate_ignore:
+            v.guide(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=speed)
+        elif vel_ignore and not yaw_ignore and rate_ignore:
+            v.guide(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=0.0)
+        elif vel_ignore and yaw_ignore and not rate_ignore:
+            v.guide(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=0.0)
+        else:
+            v.counters.setpoints_ignored += 1
