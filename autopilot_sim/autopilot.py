@@ -1,8 +1,11 @@
-"""One simulated ArduPilot Rover (boat frame) autopilot: modes, arming, GUIDED setpoints,
-AUTO missions, RTL, the GCS failsafe, parameters, telemetry streams and signing.
+"""One simulated ArduPilot Rover (boat frame) autopilot: its modes, arming, navigation
+targets (GUIDED, AUTO missions, RTL) and links, composed with its MAVLink microservices.
 
-Behaviour follows Rover's sources (`Rover/GCS_MAVLink_Rover.cpp`, `mode_guided.cpp`,
-`failsafe.cpp`, `GCS_Common.cpp`); `docs/autopilot.md` lists what is matched and what is not.
+Each microservice (commands, GUIDED setpoints, parameters, missions, stream rates, signing,
+FTP, failsafes) is a class of `autopilot_sim.services` that sees this boat through the narrow
+`services.vehicle.Vehicle` interface; `receive` routes each message id to the service that
+handles it. Behaviour follows Rover's sources (`Rover/GCS_MAVLink_Rover.cpp`, `mode.cpp`,
+`mode_guided.cpp`, `mode_auto.cpp`); `docs/autopilot.md` lists what is matched and what is not.
 The boat's physics live in the shared `Fleet` arrays at `index`; this class only decides the
 navigation target and talks MAVLink.
 """
@@ -14,38 +17,32 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim import telemetry
-from autopilot_sim.battery import BatteryFailsafe, BatteryMonitor
 from autopilot_sim.control import TargetKind
 from autopilot_sim.fleet import Fleet
-from autopilot_sim.ftp import FtpServer
-from autopilot_sim.ftp_files import BoatFilesystem
 from autopilot_sim.mission import Mission
 from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
 from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
 from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
 from autopilot_sim.services.commands import CommandService
+from autopilot_sim.services.failsafes import BatteryFailsafeHandler, EkfFailsafe, GcsFailsafe
+from autopilot_sim.services.file_transfer import FileTransfer
 from autopilot_sim.services.guided import GuidedSetpoints
 from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
-from autopilot_sim.services.vehicle import BoatCounters, Handler
+from autopilot_sim.services.vehicle import BoatCounters, Handler, Service
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_codec import Frame, MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
 
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
-FAILSAFE_GCS = 1 << 2
-#: `Rover::ekf_check`: 10 checks at 10 Hz (1 s) of a bad estimate is the EKF failsafe, and its
-#: "EKF variance" text goes out at most every 30 s.
-EKF_CHECK_ITERATIONS = 10
-EKF_WARNING_US = 30_000_000
 
 
 class RoverAutopilot:
-    """Boat `index` of `fleet`, system id `sysid`."""
+    """Boat `index` of `fleet`, system id `sysid`: the `Vehicle` its services see."""
 
     def __init__(self, index: int, sysid: int, fleet: Fleet, plane: LocalTangentPlane,
                  boat: BoatConfig, fleet_cfg: FleetConfig) -> None:
@@ -86,46 +83,32 @@ class RoverAutopilot:
         self.mission_protocol = MissionProtocol(self)
         self.commands = CommandService(self, {**self.stream_config.commands(), **self.mission_protocol.commands()})
         self.setpoints = GuidedSetpoints(self)
+        self.file_transfer = FileTransfer(self, self.param_protocol.ftp_rows, self.mission_protocol.ftp_mission)
+        self.gcs_failsafe = GcsFailsafe(self)
+        self.ekf_failsafe = EkfFailsafe(self)
+        self.battery_failsafe = BatteryFailsafeHandler(self, fleet.battery, index)
         if boat.signing_key_hex:
             self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
         self._text_id = 0
+        services: tuple[Service, ...] = (self.signing, self.stream_config, self.param_protocol,
+                                         self.mission_protocol, self.commands, self.setpoints,
+                                         self.file_transfer, self.gcs_failsafe)
         #: Message id -> the handler of the service that serves it.
-        self._handlers: dict[int, Handler] = {
-            **self.signing.handlers(),
-            **self.param_protocol.handlers(),
-            **self.mission_protocol.handlers(),
-            **self.commands.handlers(),
-            **self.setpoints.handlers(),
-            **self.stream_config.handlers(),
-            **{getattr(M, f"MAVLINK_MSG_ID_{name}"): getattr(self, method) for name, method in _HANDLERS.items()},
-        }
+        self._handlers: dict[int, Handler] = {msgid: handler for service in services
+                                              for msgid, handler in service.handlers().items()}
         self._start()
 
     def _start(self) -> None:
-        """The state an autopilot starts with: MANUAL, disarmed, motors off, no GCS seen, no
-        failsafe, no FTP session. Parameters, the mission and the signing key live in
-        storage and are not touched."""
+        """The state the vehicle starts with: MANUAL, disarmed, motors off. Parameters and
+        the mission live in storage and are not touched."""
         self.mode = RoverMode.MANUAL
         self.armed = False
         self.fleet.armed[self.index] = False
-        self.ftp = FtpServer(BoatFilesystem(self.param_protocol.ftp_rows, self.mission_protocol.ftp_mission))
-        # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
+        # GUIDED heading/turn-rate target freshness.
         self.guided_attitude_target = False
         self.guided_last_us = 0
-        self.gcs_last_seen_us: int | None = None
-        self.failsafe_bits = 0
-        self.failsafe_triggered = 0
-        self.failsafe_start_us = 0
-        # `Rover::ekf_check`'s state: iterations with a bad estimate, and the failsafe.
-        self.ekf_fail_count = 0
-        self.ekf_failsafe = False
-        self._ekf_warned_us: int | None = None
         self.nav_speed_mps: float | None = None
-        self._rtl_holding = False
         self._auto_done = False
-        self.mission_protocol.restart()
-        self.battery_monitor = BatteryMonitor()
-        self.battery_priority = len(_BATTERY_PRIORITIES)  # rank of the last battery action taken
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m
         self.apply_params()
@@ -147,9 +130,10 @@ class RoverAutopilot:
 
     def boot(self, now_us: int) -> None:
         """Power on again, as ArduPilot boots: parameters, mission and signing key kept (they
-        are in storage), everything else as at start (`_start`), stream rates back to their
-        SRn_* defaults, and the EKF origin and home set where the boat is once its position is
-        ready again, `position_ready_s` after boot."""
+        are in storage), everything else as at start (`_start`): no FTP session, no upload,
+        no GCS seen, no failsafe, stream rates back to their SRn_* defaults; and the EKF
+        origin and home set where the boat is once its position is ready again,
+        `position_ready_s` after boot."""
         self.now_us = now_us
         self.powered = True
         n, e = self.estimate_ne()
@@ -157,8 +141,9 @@ class RoverAutopilot:
         self.origin_e_m = self.home_e_m = e
         self.position_ready_us = now_us + self.position_ready_delay_us
         self._start()
-        for port in self.ports:
-            self.stream_config.reset(port)
+        for service in (self.file_transfer, self.mission_protocol, self.gcs_failsafe,
+                        self.ekf_failsafe, self.battery_failsafe, self.stream_config):
+            service.restart()
 
     # ---------------------------------------------------------------- links and sending
 
@@ -295,7 +280,7 @@ class RoverAutopilot:
         for port in self.ports:
             self.stream_config.reschedule(port)
 
-    # ---------------------------------------------------------------- modes and arming
+    # ---------------------------------------------------------------- modes, arming, targets
 
     def set_mode(self, mode_number: int) -> bool:
         """Change mode as Rover's `set_mode` does; False (with STATUSTEXT) if refused."""
@@ -324,7 +309,6 @@ class RoverAutopilot:
         elif mode in (RoverMode.LOITER, RoverMode.GUIDED):
             self._loiter_here()
         elif mode == RoverMode.RTL:
-            self._rtl_holding = False
             speed = self.params.get("RTL_SPEED")
             if speed > 0:
                 self.fleet.ctl.speed_max_mps[self.index] = speed
@@ -363,38 +347,7 @@ class RoverAutopilot:
         if self.guided_attitude_target:
             self.guided_last_us = self.now_us
 
-    # ---------------------------------------------------------------- receiving
-
-    def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
-        """Handle one decoded message that arrived on `port` from `peer`."""
-        self.now_us = now_us
-        signing = self.signing
-        if signing.verifier is not None and not signing.accepts(port, frame):
-            return
-        target = getattr(msg, "target_system", None)
-        if target is not None and target not in (0, self.sysid):
-            self.counters.foreign_target += 1
-            return
-        tcomp = getattr(msg, "target_component", None)
-        if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
-            self.counters.foreign_target += 1
-            return
-        handler = self._handlers.get(frame.msgid)
-        if handler is not None:
-            handler(port, peer, msg)
-
-    # ---- handlers (one per message type)
-
-    def _on_heartbeat(self, port: Port, peer: PeerId, msg) -> None:
-        if msg.get_srcSystem() == int(self.params.get("SYSID_MYGCS")):
-            self.gcs_last_seen_us = self.now_us
-
-    # ---- FTP (autopilot_sim/ftp.py serves the files these providers describe)
-
-    def _on_file_transfer_protocol(self, port: Port, peer: PeerId, msg) -> None:
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        for payload in self.ftp.handle(bytes(msg.payload), (port, peer, *src), self.now_us):
-            self.send(port, M.MAVLink_file_transfer_protocol_message(0, *src, payload), peer)
+    # ---------------------------------------------------------------- AUTO
 
     def restart_mission_item(self) -> None:
         """The current mission item was moved: AUTO starts it afresh (other modes start it
@@ -431,7 +384,27 @@ class RoverAutopilot:
         self.set_mode(RoverMode.LOITER if behave == 1 else
                       RoverMode.MANUAL if behave == 3 else RoverMode.HOLD)
 
-    # ---------------------------------------------------------------- periodic logic
+    # ---------------------------------------------------------------- receiving
+
+    def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
+        """Handle one decoded message that arrived on `port` from `peer`."""
+        self.now_us = now_us
+        signing = self.signing
+        if signing.verifier is not None and not signing.accepts(port, frame):
+            return
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            self.counters.foreign_target += 1
+            return
+        tcomp = getattr(msg, "target_component", None)
+        if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
+            self.counters.foreign_target += 1
+            return
+        handler = self._handlers.get(frame.msgid)
+        if handler is not None:
+            handler(port, peer, msg)
+
+    # ---------------------------------------------------------------- the 10 Hz loop
 
     def update(self, now_us: int) -> None:
         """Rover's slower loops (10 Hz here): guided timeout, arrivals, failsafe, uploads."""
@@ -460,129 +433,7 @@ class RoverAutopilot:
             self.mission.current_seq += 1
             self._auto_start_item()
             self.broadcast(telemetry.mission_current(self, now_us))
-        self._gcs_failsafe_check(now_us)
-        self._ekf_failsafe_check(now_us)
-        self._battery_failsafe_check(now_us)
+        self.gcs_failsafe.check(now_us)
+        self.ekf_failsafe.check(now_us)
+        self.battery_failsafe.check(now_us)
         self.mission_protocol.check_upload(now_us)
-
-    def _gcs_failsafe_check(self, now_us: int) -> None:
-        """`Rover::gcs_failsafe_check` + `failsafe_trigger`: the GCS is lost after
-        FS_GCS_TIMEOUT without its heartbeat; the action runs once the loss has lasted
-        FS_TIMEOUT more, unless in RTL (or HOLD without FS_OPTIONS bit 0)."""
-        p = self.params
-        enabled = int(p.get("FS_GCS_ENABLE"))
-        if enabled == 0 or self.gcs_last_seen_us is None:
-            on = False
-        else:
-            on = now_us - self.gcs_last_seen_us >= p.get("FS_GCS_TIMEOUT") * 1e6
-        old_bits = self.failsafe_bits
-        self.failsafe_bits = (old_bits | FAILSAFE_GCS) if on else (old_bits & ~FAILSAFE_GCS)
-        if old_bits == 0 and self.failsafe_bits != 0:
-            self.failsafe_start_us = now_us
-        if self.failsafe_triggered and self.failsafe_bits == 0:
-            self.send_text(M.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")
-        self.failsafe_triggered &= self.failsafe_bits
-        active_in_hold = int(p.get("FS_OPTIONS")) & 1
-        if (self.failsafe_triggered == 0 and self.failsafe_bits != 0
-                and now_us - self.failsafe_start_us > p.get("FS_TIMEOUT") * 1e6
-                and self.mode != RoverMode.RTL
-                and (self.mode != RoverMode.HOLD or active_in_hold)):
-            self.failsafe_triggered = self.failsafe_bits
-            self.send_text(M.MAV_SEVERITY_WARNING, "GCS Failsafe")
-            if self.mode == RoverMode.AUTO and enabled == 2:
-                self.send_text(M.MAV_SEVERITY_WARNING, "Failsafe - Continuing Auto Mode")
-                return
-            action = int(p.get("FS_ACTION"))
-            if action in (1, 3):
-                if not self.set_mode(RoverMode.RTL):
-                    self.set_mode(RoverMode.HOLD)
-            elif action in (2, 4):
-                self.set_mode(RoverMode.HOLD)
-
-    def _ekf_failsafe_check(self, now_us: int) -> None:
-        """`Rover::ekf_check` (10 Hz): while armed, each check with an unusable position
-        estimate counts up; the 10th (1 s) is the EKF failsafe ("EKF variance", at most every
-        30 s, then "EKF failsafe!"), and with FS_EKF_ACTION 1 a mode that needs a position
-        switches to HOLD. Good checks count back down, and at 0 it clears ("EKF failsafe
-        cleared"); disarmed, or with FS_EKF_THRESH <= 0, it clears at once. The mode is not
-        restored: the GCS asks again."""
-        if not self.armed or self.params.get("FS_EKF_THRESH") <= 0:
-            self.ekf_fail_count = 0
-            self._ekf_failsafe_off()
-            return
-        if not self.position_ready(now_us):
-            if self.ekf_fail_count < EKF_CHECK_ITERATIONS:
-                self.ekf_fail_count += 1
-                if self.ekf_fail_count == EKF_CHECK_ITERATIONS:
-                    if self._ekf_warned_us is None or now_us - self._ekf_warned_us > EKF_WARNING_US:
-                        self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF variance")
-                        self._ekf_warned_us = now_us
-                    self._ekf_failsafe_on()
-        elif self.ekf_fail_count > 0:
-            self.ekf_fail_count -= 1
-            if self.ekf_fail_count == 0:
-                self._ekf_failsafe_off()
-
-    def _ekf_failsafe_on(self) -> None:
-        if self.ekf_failsafe:
-            return
-        self.ekf_failsafe = True
-        self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe!")
-        if self.mode in POSITION_MODES and int(self.params.get("FS_EKF_ACTION")) != 0:
-            self.set_mode(RoverMode.HOLD)
-
-    def _ekf_failsafe_off(self) -> None:
-        if self.ekf_failsafe:
-            self.ekf_failsafe = False
-            self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
-
-    def _battery_failsafe_check(self, now_us: int) -> None:
-        """`AP_BattMonitor::check_failsafes` + `Rover::handle_battery_failsafe`: on reaching
-        the low or critical level, "Battery 1 is low|critical <V>V used <mAh> mAh", then the
-        level's action (BATT_FS_LOW_ACT / BATT_FS_CRT_ACT: 0 none, 1 RTL else HOLD, 2 HOLD,
-        3 SmartRTL else RTL else HOLD, 4 SmartRTL else HOLD, 5 disarm, 6 LOITER else HOLD),
-        taken only if it ranks at least as high as any battery action taken before (Rover's
-        `_failsafe_priorities`: disarm, HOLD, RTL, SmartRTL/HOLD, SmartRTL, none)."""
-        p = self.params
-        if p.get("BATT_MONITOR") == 0:
-            return
-        bat, i = self.fleet.battery, self.index
-        sagged = p.get("BATT_FS_VOLTSRC") == 0
-        voltage = float(bat.voltage_v[i] if sagged else bat.resting_voltage_v[i])
-        remaining = float(bat.capacity_mah[i] - bat.consumed_mah[i])
-        level = self.battery_monitor.check(now_us, self.armed, voltage, remaining, p)
-        if level is None:
-            return
-        name = "critical" if level == BatteryFailsafe.CRITICAL else "low"
-        self.send_text(M.MAV_SEVERITY_WARNING, f"Battery 1 is {name} {float(bat.voltage_v[i]):.2f}V "
-                                               f"used {float(bat.consumed_mah[i]):.0f} mAh")
-        action = int(p.get("BATT_FS_CRT_ACT" if level == BatteryFailsafe.CRITICAL else "BATT_FS_LOW_ACT"))
-        priority = _BATTERY_PRIORITIES.index(action) if action in _BATTERY_PRIORITIES else len(_BATTERY_PRIORITIES)
-        if priority > self.battery_priority:
-            return
-        self.battery_priority = priority
-        chain = _BATTERY_ACTIONS.get(action)
-        if chain is None:
-            if action == 5:
-                self.disarm()
-            return
-        for mode in chain:
-            if self.set_mode(mode):
-                return
-
-
-#: Battery failsafe actions (Rover's FailsafeAction) as the modes tried in turn.
-_BATTERY_ACTIONS = {
-    1: (RoverMode.RTL, RoverMode.HOLD),
-    2: (RoverMode.HOLD,),
-    3: (RoverMode.SMART_RTL, RoverMode.RTL, RoverMode.HOLD),
-    4: (RoverMode.SMART_RTL, RoverMode.HOLD),
-    6: (RoverMode.LOITER, RoverMode.HOLD),
-}
-#: Rover's `_failsafe_priorities`, highest first; an action not listed ranks below them all.
-_BATTERY_PRIORITIES = (5, 2, 1, 4, 3, 0)
-
-_HANDLERS = {
-    "HEARTBEAT": "_on_heartbeat",
-    "FILE_TRANSFER_PROTOCOL": "_on_file_transfer_protocol",
-}

@@ -118,7 +118,7 @@ def heartbeat(b: RoverAutopilot):
         base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
     if b.armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if b.failsafe_triggered:
+    if b.gcs_failsafe.triggered:
         status = M.MAV_STATE_CRITICAL
     elif mode == RoverMode.HOLD:
         status = M.MAV_STATE_STANDBY
@@ -161,7 +161,7 @@ def sensor_bits(b: RoverAutopilot, now_us: int) -> tuple[int, int, int]:
     if b.params.get("BATT_MONITOR") != 0:
         present |= M.MAV_SYS_STATUS_SENSOR_BATTERY
         enabled |= M.MAV_SYS_STATUS_SENSOR_BATTERY
-        if b.battery_monitor.level == BatteryFailsafe.NONE:
+        if b.battery_failsafe.monitor.level == BatteryFailsafe.NONE:
             health |= M.MAV_SYS_STATUS_SENSOR_BATTERY
     if b.mode not in _UNSTABILISED_MODES:
         enabled |= _STABILISED
@@ -196,7 +196,7 @@ def battery_status(b: RoverAutopilot, now_us: int):
         0, M.MAV_BATTERY_FUNCTION_UNKNOWN, M.MAV_BATTERY_TYPE_UNKNOWN, 32767, cells,
         int(round(float(bat.current_a[i]) * 100)), int(round(float(bat.consumed_mah[i]))),
         int(round(float(bat.consumed_wh[i]) * 36)), bat.remaining_pct(i), 0,
-        _CHARGE_STATE[b.battery_monitor.level], [0, 0, 0, 0], 0, 0)
+        _CHARGE_STATE[b.battery_failsafe.monitor.level], [0, 0, 0, 0], 0, 0)
 
 
 def ekf_status_report(b: RoverAutopilot, now_us: int):

@@ -223,7 +223,7 @@ class FaultMonitor:
                     r["guided_timeout_after_s"] = round(after, 3)
                 if r["stopped_after_s"] is None and speed_mps < STOPPED_MPS:
                     r["stopped_after_s"] = round(after, 3)
-                if r["failsafe_after_s"] is None and (boat.failsafe_triggered or boat.ekf_failsafe):
+                if r["failsafe_after_s"] is None and (boat.gcs_failsafe.triggered or boat.ekf_failsafe.active):
                     r["failsafe_after_s"] = round(after, 3)
                 if (r["resumed_after_s"] is None and stop <= now_us and boat.mode == RoverMode.GUIDED
                         and boat.armed and speed_mps > MOVING_MPS):

@@ -64,11 +64,12 @@ class StreamConfig:
         port.schedule = sched
         port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
 
-    def reset(self, port: Port) -> None:
-        """Back to the `SRn_*` rates alone, everything due now (a boot)."""
-        port.overrides_us.clear()
-        port.next_due_us.clear()
-        self.reschedule(port)
+    def restart(self) -> None:
+        """A boot: every port back to its `SRn_*` rates alone, everything due now."""
+        for port in self._vehicle.ports:
+            port.overrides_us.clear()
+            port.next_due_us.clear()
+            self.reschedule(port)
 
     @staticmethod
     def _schedulable(msgid: int) -> bool:

@@ -190,7 +190,7 @@ def test_five_sessions_then_no_session_until_one_has_been_idle_3_s(ftp, tcp_rig)
                        data=path("@PARAM/param.pck") if s == 0 else b"").opcode == Op.ACK
     busy = ftp.one(Op.NONE, session=9)
     assert nak(busy) == (FtpError.NO_SESSIONS_AVAILABLE,)
-    assert tcp_rig.host.boats[0].ftp.counters.no_session == 1
+    assert tcp_rig.host.boats[0].file_transfer.server.counters.no_session == 1
     tcp_rig.host.run_for(3.1)
     # the same request again is run afresh (a NoSessionsAvailable reply is never replayed),
     # taking over session 0, the oldest, whose file is closed
@@ -338,7 +338,7 @@ def test_hostile_ftp_frames_over_tcp_get_naks_and_the_boat_flies_on(payloads):
     try:
         for payload in payloads:
             c.send(c.mav.file_transfer_protocol_encode(0, 1, 1, Packet.parse(payload).pack()))
-        server = host.boats[0].ftp
+        server = host.boats[0].file_transfer.server
         assert run_until(host, [c], lambda: server.counters.requests == len(payloads), 2.0)
         host.run_for(0.1)
         c.poll()

@@ -107,11 +107,11 @@ def test_a_gps_loss_fires_the_ekf_failsafe_silences_detections_and_the_boat_rejo
         sent = pub.seq
         assert not boat.position_ready()
         m.run_for(1.5)
-        assert boat.ekf_failsafe and boat.mode == RoverMode.HOLD
+        assert boat.ekf_failsafe.active and boat.mode == RoverMode.HOLD
         m.run_for(8.0)
         assert pub.seq == sent  # nothing placed, nothing sent
         m.run_for(5.0)
-        assert boat.position_ready() and not boat.ekf_failsafe and boat.mode == RoverMode.GUIDED
+        assert boat.position_ready() and not boat.ekf_failsafe.active and boat.mode == RoverMode.GUIDED
         assert pub.seq > sent
     finally:
         m.close()
@@ -123,7 +123,7 @@ def test_a_central_radio_outage_cuts_the_boat_off_both_ways_and_it_rejoins(tmp_p
         m.run_for(20.0)
         v, boat = m.vehicles()[5], m.host.boats[4]
         assert not v.alive(m.now_us) and boat.counters.guided_timeouts >= 1
-        assert boat.gcs_last_seen_us < 15_100_000  # it heard nothing either
+        assert boat.gcs_failsafe.last_seen_us < 15_100_000  # it heard nothing either
         m.run_for(10.0)
         assert v.alive(m.now_us) and boat.mode == RoverMode.GUIDED
         assert m.boats.plane.snapshot()["detections"]["muted"] > 0

@@ -115,10 +115,10 @@ def test_the_boat_failsafe_watches_the_planner_heartbeat_as_sysid_255():
     host, [(gcs, _)] = _rig([BoatConfig(params={"FS_GCS_ENABLE": 1})])
     assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
     host.run_for(10.0)
-    assert host.boats[0].mode.value == GUIDED and host.boats[0].failsafe_bits == 0
+    assert host.boats[0].mode.value == GUIDED and host.boats[0].gcs_failsafe.bits == 0
     host.tick_hooks.clear()  # the planner stops: no more heartbeats
     host.run_for(10.0)
-    assert host.boats[0].failsafe_bits != 0 and host.boats[0].mode.value != GUIDED
+    assert host.boats[0].gcs_failsafe.bits != 0 and host.boats[0].mode.value != GUIDED
 
 
 def test_a_silent_boat_is_not_alive_and_rejoins_when_it_heartbeats_again():
