@@ -339,13 +339,22 @@ class RoverAutopilot:
         self.nav_speed_mps = speed_mps
         self.fleet.ctl.speed_max_mps[self.index] = speed_mps
 
-    def guide(self, kind: TargetKind, **values: float) -> None:
-        """A GUIDED target from the GCS: a WAYPOINT, or a heading or turn rate with a speed
-        that must be refreshed within GUID_TIMEOUT (`update`)."""
-        self._set_target(kind, **values)
-        self.guided_attitude_target = kind != TargetKind.WAYPOINT
-        if self.guided_attitude_target:
-            self.guided_last_us = self.now_us
+    # GUIDED targets from the GCS, as `ModeGuided::set_desired_*`: a heading or turn rate with
+    # a speed must be refreshed within GUID_TIMEOUT (`update`), a location need not.
+
+    def guide_to_location(self, north_m: float, east_m: float) -> None:
+        self.guided_attitude_target = False
+        self._set_target(TargetKind.WAYPOINT, point_n_m=north_m, point_e_m=east_m)
+
+    def guide_heading_and_speed(self, heading_rad: float, speed_mps: float) -> None:
+        self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading_rad, speed_mps=speed_mps)
+        self.guided_attitude_target = True
+        self.guided_last_us = self.now_us
+
+    def guide_turn_rate_and_speed(self, turn_rate_rps: float, speed_mps: float) -> None:
+        self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=turn_rate_rps, speed_mps=speed_mps)
+        self.guided_attitude_target = True
+        self.guided_last_us = self.now_us
 
     # ---------------------------------------------------------------- AUTO
 

@@ -16,7 +16,6 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from autopilot_sim.control import TargetKind
 from autopilot_sim.hull import wrap_pi
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
@@ -37,8 +36,8 @@ GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
 
 
 class GuidedSetpoints:
-    """Turns setpoints into `Vehicle.guide` targets; holds no state (the target's freshness
-    is GUIDED mode's, on the vehicle)."""
+    """Turns setpoints into the vehicle's GUIDED targets; holds no state (the target's
+    freshness is GUIDED mode's, on the vehicle)."""
 
     def __init__(self, vehicle: Vehicle) -> None:
         self._vehicle = vehicle
@@ -63,7 +62,7 @@ class GuidedSetpoints:
         v = self._vehicle
         mask = msg.type_mask
         body = msg.coordinate_frame in BODY_FRAMES
-        yaw = v.yaw_rad
+        yaw = v.yaw_rad if body else 0.0
         point = None
         if not mask & POS_IGNORE:
             x, y = msg.x, msg.y
@@ -76,8 +75,7 @@ class GuidedSetpoints:
                 point = (n + x, e + y)
             else:
                 point = (v.origin_n_m + x, v.origin_e_m + y)
-        self._guide(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, body, yaw,
-                    "SET_POSITION_TARGET_LOCAL_NED")
+        self._guide(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, yaw, "SET_POSITION_TARGET_LOCAL_NED")
 
     def _on_global_int(self, port: Port, peer: PeerId, msg: Any) -> None:
         """lat_int/lon_int in degrees * 1e7 (out of range: refused, counted)."""
@@ -91,7 +89,7 @@ class GuidedSetpoints:
                 return
             n, e = v.plane.latlon_e7_to_ned(msg.lat_int, msg.lon_int)
             point = (float(n), float(e))
-        self._guide(msg.type_mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, False, v.yaw_rad,
+        self._guide(msg.type_mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, 0.0,
                     "SET_POSITION_TARGET_GLOBAL_INT")
 
     def _finite(self, *values: float) -> bool:
@@ -103,10 +101,10 @@ class GuidedSetpoints:
         return False
 
     def _guide(self, mask: int, point: tuple[float, float] | None, vx: float, vy: float,
-               yaw_sp: float, yaw_rate_sp: float, body: bool, yaw_now: float, name: str) -> None:
+               yaw_sp: float, yaw_rate_sp: float, yaw_offset_rad: float, name: str) -> None:
         """The target of a setpoint: `point` (fleet NE m) if it has one, else from its
-        velocity (m/s), yaw (rad) and yaw rate (rad/s) as `mask` selects them; `yaw_now` the
-        boat's heading, which `body` frames count from."""
+        velocity (m/s), yaw (rad) and yaw rate (rad/s) as `mask` selects them. Velocity and
+        yaw count from `yaw_offset_rad`: the boat's heading in body frames, else 0."""
         vel_ignore = bool(mask & VEL_IGNORE)
         yaw_ignore = bool(mask & YAW_IGNORE)
         rate_ignore = bool(mask & YAW_RATE_IGNORE)
@@ -122,21 +120,21 @@ class GuidedSetpoints:
         speed = heading = 0.0
         if not vel_ignore:
             speed = min(math.hypot(vx, vy), speed_max)
-            heading = math.atan2(vy, vx) + (yaw_now if body else 0.0)
+            heading = math.atan2(vy, vx) + yaw_offset_rad
         if not yaw_ignore:
-            heading = yaw_sp + (yaw_now if body else 0.0)
+            heading = yaw_sp + yaw_offset_rad
         if not vel_ignore and (not yaw_ignore or not rate_ignore) and vx < 0:
             speed = -speed
         heading = float(wrap_pi(heading))
         if point is not None:
-            v.guide(TargetKind.WAYPOINT, point_n_m=point[0], point_e_m=point[1])
+            v.guide_to_location(*point)
         elif not vel_ignore and rate_ignore:
-            v.guide(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=speed)
+            v.guide_heading_and_speed(heading, speed)
         elif not vel_ignore and yaw_ignore and not rate_ignore:
-            v.guide(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=speed)
+            v.guide_turn_rate_and_speed(yaw_rate_sp, speed)
         elif vel_ignore and not yaw_ignore and rate_ignore:
-            v.guide(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=0.0)
+            v.guide_heading_and_speed(heading, 0.0)
         elif vel_ignore and yaw_ignore and not rate_ignore:
-            v.guide(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=0.0)
+            v.guide_turn_rate_and_speed(yaw_rate_sp, 0.0)
         else:
             v.counters.setpoints_ignored += 1

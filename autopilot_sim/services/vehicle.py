@@ -12,7 +12,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from autopilot_sim.control import TargetKind
 from autopilot_sim.mission import Mission
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.params import ParamTable
@@ -114,9 +113,14 @@ class Vehicle(Protocol):
     def set_nav_speed(self, speed_mps: float) -> None:
         """Drive at `speed_mps` until the next mode change (DO_CHANGE_SPEED)."""
 
-    def guide(self, kind: TargetKind, **values: float) -> None:
-        """A GUIDED target from the GCS: a WAYPOINT, or a heading or turn rate with a speed
-        that must be refreshed within GUID_TIMEOUT."""
+    def guide_to_location(self, north_m: float, east_m: float) -> None:
+        """GUIDED drives to a point (`ModeGuided::set_desired_location`)."""
+
+    def guide_heading_and_speed(self, heading_rad: float, speed_mps: float) -> None:
+        """GUIDED holds a heading and speed, until not refreshed within GUID_TIMEOUT."""
+
+    def guide_turn_rate_and_speed(self, turn_rate_rps: float, speed_mps: float) -> None:
+        """GUIDED holds a turn rate and speed, until not refreshed within GUID_TIMEOUT."""
 
     def restart_mission_item(self) -> None:
         """The current mission item was moved: AUTO starts it afresh."""
