@@ -13,6 +13,7 @@ navigation target and talks MAVLink.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -32,13 +33,37 @@ from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
-from autopilot_sim.services.vehicle import BoatCounters, Handler, Service
+from autopilot_sim.services.vehicle import BoatCounters, Service
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_codec import Frame, MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
 
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
+#: The services of a boat that serve messages or commands: the boat's attribute holding
+#: each, and its class.
+_ROUTED: tuple[tuple[str, type[Service]], ...] = (
+    ("signing", Signing), ("stream_config", StreamConfig), ("param_protocol", ParamProtocol),
+    ("mission_protocol", MissionProtocol), ("commands", CommandService),
+    ("setpoints", GuidedSetpoints), ("file_transfer", FileTransfer), ("gcs_failsafe", GcsFailsafe))
+
+
+def _routes(tables: Iterable[tuple[str, dict[int, Callable]]]) -> dict[int, tuple[str, Callable]]:
+    """Id -> (the attribute of the service that serves it, its function), from each routed
+    service's (attribute, table); an id two services claim is an error."""
+    routes: dict[int, tuple[str, Callable]] = {}
+    for name, table in tables:
+        for key, function in table.items():
+            if key in routes:
+                raise ValueError(f"id {key} is served by both {routes[key][0]} and {name}")
+            routes[key] = (name, function)
+    return routes
+
+
+#: Message id -> its service and handler, and command id -> its service and function: one
+#: table each for every boat, built once.
+_ROUTES = _routes((name, cls.HANDLERS) for name, cls in _ROUTED)
+_COMMAND_ROUTES = _routes((name, cls.COMMANDS) for name, cls in _ROUTED)
 
 
 class RoverAutopilot:
@@ -81,7 +106,7 @@ class RoverAutopilot:
         self.stream_config = StreamConfig(self)
         self.param_protocol = ParamProtocol(self)
         self.mission_protocol = MissionProtocol(self)
-        self.commands = CommandService(self, {**self.stream_config.commands(), **self.mission_protocol.commands()})
+        self.commands = CommandService(self)
         self.setpoints = GuidedSetpoints(self)
         self.file_transfer = FileTransfer(self, self.param_protocol.ftp_rows, self.mission_protocol.ftp_mission)
         self.gcs_failsafe = GcsFailsafe(self)
@@ -90,12 +115,6 @@ class RoverAutopilot:
         if boat.signing_key_hex:
             self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
         self._text_id = 0
-        services: tuple[Service, ...] = (self.signing, self.stream_config, self.param_protocol,
-                                         self.mission_protocol, self.commands, self.setpoints,
-                                         self.file_transfer, self.gcs_failsafe)
-        #: Message id -> the handler of the service that serves it.
-        self._handlers: dict[int, Handler] = {msgid: handler for service in services
-                                              for msgid, handler in service.handlers().items()}
         self._start()
 
     def _start(self) -> None:
@@ -409,9 +428,19 @@ class RoverAutopilot:
         if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
             self.counters.foreign_target += 1
             return
-        handler = self._handlers.get(frame.msgid)
-        if handler is not None:
-            handler(port, peer, msg)
+        route = _ROUTES.get(frame.msgid)
+        if route is not None:
+            service, handle = route
+            handle(getattr(self, service), port, peer, msg)
+
+    def run_command(self, port: Port, peer: PeerId, msg) -> int:
+        """Run COMMAND_LONG / COMMAND_INT `msg` by the service that serves its command id:
+        MAV_RESULT (UNSUPPORTED if none does)."""
+        route = _COMMAND_ROUTES.get(msg.command)
+        if route is None:
+            return M.MAV_RESULT_UNSUPPORTED
+        service, run = route
+        return run(getattr(self, service), port, peer, msg)
 
     # ---------------------------------------------------------------- the 10 Hz loop
 

@@ -2,7 +2,8 @@
 
 Each service is a small class that keeps only its own state and sees the boat through the
 narrow `vehicle.Vehicle` interface; `RoverAutopilot` composes them and routes every incoming
-message id to the service that handles it (`Service.handlers`, one table built per boat).
+message id and command id to the service that serves it (`Service.HANDLERS`, `COMMANDS`: one
+routing table for every boat, built once).
 
 | module | microservice |
 |---|---|

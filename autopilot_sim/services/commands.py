@@ -3,8 +3,9 @@ COMMAND_ACK, and SET_MODE, as ArduPilot's `GCS_MAVLINK::handle_command_*`.
 
 A command with a non-finite param1..4 is DENIED and one nobody runs UNSUPPORTED. This service
 runs the vehicle's own commands (mode, arming, RTL, mission start, speed, home, messages sent
-once on request); the other services add theirs when the boat is composed (message intervals,
-the current mission item). docs/autopilot.md lists the results.
+once on request); other services serve theirs (message intervals, the current mission item),
+each command id routed by the vehicle to the service that serves it. docs/autopilot.md lists
+the results.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim import telemetry
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import CommandHandler, Handler, Vehicle
+from autopilot_sim.services.vehicle import Service
 from bridge.transport import PeerId
 
 #: COMPONENT_ARM_DISARM param2 that skips the pre-arm checks.
@@ -28,28 +29,8 @@ def _result(ok: bool) -> int:
     return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
 
 
-class CommandService:
-    """Runs each command by id; `more` are the other services' commands. Holds no state."""
-
-    def __init__(self, vehicle: Vehicle, more: dict[int, CommandHandler]) -> None:
-        self._vehicle = vehicle
-        self._commands: dict[int, CommandHandler] = {
-            M.MAV_CMD_DO_SET_MODE: self._do_set_mode,
-            M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
-            M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
-            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._sends(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
-            M.MAV_CMD_GET_HOME_POSITION: self._sends(M.MAVLINK_MSG_ID_HOME_POSITION),
-            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._return_to_launch,
-            M.MAV_CMD_MISSION_START: self._mission_start,
-            M.MAV_CMD_DO_CHANGE_SPEED: self._change_speed,
-            M.MAV_CMD_DO_SET_HOME: self._set_home,
-            **more,
-        }
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
-                M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command,
-                M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command}
+class CommandService(Service):
+    """Answers every command; runs the vehicle's own. Holds no state."""
 
     def _on_set_mode(self, port: Port, peer: PeerId, msg: Any) -> None:
         result = self._set_mode(msg.base_mode, msg.custom_mode)
@@ -59,13 +40,11 @@ class CommandService:
     def _on_command(self, port: Port, peer: PeerId, msg: Any) -> None:
         v = self._vehicle
         v.counters.commands += 1
-        v.ack(port, peer, msg, msg.command, self._run(port, peer, msg))
-
-    def _run(self, port: Port, peer: PeerId, msg: Any) -> int:
-        if not all(math.isfinite(p) for p in (msg.param1, msg.param2, msg.param3, msg.param4)):
-            return M.MAV_RESULT_DENIED
-        handler = self._commands.get(msg.command)
-        return M.MAV_RESULT_UNSUPPORTED if handler is None else handler(port, peer, msg)
+        if all(math.isfinite(p) for p in (msg.param1, msg.param2, msg.param3, msg.param4)):
+            result = v.run_command(port, peer, msg)
+        else:
+            result = M.MAV_RESULT_DENIED
+        v.ack(port, peer, msg, msg.command, result)
 
     def _set_mode(self, base_mode: float, custom_mode: float) -> int:
         """A mode change asked with the custom-mode flag in `base_mode`; UNSUPPORTED without."""
@@ -128,9 +107,11 @@ class CommandService:
         """REQUEST_MESSAGE: the message id in param1, sent once to the sender."""
         return self._send_once(port, peer, int(msg.param1))
 
-    def _sends(self, msgid: int) -> CommandHandler:
-        """A command answered by sending message `msgid` once."""
-        return lambda port, peer, msg: self._send_once(port, peer, msgid)
+    def _request_autopilot_capabilities(self, port: Port, peer: PeerId, msg: Any) -> int:
+        return self._send_once(port, peer, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+
+    def _get_home_position(self, port: Port, peer: PeerId, msg: Any) -> int:
+        return self._send_once(port, peer, M.MAVLINK_MSG_ID_HOME_POSITION)
 
     def _send_once(self, port: Port, peer: PeerId, msgid: int) -> int:
         if msgid not in telemetry.BUILDERS:
@@ -140,3 +121,16 @@ class CommandService:
         if msg is not None:
             v.send(port, msg, peer)
         return M.MAV_RESULT_ACCEPTED
+
+    HANDLERS = {M.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
+                M.MAVLINK_MSG_ID_COMMAND_LONG: _on_command,
+                M.MAVLINK_MSG_ID_COMMAND_INT: _on_command}
+    COMMANDS = {M.MAV_CMD_DO_SET_MODE: _do_set_mode,
+                M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
+                M.MAV_CMD_REQUEST_MESSAGE: _request_message,
+                M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _request_autopilot_capabilities,
+                M.MAV_CMD_GET_HOME_POSITION: _get_home_position,
+                M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,
+                M.MAV_CMD_MISSION_START: _mission_start,
+                M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
+                M.MAV_CMD_DO_SET_HOME: _set_home}

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim.battery import BatteryFailsafe, BatteryMonitor, FleetBattery
 from autopilot_sim.modes import POSITION_MODES, RoverMode
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import Handler, Vehicle
+from autopilot_sim.services.vehicle import Service, Vehicle
 from bridge.transport import PeerId
 
 FAILSAFE_GCS = 1 << 2
@@ -35,17 +35,14 @@ _BATTERY_ACTIONS = {
 _BATTERY_PRIORITIES = (5, 2, 1, 4, 3, 0)
 
 
-class GcsFailsafe:
+class GcsFailsafe(Service):
     """`Rover::gcs_failsafe_check` + `failsafe_trigger`: the GCS is lost after
     FS_GCS_TIMEOUT without its heartbeat; the action runs once the loss has lasted
     FS_TIMEOUT more, unless in RTL (or HOLD without FS_OPTIONS bit 0)."""
 
     def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         self.restart()
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat}
 
     def restart(self) -> None:
         """No GCS seen yet, no failsafe."""
@@ -94,8 +91,10 @@ class GcsFailsafe:
             elif action in (2, 4):
                 v.set_mode(RoverMode.HOLD)
 
+    HANDLERS = {M.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat}
 
-class EkfFailsafe:
+
+class EkfFailsafe(Service):
     """`Rover::ekf_check` (10 Hz): while armed, each check with an unusable position
     estimate counts up; the 10th (1 s) is the EKF failsafe ("EKF variance", at most every
     30 s, then "EKF failsafe!"), and with FS_EKF_ACTION 1 a mode that needs a position
@@ -104,7 +103,7 @@ class EkfFailsafe:
     restored: the GCS asks again."""
 
     def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         self.restart()
 
     def restart(self) -> None:
@@ -147,7 +146,7 @@ class EkfFailsafe:
             self._vehicle.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
 
 
-class BatteryFailsafeHandler:
+class BatteryFailsafeHandler(Service):
     """`AP_BattMonitor::check_failsafes` + `Rover::handle_battery_failsafe` for battery
     `index` of `battery`: on reaching the low or critical level, "Battery 1 is low|critical
     <V>V used <mAh> mAh", then the level's action (BATT_FS_LOW_ACT / BATT_FS_CRT_ACT: 0 none,
@@ -156,7 +155,7 @@ class BatteryFailsafeHandler:
     before (Rover's `_failsafe_priorities`: disarm, HOLD, RTL, SmartRTL/HOLD, SmartRTL, none)."""
 
     def __init__(self, vehicle: Vehicle, battery: FleetBattery, index: int) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         self._battery = battery
         self._index = index
         self.restart()

@@ -13,23 +13,20 @@ from autopilot_sim.ftp import FtpServer
 from autopilot_sim.ftp_files import BoatFilesystem, ParamRow
 from autopilot_sim.mission import MissionItem
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import Handler, Vehicle
+from autopilot_sim.services.vehicle import Service, Vehicle
 from bridge.transport import PeerId
 
 
-class FileTransfer:
+class FileTransfer(Service):
     """The FTP server of a boat whose files list `params()` and `mission()` (the parameter
     and mission services' views); a boot closes every session (`restart`)."""
 
     def __init__(self, vehicle: Vehicle, params: Callable[[], Sequence[ParamRow]],
                  mission: Callable[[], tuple[Sequence[MissionItem], int]]) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         self._params = params
         self._mission = mission
         self.restart()
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._on_file_transfer_protocol}
 
     def restart(self) -> None:
         """No session, no file open."""
@@ -40,3 +37,5 @@ class FileTransfer:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         for payload in self.server.handle(bytes(msg.payload), (port, peer, *src), v.now_us):
             v.send(port, M.MAVLink_file_transfer_protocol_message(0, *src, payload), peer)
+
+    HANDLERS = {M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_file_transfer_protocol}

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim.hull import wrap_pi
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import Handler, Vehicle
+from autopilot_sim.services.vehicle import Service
 from bridge.transport import PeerId
 
 POS_IGNORE = 0x007
@@ -35,16 +35,9 @@ GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
                            M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 
 
-class GuidedSetpoints:
+class GuidedSetpoints(Service):
     """Turns setpoints into the vehicle's GUIDED targets; holds no state (the target's
     freshness is GUIDED mode's, on the vehicle)."""
-
-    def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._on_local_ned,
-                M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: self._on_global_int}
 
     def _accepts(self, frame: int, frames: frozenset[int]) -> bool:
         """In GUIDED, with a position estimate (EKF origin), in one of `frames`."""
@@ -138,3 +131,6 @@ class GuidedSetpoints:
             v.guide_turn_rate_and_speed(yaw_rate_sp, 0.0)
         else:
             v.counters.setpoints_ignored += 1
+
+    HANDLERS = {M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _on_local_ned,
+                M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: _on_global_int}

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim.mission import MissionItem
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import CommandHandler, Handler, Vehicle
+from autopilot_sim.services.vehicle import Service, Vehicle
 from bridge.transport import PeerId
 
 REQUEST_RETRY_US = 1_500_000
@@ -53,26 +53,13 @@ def item_from_message(msg: Any) -> MissionItem:
                        msg.param4, x, y, msg.z, msg.autocontinue)
 
 
-class MissionProtocol:
+class MissionProtocol(Service):
     """Loads and serves the vehicle's `Mission`; holds the upload in progress (a boot drops
     it)."""
 
     def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         self.upload: Upload | None = None
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_count,
-                M.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_mission_item_int,
-                M.MAVLINK_MSG_ID_MISSION_ITEM: self._on_mission_item_int,
-                M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
-                M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request_int,
-                M.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request_int,
-                M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
-                M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_mission_set_current}
-
-    def commands(self) -> dict[int, CommandHandler]:
-        return {M.MAV_CMD_DO_SET_MISSION_CURRENT: self._do_set_mission_current}
 
     def restart(self) -> None:
         """A boot: the upload in progress is lost (the stored mission is kept)."""
@@ -200,3 +187,13 @@ class MissionProtocol:
     def _do_set_mission_current(self, port: Port, peer: PeerId, msg: Any) -> int:
         """MAV_CMD_DO_SET_MISSION_CURRENT: param1 the item."""
         return self.set_current(int(msg.param1))
+
+    HANDLERS = {M.MAVLINK_MSG_ID_MISSION_COUNT: _on_mission_count,
+                M.MAVLINK_MSG_ID_MISSION_ITEM_INT: _on_mission_item_int,
+                M.MAVLINK_MSG_ID_MISSION_ITEM: _on_mission_item_int,
+                M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
+                M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: _on_mission_request_int,
+                M.MAVLINK_MSG_ID_MISSION_REQUEST: _on_mission_request_int,
+                M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _on_mission_clear_all,
+                M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: _on_mission_set_current}
+    COMMANDS = {M.MAV_CMD_DO_SET_MISSION_CURRENT: _do_set_mission_current}

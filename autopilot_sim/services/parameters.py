@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim.ftp_files import ParamRow
 from autopilot_sim.params import ParamSpec
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import Handler, Vehicle
+from autopilot_sim.services.vehicle import Service, Vehicle
 from bridge.transport import PeerId
 
 #: PARAM_VALUEs of requested lists sent per link per loop tick (500/s at 50 Hz: one client's
@@ -25,21 +25,16 @@ from bridge.transport import PeerId
 PARAM_LIST_PER_TICK = 10
 
 
-class ParamProtocol:
+class ParamProtocol(Service):
     """Serves the boat's `ParamTable`; keeps the lists in progress and the save callback."""
 
     def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         #: Called with (canonical name, value) after a PARAM_SET is stored (persistence).
         self.on_saved: Callable[[str, float], None] | None = None
         #: Lists in progress: port -> {peer: index of the next value to send}; a port is
         #: here only while it has one.
         self._lists: dict[Port, dict[PeerId, int]] = {}
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
-                M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
-                M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set}
 
     @property
     def listing(self) -> bool:
@@ -146,6 +141,11 @@ class ParamProtocol:
             self.on_saved(spec.name, v.params.get(spec.name))
         # ArduPilot announces a changed value on every link.
         v.broadcast(self._value(spec, name))
+
+
+    HANDLERS = {M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
+                M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
+                M.MAVLINK_MSG_ID_PARAM_SET: _on_param_set}
 
 
 def _param_id(msg: Any) -> str:

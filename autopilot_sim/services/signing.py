@@ -14,7 +14,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import Handler, Vehicle
+from autopilot_sim.services.vehicle import Service, Vehicle
 from bridge.mavlink_codec import (
     SIGNING_FUTURE_WINDOW,
     Frame,
@@ -28,16 +28,13 @@ from bridge.transport import PeerId
 UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
 
 
-class Signing:
+class Signing(Service):
     """The key (None: signing off) and the verifier of incoming signatures."""
 
     def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
+        super().__init__(vehicle)
         self.key: SigningKey | None = None
         self.verifier: SignatureVerifier | None = None
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_SETUP_SIGNING: self._on_setup_signing}
 
     def clock(self) -> int:
         """The boat's signing clock: sim time as MAVLink signing timestamps (10 us since
@@ -91,3 +88,5 @@ class Signing:
             self._vehicle.send_text(M.MAV_SEVERITY_WARNING, "Signing setup refused: unsigned while armed")
             return
         self.set_key(bytes(msg.secret_key), msg.initial_timestamp)
+
+    HANDLERS = {M.MAVLINK_MSG_ID_SETUP_SIGNING: _on_setup_signing}

@@ -16,26 +16,16 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim import telemetry
 from autopilot_sim.params import STREAM_RATE_MAX_HZ
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import CommandHandler, Handler, Vehicle
+from autopilot_sim.services.vehicle import Service
 from bridge.transport import PeerId
 
 #: The shortest interval anything streams at (50 Hz).
 MIN_INTERVAL_US = 20_000
 
 
-class StreamConfig:
+class StreamConfig(Service):
     """Keeps every port's schedule in step with its rates; holds no state of its own (the
     overrides and due times are the port's)."""
-
-    def __init__(self, vehicle: Vehicle) -> None:
-        self._vehicle = vehicle
-
-    def handlers(self) -> dict[int, Handler]:
-        return {M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._on_request_data_stream}
-
-    def commands(self) -> dict[int, CommandHandler]:
-        return {M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
-                M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval}
 
     def interval_us(self, port: Port, msgid: int) -> int:
         """Current interval of `msgid` on `port` (-1 = off)."""
@@ -113,3 +103,7 @@ class StreamConfig:
             if group in groups:
                 port.overrides_us.pop(msgid, None)
         self.reschedule(port)
+
+    HANDLERS = {M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _on_request_data_stream}
+    COMMANDS = {M.MAV_CMD_SET_MESSAGE_INTERVAL: _set_message_interval,
+                M.MAV_CMD_GET_MESSAGE_INTERVAL: _get_message_interval}

@@ -1,16 +1,16 @@
-"""What a boat's MAVLink microservices may use of it (`Vehicle`), what they give it back
-(`Service.handlers`), and the counters they keep on it.
+"""What a boat's MAVLink microservices may use of it (`Vehicle`), what they serve (`Service`:
+the messages and commands each handles), and the counters they keep on the boat.
 
 A service sends through the vehicle, reads and changes the boat through these members alone,
-and never reaches into another service: `RoverAutopilot` implements `Vehicle` and wires the
-services together.
+and never reaches into another service: `RoverAutopilot` implements `Vehicle`, composes the
+services and routes each message and command id to the one that handles it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 from autopilot_sim.mission import Mission
 from autopilot_sim.modes import RoverMode
@@ -19,10 +19,11 @@ from autopilot_sim.port import Port
 from bridge.geodesy import LocalTangentPlane
 from bridge.transport import PeerId
 
-#: Handles one received message: (port it came on, peer that sent it, the message).
-Handler = Callable[[Port, PeerId, Any], None]
-#: Runs one COMMAND_LONG / COMMAND_INT: (port, peer, the command) -> MAV_RESULT.
-CommandHandler = Callable[[Port, PeerId, Any], int]
+#: Handles one received message: (the service, the port it came on, the peer that sent it,
+#: the message).
+Handler = Callable[[Any, Port, PeerId, Any], None]
+#: Runs one COMMAND_LONG / COMMAND_INT: (the service, port, peer, the command) -> MAV_RESULT.
+CommandHandler = Callable[[Any, Port, PeerId, Any], int]
 
 
 @dataclass
@@ -36,12 +37,6 @@ class BoatCounters:
     setpoints_ignored: int = 0
     commands: int = 0
     guided_timeouts: int = 0
-
-
-class Service(Protocol):
-    """A microservice: the messages it handles, by message id."""
-
-    def handlers(self) -> dict[int, Handler]: ...
 
 
 class Vehicle(Protocol):
@@ -124,3 +119,19 @@ class Vehicle(Protocol):
 
     def restart_mission_item(self) -> None:
         """The current mission item was moved: AUTO starts it afresh."""
+
+    def run_command(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """Run COMMAND_LONG / COMMAND_INT `msg` by the service that serves its command id:
+        MAV_RESULT (UNSUPPORTED if none does)."""
+
+
+class Service:
+    """A microservice of one boat. `HANDLERS` and `COMMANDS` are the message and command ids
+    it serves, each with the function of its class that does (called with the service): one
+    table per class, shared by every boat."""
+
+    HANDLERS: ClassVar[dict[int, Handler]] = {}
+    COMMANDS: ClassVar[dict[int, CommandHandler]] = {}
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self._vehicle = vehicle
