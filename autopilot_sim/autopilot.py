@@ -1,8 +1,11 @@
-"""One simulated ArduPilot Rover (boat frame) autopilot: modes, arming, GUIDED setpoints,
-AUTO missions, RTL, the GCS failsafe, parameters, telemetry streams and signing.
+"""One simulated ArduPilot Rover (boat frame) autopilot: its modes, arming, navigation
+targets (GUIDED, AUTO missions, RTL) and links, composed with its MAVLink microservices.
 
-Behaviour follows Rover's sources (`Rover/GCS_MAVLink_Rover.cpp`, `mode_guided.cpp`,
-`failsafe.cpp`, `GCS_Common.cpp`); `docs/autopilot.md` lists what is matched and what is not.
+Each microservice (commands, GUIDED setpoints, parameters, missions, stream rates, signing,
+FTP, failsafes) is a class of `autopilot_sim.services` that sees this boat through the narrow
+`services.vehicle.Vehicle` interface; `receive` routes each message id to the service that
+handles it. Behaviour follows Rover's sources (`Rover/GCS_MAVLink_Rover.cpp`, `mode.cpp`,
+`mode_guided.cpp`, `mode_auto.cpp`); `docs/autopilot.md` lists what is matched and what is not.
 The boat's physics live in the shared `Fleet` arrays at `index`; this class only decides the
 navigation target and talks MAVLink.
 """
@@ -10,119 +13,61 @@ navigation target and talks MAVLink.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim import telemetry
-from autopilot_sim.battery import BatteryFailsafe, BatteryMonitor
 from autopilot_sim.control import TargetKind
 from autopilot_sim.fleet import Fleet
-from autopilot_sim.ftp import FtpServer
-from autopilot_sim.ftp_files import BoatFilesystem, ParamRow
-from autopilot_sim.hull import wrap_pi
-from autopilot_sim.mission import (
-    REQUEST_RETRIES,
-    REQUEST_RETRY_US,
-    Mission,
-    MissionItem,
-    Upload,
-    item_from_message,
-)
+from autopilot_sim.mission import Mission
 from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
-from autopilot_sim.params import SIM_HULL_PARAMS, STREAM_RATE_MAX_HZ, ParamTable, build_specs
+from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
+from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
+from autopilot_sim.services.commands import CommandService
+from autopilot_sim.services.failsafes import BatteryFailsafeHandler, EkfFailsafe, GcsFailsafe
+from autopilot_sim.services.file_transfer import FileTransfer
+from autopilot_sim.services.guided import GuidedSetpoints
+from autopilot_sim.services.mission_protocol import MissionProtocol
+from autopilot_sim.services.parameters import ParamProtocol
+from autopilot_sim.services.signing import Signing
+from autopilot_sim.services.stream_config import StreamConfig
+from autopilot_sim.services.vehicle import BoatCounters, Service
 from bridge.geodesy import LocalTangentPlane
-from bridge.mavlink_codec import (
-    SIGNING_FUTURE_WINDOW,
-    Frame,
-    MavlinkEncoder,
-    SignatureVerifier,
-    SigningKey,
-    signing_timestamp_from_unix,
-)
+from bridge.mavlink_codec import Frame, MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
 
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
-FORCE_ARM_MAGIC = 21196
-POS_IGNORE = 0x007
-VEL_IGNORE = 0x038
-ACC_IGNORE = 0x1C0
-YAW_IGNORE = 0x400
-YAW_RATE_IGNORE = 0x800
-LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
-                          M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
-BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
-GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
-                           M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                           M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
-#: Unsigned messages a signing boat still accepts (as ArduPilot does for RADIO_STATUS).
-UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
-#: PARAM_VALUEs of requested lists sent per link per loop tick (500/s at 50 Hz: one client's
-#: 75-value list in 0.16 s).
-PARAM_LIST_PER_TICK = 10
-FAILSAFE_GCS = 1 << 2
-#: `Rover::ekf_check`: 10 checks at 10 Hz (1 s) of a bad estimate is the EKF failsafe, and its
-#: "EKF variance" text goes out at most every 30 s.
-EKF_CHECK_ITERATIONS = 10
-EKF_WARNING_US = 30_000_000
+#: The services of a boat that serve messages or commands: the boat's attribute holding
+#: each, and its class.
+_ROUTED: tuple[tuple[str, type[Service]], ...] = (
+    ("signing", Signing), ("stream_config", StreamConfig), ("param_protocol", ParamProtocol),
+    ("mission_protocol", MissionProtocol), ("commands", CommandService),
+    ("setpoints", GuidedSetpoints), ("file_transfer", FileTransfer), ("gcs_failsafe", GcsFailsafe))
 
 
-@dataclass
-class BoatCounters:
-    """Inputs this boat refused, by reason; and the GUIDED timeouts it took."""
+def _routes(tables: Iterable[tuple[str, dict[int, Callable]]]) -> dict[int, tuple[str, Callable]]:
+    """Id -> (the attribute of the service that serves it, its function), from each routed
+    service's (attribute, table); an id two services claim is an error."""
+    routes: dict[int, tuple[str, Callable]] = {}
+    for name, table in tables:
+        for key, function in table.items():
+            if key in routes:
+                raise ValueError(f"id {key} is served by both {routes[key][0]} and {name}")
+            routes[key] = (name, function)
+    return routes
 
-    foreign_target: int = 0
-    bad_setpoints: int = 0
-    unsigned_rejected: int = 0
-    signature_failures: int = 0
-    setpoints_ignored: int = 0
-    commands: int = 0
-    guided_timeouts: int = 0
 
-
-class Port:
-    """A boat's presence on one link: its encoder (sequence numbers, signing) and the
-    telemetry schedule of that channel (`SRn_*` rates plus per-message overrides)."""
-
-    def __init__(self, link: MavlinkLink, channel: int, encoder: MavlinkEncoder) -> None:
-        self.link = link
-        self.channel = channel
-        self.encoder = encoder
-        self.overrides_us: dict[int, int] = {}
-        self.schedule: list[tuple[int, int]] = []
-        self.next_due_us: dict[int, int] = {}
-        self._next_any_us = 0
-        #: Parameter lists in progress on this link: peer -> index of the next value to send.
-        self.param_cursor: dict[PeerId, int] = {}
-        self._engine = None
-        self.slot = -1
-
-    @property
-    def next_any_us(self) -> int:
-        """The soonest time any streamed message is due here (kept by the host's
-        `StreamEngine` once the port is registered with it)."""
-        return int(self._engine.next_any_us[self.slot]) if self._engine is not None else self._next_any_us
-
-    @next_any_us.setter
-    def next_any_us(self, t_us: int) -> None:
-        if self._engine is not None:
-            self._engine.next_any_us[self.slot] = t_us
-        else:
-            self._next_any_us = t_us
-
-    def attach_schedule(self, engine, slot: int) -> None:
-        self._engine, self.slot = engine, slot
-
-    def detach_schedule(self) -> None:
-        self._next_any_us = 1 << 62
-        self._engine = None
+#: Message id -> its service and handler, and command id -> its service and function: one
+#: table each for every boat, built once.
+_ROUTES = _routes((name, cls.HANDLERS) for name, cls in _ROUTED)
+_COMMAND_ROUTES = _routes((name, cls.COMMANDS) for name, cls in _ROUTED)
 
 
 class RoverAutopilot:
-    """Boat `index` of `fleet`, system id `sysid`."""
+    """Boat `index` of `fleet`, system id `sysid`: the `Vehicle` its services see."""
 
     def __init__(self, index: int, sysid: int, fleet: Fleet, plane: LocalTangentPlane,
                  boat: BoatConfig, fleet_cfg: FleetConfig) -> None:
@@ -156,44 +101,36 @@ class RoverAutopilot:
         self.radio_tx = True
         self.radio_rx = True
         self.ports: list[Port] = []
-        #: Called with (canonical name, value) after a PARAM_SET is stored (persistence).
-        self.on_param_saved: Callable[[str, float], None] | None = None
-        self.signing: SigningKey | None = None
-        self.verifier: SignatureVerifier | None = None
         self.now_us = 0
+        self.signing = Signing(self)
+        self.stream_config = StreamConfig(self)
+        self.param_protocol = ParamProtocol(self)
+        self.mission_protocol = MissionProtocol(self)
+        self.commands = CommandService(self)
+        self.setpoints = GuidedSetpoints(self)
+        self.file_transfer = FileTransfer(self, self.param_protocol.ftp_rows, self.mission_protocol.ftp_mission)
+        self.gcs_failsafe = GcsFailsafe(self)
+        self.ekf_failsafe = EkfFailsafe(self)
+        self.battery_failsafe = BatteryFailsafeHandler(self, fleet.battery, index)
         if boat.signing_key_hex:
-            self._set_signing_key(bytes.fromhex(boat.signing_key_hex), 0)
+            self.signing.set_key(bytes.fromhex(boat.signing_key_hex), 0)
         self._text_id = 0
         self._start()
 
     def _start(self) -> None:
-        """The state an autopilot starts with: MANUAL, disarmed, motors off, no GCS seen, no
-        failsafe, no FTP session. Parameters, the mission and the signing key live in
-        storage and are not touched."""
+        """The state the vehicle starts with: MANUAL, disarmed, motors off. Parameters and
+        the mission live in storage and are not touched."""
         self.mode = RoverMode.MANUAL
         self.armed = False
         self.fleet.armed[self.index] = False
-        self.ftp = FtpServer(BoatFilesystem(self._ftp_params, self._ftp_mission))
-        # GUIDED heading/turn-rate target freshness and the GCS failsafe state.
+        # GUIDED heading/turn-rate target freshness.
         self.guided_attitude_target = False
         self.guided_last_us = 0
-        self.gcs_last_seen_us: int | None = None
-        self.failsafe_bits = 0
-        self.failsafe_triggered = 0
-        self.failsafe_start_us = 0
-        # `Rover::ekf_check`'s state: iterations with a bad estimate, and the failsafe.
-        self.ekf_fail_count = 0
-        self.ekf_failsafe = False
-        self._ekf_warned_us: int | None = None
         self.nav_speed_mps: float | None = None
-        self._rtl_holding = False
         self._auto_done = False
-        self.mission.upload = None
-        self.battery_monitor = BatteryMonitor()
-        self.battery_priority = len(_BATTERY_PRIORITIES)  # rank of the last battery action taken
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m
-        self._apply_params()
+        self.apply_params()
         self._set_target(TargetKind.MOTORS_OFF)
 
     # ---------------------------------------------------------------- power (fault injection)
@@ -212,33 +149,30 @@ class RoverAutopilot:
 
     def boot(self, now_us: int) -> None:
         """Power on again, as ArduPilot boots: parameters, mission and signing key kept (they
-        are in storage), everything else as at start (`_start`), stream rates back to their
-        SRn_* defaults, and the EKF origin and home set where the boat is once its position is
-        ready again, `position_ready_s` after boot."""
+        are in storage), everything else as at start (`_start`): no FTP session, no upload,
+        no GCS seen, no failsafe, stream rates back to their SRn_* defaults; and the EKF
+        origin and home set where the boat is once its position is ready again,
+        `position_ready_s` after boot."""
         self.now_us = now_us
         self.powered = True
-        n, e = self._est()
+        n, e = self.estimate_ne()
         self.origin_n_m = self.home_n_m = n
         self.origin_e_m = self.home_e_m = e
         self.position_ready_us = now_us + self.position_ready_delay_us
         self._start()
-        for port in self.ports:
-            port.overrides_us.clear()
-            port.next_due_us.clear()
-            self._reschedule(port)
+        for service in (self.file_transfer, self.mission_protocol, self.gcs_failsafe,
+                        self.ekf_failsafe, self.battery_failsafe, self.stream_config):
+            service.restart()
 
     # ---------------------------------------------------------------- links and sending
 
     def add_port(self, link: MavlinkLink, channel: int) -> Port:
         """Serve MAVLink on `link` as stream channel `channel` (0..3, `SRn_*`)."""
-        enc = MavlinkEncoder(self.sysid, AUTOPILOT_COMPID, self.signing, self._signing_clock)
+        enc = MavlinkEncoder(self.sysid, AUTOPILOT_COMPID, self.signing.key, self.signing.clock)
         port = Port(link, channel, enc)
         self.ports.append(port)
-        self._reschedule(port)
+        self.stream_config.reschedule(port)
         return port
-
-    def _signing_clock(self) -> int:
-        return signing_timestamp_from_unix(self.epoch_unix_s + self.now_us / 1e6)
 
     def send(self, port: Port, msg, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send `msg` on `port` (to `peer`, or all); `droppable` marks streamed telemetry,
@@ -266,6 +200,11 @@ class RoverAutopilot:
         self.send(port, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                       msg.get_srcComponent()), peer)
 
+    def message(self, msgid: int):
+        """Telemetry message `msgid` as it stands now (None when the boat would send nothing);
+        KeyError for a message it cannot build."""
+        return telemetry.BUILDERS[msgid](self, self.now_us)
+
     # ---------------------------------------------------------------- state helpers
 
     def position_ready(self, now_us: int | None = None) -> bool:
@@ -276,7 +215,7 @@ class RoverAutopilot:
     def _set_target(self, kind: TargetKind, **values: float) -> None:
         ctl, i = self.fleet.ctl, self.index
         if kind == TargetKind.WAYPOINT:
-            self.leg_origin_n_m, self.leg_origin_e_m = self._est()
+            self.leg_origin_n_m, self.leg_origin_e_m = self.estimate_ne()
         ctl.kind[i] = kind
         for name, v in values.items():
             getattr(ctl, name)[i] = v
@@ -298,16 +237,27 @@ class RoverAutopilot:
         length = math.hypot(tn, te)
         if length < 1e-3:
             return 0.0
-        n, e = self._est()
+        n, e = self.estimate_ne()
         return (tn * (e - self.leg_origin_e_m) - te * (n - self.leg_origin_n_m)) / length
 
-    def _est(self) -> tuple[float, float]:
+    def estimate_ne(self) -> tuple[float, float]:
+        """The position estimate (fleet NE m)."""
         return float(self.fleet.est_n_m[self.index]), float(self.fleet.est_e_m[self.index])
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading, rad from north, clockwise."""
+        return float(self.fleet.dyn.yaw_rad[self.index])
+
+    @property
+    def max_speed_mps(self) -> float:
+        """The hull's top speed."""
+        return float(self.fleet.dyn.max_speed_mps[self.index])
 
     def _loiter_here(self) -> None:
         """Boats stop by loitering at their stopping point (`Mode::stop_vehicle`)."""
         f, i = self.fleet, self.index
-        n, e = self._est()
+        n, e = self.estimate_ne()
         u = float(f.dyn.surge_mps[i])
         accel = max(float(f.ctl.accel_max_mps2[i]), 0.1)
         stop_m = u * abs(u) / (2 * accel)
@@ -320,7 +270,7 @@ class RoverAutopilot:
         wp = self.params.get("WP_SPEED")
         return wp if wp > 0 else self.params.get("CRUISE_SPEED")
 
-    def _apply_params(self) -> None:
+    def apply_params(self) -> None:
         """Mirror parameters into the controllers and hull at once (a set takes effect now)."""
         p, f, i = self.params, self.fleet, self.index
         ctl, dyn = f.ctl, f.dyn
@@ -347,9 +297,9 @@ class RoverAutopilot:
             for port in self.ports:
                 port.encoder.sysid = new_sysid
         for port in self.ports:
-            self._reschedule(port)
+            self.stream_config.reschedule(port)
 
-    # ---------------------------------------------------------------- modes and arming
+    # ---------------------------------------------------------------- modes, arming, targets
 
     def set_mode(self, mode_number: int) -> bool:
         """Change mode as Rover's `set_mode` does; False (with STATUSTEXT) if refused."""
@@ -372,13 +322,12 @@ class RoverAutopilot:
         self.mode = mode
         self.guided_attitude_target = False
         self.nav_speed_mps = None
-        self._apply_params()
+        self.apply_params()
         if mode in (RoverMode.MANUAL, RoverMode.HOLD):
             self._set_target(TargetKind.MOTORS_OFF)
         elif mode in (RoverMode.LOITER, RoverMode.GUIDED):
             self._loiter_here()
         elif mode == RoverMode.RTL:
-            self._rtl_holding = False
             speed = self.params.get("RTL_SPEED")
             if speed > 0:
                 self.fleet.ctl.speed_max_mps[self.index] = speed
@@ -404,514 +353,36 @@ class RoverAutopilot:
         self.armed = False
         self.fleet.armed[self.index] = False
 
-    # ---------------------------------------------------------------- receiving
+    def set_nav_speed(self, speed_mps: float) -> None:
+        """Drive at `speed_mps` until the next mode change (DO_CHANGE_SPEED)."""
+        self.nav_speed_mps = speed_mps
+        self.fleet.ctl.speed_max_mps[self.index] = speed_mps
 
-    def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
-        """Handle one decoded message that arrived on `port` from `peer`."""
-        self.now_us = now_us
-        if self.verifier is not None and not self._signature_ok(port, frame):
-            return
-        target = getattr(msg, "target_system", None)
-        if target is not None and target not in (0, self.sysid):
-            self.counters.foreign_target += 1
-            return
-        tcomp = getattr(msg, "target_component", None)
-        if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
-            self.counters.foreign_target += 1
-            return
-        handler = _HANDLERS.get(msg.get_type())
-        if handler is not None:
-            handler(self, port, peer, msg)
+    # GUIDED targets from the GCS, as `ModeGuided::set_desired_*`: a heading or turn rate with
+    # a speed must be refreshed within GUID_TIMEOUT (`update`), a location need not.
 
-    def _signature_ok(self, port: Port, frame: Frame) -> bool:
-        verifier = self.verifier
-        assert verifier is not None
-        if not frame.signed:
-            if frame.msgid in UNSIGNED_ALLOWED:
-                return True
-            self.counters.unsigned_rejected += 1
-            port.link.counters.unsigned_rejected += 1
-            return False
-        verifier.timestamp = max(verifier.timestamp, self._signing_clock())
-        if verifier.check(frame.raw, frame.sysid, frame.compid) is not None:
-            self.counters.signature_failures += 1
-            port.link.counters.signature_failures += 1
-            return False
-        return True
+    def guide_to_location(self, north_m: float, east_m: float) -> None:
+        self.guided_attitude_target = False
+        self._set_target(TargetKind.WAYPOINT, point_n_m=north_m, point_e_m=east_m)
 
-    def _set_signing_key(self, secret: bytes, initial_timestamp: int) -> None:
-        """Install `secret` (all zeros: signing off). The outgoing stamps start at
-        `initial_timestamp`, held between the boat's signing clock and 1 h ahead of it; the
-        verifier runs on the boat's clock alone, so a far-future initial stamp cannot make
-        every client's stream look stale."""
-        if secret == bytes(32):
-            self.signing = self.verifier = None
-        else:
-            clock = self._signing_clock()
-            ts = min(max(initial_timestamp, clock), clock + SIGNING_FUTURE_WINDOW)
-            self.signing = SigningKey(secret, 0, ts)
-            self.verifier = SignatureVerifier(secret, clock)
-        for port in self.ports:
-            if self.signing is not None:
-                port.encoder.signing = SigningKey(self.signing.secret, port.channel,
-                                                  self.signing.timestamp)
-            else:
-                port.encoder.signing = None
-
-    # ---- handlers (one per message type)
-
-    def _on_heartbeat(self, port: Port, peer: PeerId, msg) -> None:
-        if msg.get_srcSystem() == int(self.params.get("SYSID_MYGCS")):
-            self.gcs_last_seen_us = self.now_us
-
-    def _on_set_mode(self, port: Port, peer: PeerId, msg) -> None:
-        result = self._set_mode_common(msg.base_mode, msg.custom_mode)
-        # ArduPilot acks SET_MODE with the message id as the "command" (Mission Planner expects it).
-        self.ack(port, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
-
-    def _set_mode_common(self, base_mode: float, custom_mode: float) -> int:
-        if int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return M.MAV_RESULT_ACCEPTED if self.set_mode(int(custom_mode)) else M.MAV_RESULT_FAILED
-        return M.MAV_RESULT_UNSUPPORTED
-
-    def _on_command_long(self, port: Port, peer: PeerId, msg) -> None:
-        self.counters.commands += 1
-        self.ack(port, peer, msg, msg.command, self._command(port, peer, msg, False))
-
-    def _on_command_int(self, port: Port, peer: PeerId, msg) -> None:
-        self.counters.commands += 1
-        self.ack(port, peer, msg, msg.command, self._command(port, peer, msg, True))
-
-    def _command(self, port: Port, peer: PeerId, msg, is_int: bool) -> int:
-        c = msg.command
-        p = (msg.param1, msg.param2, msg.param3, msg.param4)
-        if not all(math.isfinite(v) for v in p):
-            return M.MAV_RESULT_DENIED
-        if c == M.MAV_CMD_DO_SET_MODE:
-            return self._set_mode_common(p[0], p[1])
-        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] == 1.0:
-                ok, why = self.arm(force=int(p[1]) == FORCE_ARM_MAGIC)
-                if not ok:
-                    self.send_text(M.MAV_SEVERITY_CRITICAL, why)
-                return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
-            if p[0] == 0.0:
-                self.disarm()
-                return M.MAV_RESULT_ACCEPTED
-            return M.MAV_RESULT_UNSUPPORTED
-        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_message_interval(port, int(p[0]), p[1])
-        if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msgid = int(p[0])
-            if not self._schedulable(msgid):
-                return M.MAV_RESULT_DENIED
-            self.send(port, M.MAVLink_message_interval_message(msgid, self._interval_us(port, msgid)), peer)
-            return M.MAV_RESULT_ACCEPTED
-        if c == M.MAV_CMD_REQUEST_MESSAGE:
-            return self._send_once(port, peer, int(p[0]))
-        if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self._send_once(port, peer, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        if c == M.MAV_CMD_GET_HOME_POSITION:
-            return self._send_once(port, peer, M.MAVLINK_MSG_ID_HOME_POSITION)
-        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return M.MAV_RESULT_ACCEPTED if self.set_mode(RoverMode.RTL) else M.MAV_RESULT_FAILED
-        if c == M.MAV_CMD_MISSION_START:
-            if p[0] != 0 or p[1] != 0:
-                return M.MAV_RESULT_DENIED
-            return M.MAV_RESULT_ACCEPTED if self.set_mode(RoverMode.AUTO) else M.MAV_RESULT_FAILED
-        if c == M.MAV_CMD_DO_CHANGE_SPEED:
-            if int(p[0]) not in (M.SPEED_TYPE_AIRSPEED, M.SPEED_TYPE_GROUNDSPEED) or p[1] <= 0:
-                return M.MAV_RESULT_DENIED
-            self.nav_speed_mps = min(p[1], float(self.fleet.dyn.max_speed_mps[self.index]))
-            self.fleet.ctl.speed_max_mps[self.index] = self.nav_speed_mps
-            return M.MAV_RESULT_ACCEPTED
-        if c == M.MAV_CMD_DO_SET_HOME:
-            return self._set_home(p[0] == 1.0, msg, is_int)
-        if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            return self._set_mission_current(int(p[0]))
-        return M.MAV_RESULT_UNSUPPORTED
-
-    def _set_home(self, use_current: bool, msg, is_int: bool) -> int:
-        if use_current:
-            self.home_n_m, self.home_e_m = self._est()
-        else:
-            lat_e7 = msg.x if is_int else msg.param5 * 1e7
-            lon_e7 = msg.y if is_int else msg.param6 * 1e7
-            if not (math.isfinite(lat_e7) and math.isfinite(lon_e7)) or abs(lat_e7) > 9e8 or abs(lon_e7) > 1.8e9:
-                return M.MAV_RESULT_DENIED
-            n, e = self.plane.latlon_e7_to_ned(lat_e7, lon_e7)
-            self.home_n_m, self.home_e_m = float(n), float(e)
-        self.broadcast(telemetry.home_position(self, self.now_us))
-        return M.MAV_RESULT_ACCEPTED
-
-    def _send_once(self, port: Port, peer: PeerId, msgid: int) -> int:
-        builder = telemetry.BUILDERS.get(msgid)
-        if builder is None:
-            return M.MAV_RESULT_DENIED
-        msg = builder(self, self.now_us)
-        if msg is not None:
-            self.send(port, msg, peer)
-        return M.MAV_RESULT_ACCEPTED
-
-    # ---- GUIDED setpoints
-
-    def _accepts_setpoint(self, frame: int, frames: frozenset[int]) -> bool:
-        """Rover silently ignores setpoints outside GUIDED, without a position estimate (EKF
-        origin), or in an unsupported frame; counted here."""
-        if self.mode == RoverMode.GUIDED and self.position_ready() and frame in frames:
-            return True
-        self.counters.setpoints_ignored += 1
-        return False
-
-    def _on_set_position_target_local_ned(self, port: Port, peer: PeerId, msg) -> None:
-        if not self._accepts_setpoint(msg.coordinate_frame, LOCAL_FRAMES):
-            return
-        mask = msg.type_mask
-        body = msg.coordinate_frame in BODY_FRAMES
-        yaw = float(self.fleet.dyn.yaw_rad[self.index])
-        point = None
-        if not mask & POS_IGNORE:
-            x, y = msg.x, msg.y
-            if not self._finite(x, y):
-                return
-            n, e = self._est()
-            if body:
-                point = (n + x * math.cos(yaw) - y * math.sin(yaw), e + x * math.sin(yaw) + y * math.cos(yaw))
-            elif msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
-                point = (n + x, e + y)
-            else:
-                point = (self.origin_n_m + x, self.origin_e_m + y)
-        self._guided_common(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, body, yaw,
-                            "SET_POSITION_TARGET_LOCAL_NED")
-
-    def _on_set_position_target_global_int(self, port: Port, peer: PeerId, msg) -> None:
-        if not self._accepts_setpoint(msg.coordinate_frame, GLOBAL_FRAMES):
-            return
-        point = None
-        if not msg.type_mask & POS_IGNORE:
-            if abs(msg.lat_int) > 900_000_000 or abs(msg.lon_int) > 1_800_000_000:
-                self.counters.bad_setpoints += 1
-                return
-            n, e = self.plane.latlon_e7_to_ned(msg.lat_int, msg.lon_int)
-            point = (float(n), float(e))
-        self._guided_common(msg.type_mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, False,
-                            float(self.fleet.dyn.yaw_rad[self.index]), "SET_POSITION_TARGET_GLOBAL_INT")
-
-    def _finite(self, *values: float) -> bool:
-        if all(math.isfinite(v) for v in values):
-            return True
-        self.counters.bad_setpoints += 1
-        self.send_text(M.MAV_SEVERITY_WARNING, "Ignoring setpoint with NaN/inf value")
-        return False
-
-    def _guided_common(self, mask: int, point, vx: float, vy: float, yaw_sp: float,
-                       yaw_rate_sp: float, body: bool, yaw_now: float, name: str) -> None:
-        """Rover's type_mask handling: a group is ignored if any of its bits is set."""
-        vel_ignore = bool(mask & VEL_IGNORE)
-        yaw_ignore = bool(mask & YAW_IGNORE)
-        rate_ignore = bool(mask & YAW_RATE_IGNORE)
-        used = [v for v, ign in ((vx, vel_ignore), (vy, vel_ignore), (yaw_sp, yaw_ignore),
-                                 (yaw_rate_sp, rate_ignore)) if not ign]
-        if not self._finite(*used):
-            return
-        if not mask & ACC_IGNORE:
-            self.send_text(M.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
-            return
-        speed_max = self.speed_default_mps()
-        speed = heading = 0.0
-        if not vel_ignore:
-            speed = min(math.hypot(vx, vy), speed_max)
-            heading = math.atan2(vy, vx) + (yaw_now if body else 0.0)
-        if not yaw_ignore:
-            heading = yaw_sp + (yaw_now if body else 0.0)
-        if not vel_ignore and (not yaw_ignore or not rate_ignore) and vx < 0:
-            speed = -speed
-        heading = float(wrap_pi(heading))
-        if point is not None:
-            self.guided_attitude_target = False
-            self._set_target(TargetKind.WAYPOINT, point_n_m=point[0], point_e_m=point[1])
-            return
-        if not vel_ignore and rate_ignore:
-            self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=speed)
-        elif not vel_ignore and yaw_ignore and not rate_ignore:
-            self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=speed)
-        elif vel_ignore and not yaw_ignore and rate_ignore:
-            self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading, speed_mps=0.0)
-        elif vel_ignore and yaw_ignore and not rate_ignore:
-            self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=yaw_rate_sp, speed_mps=0.0)
-        else:
-            self.counters.setpoints_ignored += 1
-            return
+    def guide_heading_and_speed(self, heading_rad: float, speed_mps: float) -> None:
+        self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading_rad, speed_mps=speed_mps)
         self.guided_attitude_target = True
         self.guided_last_us = self.now_us
 
-    # ---- parameters
+    def guide_turn_rate_and_speed(self, turn_rate_rps: float, speed_mps: float) -> None:
+        self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=turn_rate_rps, speed_mps=speed_mps)
+        self.guided_attitude_target = True
+        self.guided_last_us = self.now_us
 
-    def _param_value(self, spec, asked_name: str | None = None):
-        name = asked_name or self.params.listed_name(spec)
-        return M.MAVLink_param_value_message(name.encode(), self.params.get(spec.name), spec.mav_type,
-                                             len(self.params), self.params.index_of(spec))
+    # ---------------------------------------------------------------- AUTO
 
-    def _on_param_request_list(self, port: Port, peer: PeerId, msg) -> None:
-        """Start streaming the list to `peer`, or restart it, as ArduPilot's
-        `queued_param_send` does; `send_param_lists` paces it."""
-        port.param_cursor[peer] = 0
-
-    @property
-    def listing_params(self) -> bool:
-        """Some client's parameter list is still being sent."""
-        return any(p.param_cursor for p in self.ports)
-
-    def send_param_lists(self) -> None:
-        """On each link, the next `PARAM_LIST_PER_TICK` values of one list in progress, the
-        clients taking turns (a link's parameter traffic is bounded however many ask, as
-        ArduPilot bounds it per channel). A client whose output is backed up is skipped; one
-        gone is forgotten. So clients asking again and again, and never reading, cost at most
-        one link's budget, not a list per request."""
-        specs = self.params.specs()
-        for port in self.ports:
-            cursors = port.param_cursor
-            if not cursors:
-                continue
-            live = port.link.peers()
-            for peer in list(cursors):
-                if peer not in live:
-                    del cursors[peer]
-                elif port.link.backlog_bytes(peer) == 0:
-                    start = cursors.pop(peer)
-                    end = min(start + PARAM_LIST_PER_TICK, len(specs))
-                    for spec in specs[start:end]:
-                        self.send(port, self._param_value(spec), peer)
-                    if end < len(specs):
-                        cursors[peer] = end  # to the back of the queue
-                    break
-
-    def _on_param_request_read(self, port: Port, peer: PeerId, msg) -> None:
-        if msg.param_index >= 0:
-            spec = self.params.at(msg.param_index)
-            asked = None
-        else:
-            asked = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-            spec = self.params.spec(asked)
-        if spec is not None:
-            self.send(port, self._param_value(spec, asked), peer)
-
-    def _on_param_set(self, port: Port, peer: PeerId, msg) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        spec = self.params.spec(name)
-        if spec is None:
-            self.send_text(M.MAV_SEVERITY_WARNING, f"Param {name}: unknown parameter")
-            return
-        why = spec.bounds.refusal(msg.param_value)
-        if why is not None:
-            # ArduPilot's reply to a set it denies (GCS_Param.cpp): a warning and the
-            # unchanged value to the sender, so its ground station shows nothing changed.
-            self.send_text(M.MAV_SEVERITY_WARNING, f"Param write denied ({name}): {why}")
-            self.send(port, self._param_value(spec, name), peer)
-            return
-        self._store_param(name, msg.param_value)
-        self._apply_params()
-        if self.on_param_saved is not None:
-            self.on_param_saved(spec.name, self.params.get(spec.name))
-        # ArduPilot announces a changed value on every link.
-        self.broadcast(self._param_value(spec, name))
-
-    def _store_param(self, name: str, value: float):
-        """Set a parameter (None if unknown); a sysid outside 1..255 keeps the current one."""
-        spec = self.params.set(name, value)
-        if spec is not None and spec.name == "SYSID_THISMAV" and not 1 <= self.params.get(spec.name) <= 255:
-            self.params.set(spec.name, self.sysid)
-        return spec
-
-    def restore_params(self, values: dict[str, float]) -> tuple[dict[str, float], list[str]]:
-        """Set saved values (by either spelling) and apply them: the values now held, by
-        canonical name, and the names not known."""
-        held: dict[str, float] = {}
-        unknown: list[str] = []
-        for name, value in values.items():
-            spec = self._store_param(name, value)
-            if spec is None:
-                unknown.append(name)
-            else:
-                held[spec.name] = self.params.get(spec.name)
-        self._apply_params()
-        return held, unknown
-
-    # ---- FTP (autopilot_sim/ftp.py serves the files these providers describe)
-
-    def _ftp_params(self) -> list[ParamRow]:
-        p = self.params
-        return [ParamRow(p.listed_name(s), s.mav_type, p.get(s.name), p.default(s.name))
-                for s in p.specs()]
-
-    def _ftp_mission(self) -> tuple[list[MissionItem], int]:
-        """The mission as downloaded (item 0 = home) and its current item."""
-        items = self.mission.items
-        return [self._home_item(), *items[1:]] if items else [], self.mission.current_seq
-
-    def _on_file_transfer_protocol(self, port: Port, peer: PeerId, msg) -> None:
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        for payload in self.ftp.handle(bytes(msg.payload), (port, peer, *src), self.now_us):
-            self.send(port, M.MAVLink_file_transfer_protocol_message(0, *src, payload), peer)
-
-    # ---- telemetry rates
-
-    def _interval_us(self, port: Port, msgid: int) -> int:
-        """Current interval of `msgid` on `port` (-1 = off)."""
-        if msgid in port.overrides_us:
-            return port.overrides_us[msgid]
-        if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return telemetry.HEARTBEAT_INTERVAL_US
-        group = telemetry.STREAM_OF.get(msgid)
-        if group is None:
-            return -1
-        rate = self.params.get(f"SR{min(port.channel, 3)}_{group}")
-        return int(1e6 / rate) if rate > 0 else -1
-
-    def _reschedule(self, port: Port) -> None:
-        loop_us = 20_000
-        sched = []
-        for msgid in telemetry.STREAMED:
-            interval = self._interval_us(port, msgid)
-            if interval > 0:
-                interval = max(interval, loop_us)
-                sched.append((msgid, interval))
-                # A faster rate starts now, not after the slower rate's next send.
-                due = port.next_due_us.get(msgid, self.now_us)
-                port.next_due_us[msgid] = min(due, self.now_us + interval)
-        port.schedule = sched
-        port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
-
-    @staticmethod
-    def _schedulable(msgid: int) -> bool:
-        return msgid in telemetry.STREAM_OF or msgid in telemetry.INTERVAL_ONLY \
-            or msgid == M.MAVLINK_MSG_ID_HEARTBEAT
-
-    def _set_message_interval(self, port: Port, msgid: int, interval_us: float) -> int:
-        if not self._schedulable(msgid):
-            return M.MAV_RESULT_DENIED
-        if interval_us == 0:
-            port.overrides_us.pop(msgid, None)
-        elif interval_us < 0:
-            port.overrides_us[msgid] = -1
-        else:
-            port.overrides_us[msgid] = int(interval_us)
-            port.next_due_us[msgid] = self.now_us
-        self._reschedule(port)
-        return M.MAV_RESULT_ACCEPTED
-
-    def _on_request_data_stream(self, port: Port, peer: PeerId, msg) -> None:
-        groups = telemetry.DATA_STREAM_GROUPS.get(msg.req_stream_id)
-        if groups is None:
-            return
-        rate = min(msg.req_message_rate, STREAM_RATE_MAX_HZ) if msg.start_stop else 0
-        for g in groups:
-            self.params.set(f"SR{min(port.channel, 3)}_{g}", rate)
-        for msgid, group in telemetry.STREAM_OF.items():
-            if group in groups:
-                port.overrides_us.pop(msgid, None)
-        self._reschedule(port)
-
-    # ---- missions
-
-    def _on_mission_count(self, port: Port, peer: PeerId, msg) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype != M.MAV_MISSION_TYPE_MISSION:
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_UNSUPPORTED, mtype)
-            return
-        if msg.count == 0:
-            self.mission.items = []
-            self.mission.current_seq = 0
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
-            return
-        if msg.count > 700:
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_NO_SPACE)
-            return
-        self.mission.upload = Upload(port, peer, msg.get_srcSystem(), msg.get_srcComponent(),
-                                     msg.count, [], self.now_us + REQUEST_RETRY_US)
-        self._request_item(self.mission.upload)
-
-    def _request_item(self, up: Upload) -> None:
-        self.send(up.port, M.MAVLink_mission_request_int_message(up.sysid, up.compid, len(up.items),
-                                                                 M.MAV_MISSION_TYPE_MISSION), up.peer)
-        up.deadline_us = self.now_us + REQUEST_RETRY_US
-
-    def _mission_ack(self, port: Port, peer: PeerId, msg, result: int, mtype: int = 0) -> None:
-        self.send(port, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                      result, mtype), peer)
-
-    def _on_mission_item_int(self, port: Port, peer: PeerId, msg) -> None:
-        up = self.mission.upload
-        if up is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
-            return
-        if msg.seq != len(up.items):
-            self._request_item(up)
-            return
-        if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4,
-                                              msg.x, msg.y, msg.z)):
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID)
-            self.mission.upload = None
-            return
-        item = item_from_message(msg)
-        if not (-(1 << 31) <= item.x < 1 << 31 and -(1 << 31) <= item.y < 1 << 31):
-            # a legacy MISSION_ITEM's degrees past int32 after * 1e7: refused, as ArduPilot
-            # refuses coordinates out of range, before it could break every download
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID_PARAM6_Y
-                              if -(1 << 31) <= item.x < 1 << 31 else M.MAV_MISSION_INVALID_PARAM5_X)
-            self.mission.upload = None
-            return
-        up.items.append(item)
-        up.retries = 0
-        if len(up.items) < up.count:
-            self._request_item(up)
-            return
-        self.mission.items = up.items
-        self.mission.upload = None
-        self.mission.current_seq = min(1, len(up.items) - 1) if len(up.items) > 1 else 0
-        self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
-
-    def _on_mission_request_list(self, port: Port, peer: PeerId, msg) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        count = len(self.mission.items) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
-        self.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                        count, mtype), peer)
-
-    def _on_mission_request_int(self, port: Port, peer: PeerId, msg) -> None:
-        items = self.mission.items
-        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
-            self._mission_ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE,
-                              getattr(msg, "mission_type", 0))
-            return
-        it = self._home_item() if msg.seq == 0 else items[msg.seq]
-        self.send(port, M.MAVLink_mission_item_int_message(
-            msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command,
-            int(it.seq == self.mission.current_seq), it.autocontinue, it.param1, it.param2,
-            it.param3, it.param4, it.x, it.y, it.z, M.MAV_MISSION_TYPE_MISSION), peer)
-
-    def _home_item(self) -> MissionItem:
-        lat, lon = self.plane.ned_to_latlon_e7(self.home_n_m, self.home_e_m)
-        return MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0,
-                           int(round(float(lat))), int(round(float(lon))), self.home_alt_mm / 1000)
-
-    def _on_mission_clear_all(self, port: Port, peer: PeerId, msg) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype == M.MAV_MISSION_TYPE_MISSION:
-            self.mission.items = []
-            self.mission.current_seq = 0
-        self._mission_ack(port, peer, msg, M.MAV_MISSION_ACCEPTED, mtype)
-
-    def _on_mission_set_current(self, port: Port, peer: PeerId, msg) -> None:
-        self._set_mission_current(msg.seq)
-
-    def _set_mission_current(self, seq: int) -> int:
-        if not 0 <= seq < len(self.mission.items):
-            return M.MAV_RESULT_DENIED
-        self.mission.current_seq = max(seq, 1)
+    def restart_mission_item(self) -> None:
+        """The current mission item was moved: AUTO starts it afresh (other modes start it
+        when AUTO is entered)."""
         if self.mode == RoverMode.AUTO:
             self._auto_done = False
             self._auto_start_item()
-        self.broadcast(telemetry.mission_current(self, self.now_us))
-        return M.MAV_RESULT_ACCEPTED
 
     def _auto_start_item(self) -> None:
         """Begin the current item, running non-navigation items at once."""
@@ -930,8 +401,7 @@ class RoverAutopilot:
                 self._set_target(TargetKind.LOITER, point_n_m=float(n), point_e_m=float(e))
                 return
             if it.command == M.MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-                self.nav_speed_mps = it.param2
-                self.fleet.ctl.speed_max_mps[self.index] = it.param2
+                self.set_nav_speed(it.param2)
             self.mission.current_seq += 1
         self._mission_complete()
 
@@ -942,7 +412,37 @@ class RoverAutopilot:
         self.set_mode(RoverMode.LOITER if behave == 1 else
                       RoverMode.MANUAL if behave == 3 else RoverMode.HOLD)
 
-    # ---------------------------------------------------------------- periodic logic
+    # ---------------------------------------------------------------- receiving
+
+    def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
+        """Handle one decoded message that arrived on `port` from `peer`."""
+        self.now_us = now_us
+        signing = self.signing
+        if signing.verifier is not None and not signing.accepts(port, frame):
+            return
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            self.counters.foreign_target += 1
+            return
+        tcomp = getattr(msg, "target_component", None)
+        if tcomp is not None and tcomp not in (0, AUTOPILOT_COMPID):
+            self.counters.foreign_target += 1
+            return
+        route = _ROUTES.get(frame.msgid)
+        if route is not None:
+            service, handle = route
+            handle(getattr(self, service), port, peer, msg)
+
+    def run_command(self, port: Port, peer: PeerId, msg) -> int:
+        """Run COMMAND_LONG / COMMAND_INT `msg` by the service that serves its command id:
+        MAV_RESULT (UNSUPPORTED if none does)."""
+        route = _COMMAND_ROUTES.get(msg.command)
+        if route is None:
+            return M.MAV_RESULT_UNSUPPORTED
+        service, run = route
+        return run(getattr(self, service), port, peer, msg)
+
+    # ---------------------------------------------------------------- the 10 Hz loop
 
     def update(self, now_us: int) -> None:
         """Rover's slower loops (10 Hz here): guided timeout, arrivals, failsafe, uploads."""
@@ -964,172 +464,14 @@ class RoverAutopilot:
         elif self.mode == RoverMode.AUTO and not self._auto_done and ctl.arrived[i] \
                 and ctl.kind[i] == TargetKind.WAYPOINT:
             seq = self.mission.current_seq
-            n, e = self._est()
+            n, e = self.estimate_ne()
             dist = math.hypot(float(ctl.point_n_m[i]) - n, float(ctl.point_e_m[i]) - e)
             self.broadcast(M.MAVLink_mission_item_reached_message(seq))
             self.send_text(M.MAV_SEVERITY_INFO, f"Reached waypoint #{seq} dist {int(round(dist))}m")
             self.mission.current_seq += 1
             self._auto_start_item()
             self.broadcast(telemetry.mission_current(self, now_us))
-        self._gcs_failsafe_check(now_us)
-        self._ekf_failsafe_check(now_us)
-        self._battery_failsafe_check(now_us)
-        up = self.mission.upload
-        if up is not None and now_us >= up.deadline_us:
-            up.retries += 1
-            if up.retries > REQUEST_RETRIES:
-                self.send(up.port, M.MAVLink_mission_ack_message(
-                    up.sysid, up.compid, M.MAV_MISSION_OPERATION_CANCELLED, 0), up.peer)
-                self.mission.upload = None
-            else:
-                self._request_item(up)
-
-    def _gcs_failsafe_check(self, now_us: int) -> None:
-        """`Rover::gcs_failsafe_check` + `failsafe_trigger`: the GCS is lost after
-        FS_GCS_TIMEOUT without its heartbeat; the action runs once the loss has lasted
-        FS_TIMEOUT more, unless in RTL (or HOLD without FS_OPTIONS bit 0)."""
-        p = self.params
-        enabled = int(p.get("FS_GCS_ENABLE"))
-        if enabled == 0 or self.gcs_last_seen_us is None:
-            on = False
-        else:
-            on = now_us - self.gcs_last_seen_us >= p.get("FS_GCS_TIMEOUT") * 1e6
-        old_bits = self.failsafe_bits
-        self.failsafe_bits = (old_bits | FAILSAFE_GCS) if on else (old_bits & ~FAILSAFE_GCS)
-        if old_bits == 0 and self.failsafe_bits != 0:
-            self.failsafe_start_us = now_us
-        if self.failsafe_triggered and self.failsafe_bits == 0:
-            self.send_text(M.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")
-        self.failsafe_triggered &= self.failsafe_bits
-        active_in_hold = int(p.get("FS_OPTIONS")) & 1
-        if (self.failsafe_triggered == 0 and self.failsafe_bits != 0
-                and now_us - self.failsafe_start_us > p.get("FS_TIMEOUT") * 1e6
-                and self.mode != RoverMode.RTL
-                and (self.mode != RoverMode.HOLD or active_in_hold)):
-            self.failsafe_triggered = self.failsafe_bits
-            self.send_text(M.MAV_SEVERITY_WARNING, "GCS Failsafe")
-            if self.mode == RoverMode.AUTO and enabled == 2:
-                self.send_text(M.MAV_SEVERITY_WARNING, "Failsafe - Continuing Auto Mode")
-                return
-            action = int(p.get("FS_ACTION"))
-            if action in (1, 3):
-                if not self.set_mode(RoverMode.RTL):
-                    self.set_mode(RoverMode.HOLD)
-            elif action in (2, 4):
-                self.set_mode(RoverMode.HOLD)
-
-    def _ekf_failsafe_check(self, now_us: int) -> None:
-        """`Rover::ekf_check` (10 Hz): while armed, each check with an unusable position
-        estimate counts up; the 10th (1 s) is the EKF failsafe ("EKF variance", at most every
-        30 s, then "EKF failsafe!"), and with FS_EKF_ACTION 1 a mode that needs a position
-        switches to HOLD. Good checks count back down, and at 0 it clears ("EKF failsafe
-        cleared"); disarmed, or with FS_EKF_THRESH <= 0, it clears at once. The mode is not
-        restored: the GCS asks again."""
-        if not self.armed or self.params.get("FS_EKF_THRESH") <= 0:
-            self.ekf_fail_count = 0
-            self._ekf_failsafe_off()
-            return
-        if not self.position_ready(now_us):
-            if self.ekf_fail_count < EKF_CHECK_ITERATIONS:
-                self.ekf_fail_count += 1
-                if self.ekf_fail_count == EKF_CHECK_ITERATIONS:
-                    if self._ekf_warned_us is None or now_us - self._ekf_warned_us > EKF_WARNING_US:
-                        self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF variance")
-                        self._ekf_warned_us = now_us
-                    self._ekf_failsafe_on()
-        elif self.ekf_fail_count > 0:
-            self.ekf_fail_count -= 1
-            if self.ekf_fail_count == 0:
-                self._ekf_failsafe_off()
-
-    def _ekf_failsafe_on(self) -> None:
-        if self.ekf_failsafe:
-            return
-        self.ekf_failsafe = True
-        self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe!")
-        if self.mode in POSITION_MODES and int(self.params.get("FS_EKF_ACTION")) != 0:
-            self.set_mode(RoverMode.HOLD)
-
-    def _ekf_failsafe_off(self) -> None:
-        if self.ekf_failsafe:
-            self.ekf_failsafe = False
-            self.send_text(M.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
-
-    def _battery_failsafe_check(self, now_us: int) -> None:
-        """`AP_BattMonitor::check_failsafes` + `Rover::handle_battery_failsafe`: on reaching
-        the low or critical level, "Battery 1 is low|critical <V>V used <mAh> mAh", then the
-        level's action (BATT_FS_LOW_ACT / BATT_FS_CRT_ACT: 0 none, 1 RTL else HOLD, 2 HOLD,
-        3 SmartRTL else RTL else HOLD, 4 SmartRTL else HOLD, 5 disarm, 6 LOITER else HOLD),
-        taken only if it ranks at least as high as any battery action taken before (Rover's
-        `_failsafe_priorities`: disarm, HOLD, RTL, SmartRTL/HOLD, SmartRTL, none)."""
-        p = self.params
-        if p.get("BATT_MONITOR") == 0:
-            return
-        bat, i = self.fleet.battery, self.index
-        sagged = p.get("BATT_FS_VOLTSRC") == 0
-        voltage = float(bat.voltage_v[i] if sagged else bat.resting_voltage_v[i])
-        remaining = float(bat.capacity_mah[i] - bat.consumed_mah[i])
-        level = self.battery_monitor.check(now_us, self.armed, voltage, remaining, p)
-        if level is None:
-            return
-        name = "critical" if level == BatteryFailsafe.CRITICAL else "low"
-        self.send_text(M.MAV_SEVERITY_WARNING, f"Battery 1 is {name} {float(bat.voltage_v[i]):.2f}V "
-                                               f"used {float(bat.consumed_mah[i]):.0f} mAh")
-        action = int(p.get("BATT_FS_CRT_ACT" if level == BatteryFailsafe.CRITICAL else "BATT_FS_LOW_ACT"))
-        priority = _BATTERY_PRIORITIES.index(action) if action in _BATTERY_PRIORITIES else len(_BATTERY_PRIORITIES)
-        if priority > self.battery_priority:
-            return
-        self.battery_priority = priority
-        chain = _BATTERY_ACTIONS.get(action)
-        if chain is None:
-            if action == 5:
-                self.disarm()
-            return
-        for mode in chain:
-            if self.set_mode(mode):
-                return
-
-    def _on_setup_signing(self, port: Port, peer: PeerId, msg) -> None:
-        """Once signing is on, accepted only signed with the current key (the signature check
-        ran in `receive`). While it is off the message is unauthenticated, so it is accepted
-        only from a disarmed boat: a stranger cannot lock the owner out of a boat under way.
-        An all-zero key turns signing off."""
-        if self.verifier is None and self.armed:
-            self.send_text(M.MAV_SEVERITY_WARNING, "Signing setup refused: unsigned while armed")
-            return
-        self._set_signing_key(bytes(msg.secret_key), msg.initial_timestamp)
-
-
-#: Battery failsafe actions (Rover's FailsafeAction) as the modes tried in turn.
-_BATTERY_ACTIONS = {
-    1: (RoverMode.RTL, RoverMode.HOLD),
-    2: (RoverMode.HOLD,),
-    3: (RoverMode.SMART_RTL, RoverMode.RTL, RoverMode.HOLD),
-    4: (RoverMode.SMART_RTL, RoverMode.HOLD),
-    6: (RoverMode.LOITER, RoverMode.HOLD),
-}
-#: Rover's `_failsafe_priorities`, highest first; an action not listed ranks below them all.
-_BATTERY_PRIORITIES = (5, 2, 1, 4, 3, 0)
-
-_HANDLERS = {
-    "HEARTBEAT": RoverAutopilot._on_heartbeat,
-    "SET_MODE": RoverAutopilot._on_set_mode,
-    "COMMAND_LONG": RoverAutopilot._on_command_long,
-    "COMMAND_INT": RoverAutopilot._on_command_int,
-    "SET_POSITION_TARGET_LOCAL_NED": RoverAutopilot._on_set_position_target_local_ned,
-    "SET_POSITION_TARGET_GLOBAL_INT": RoverAutopilot._on_set_position_target_global_int,
-    "PARAM_REQUEST_LIST": RoverAutopilot._on_param_request_list,
-    "PARAM_REQUEST_READ": RoverAutopilot._on_param_request_read,
-    "PARAM_SET": RoverAutopilot._on_param_set,
-    "REQUEST_DATA_STREAM": RoverAutopilot._on_request_data_stream,
-    "MISSION_COUNT": RoverAutopilot._on_mission_count,
-    "MISSION_ITEM_INT": RoverAutopilot._on_mission_item_int,
-    "MISSION_ITEM": RoverAutopilot._on_mission_item_int,
-    "MISSION_REQUEST_LIST": RoverAutopilot._on_mission_request_list,
-    "MISSION_REQUEST_INT": RoverAutopilot._on_mission_request_int,
-    "MISSION_REQUEST": RoverAutopilot._on_mission_request_int,
-    "MISSION_CLEAR_ALL": RoverAutopilot._on_mission_clear_all,
-    "MISSION_SET_CURRENT": RoverAutopilot._on_mission_set_current,
-    "SETUP_SIGNING": RoverAutopilot._on_setup_signing,
-    "FILE_TRANSFER_PROTOCOL": RoverAutopilot._on_file_transfer_protocol,
-}
+        self.gcs_failsafe.check(now_us)
+        self.ekf_failsafe.check(now_us)
+        self.battery_failsafe.check(now_us)
+        self.mission_protocol.check_upload(now_us)

@@ -87,7 +87,7 @@ def test_a_boat_reboot_keeps_its_parameters_and_boots_as_ardupilot(tmp_path):
         boat = m.host.boats[2]
         m.run_for(9.0)
         assert boat.mode == RoverMode.GUIDED and boat.armed
-        boat._store_param("WP_SPEED", 3.5)  # as a PARAM_SET would (kept in storage)
+        boat.param_protocol.store("WP_SPEED", 3.5)  # as a PARAM_SET would (kept in storage)
         heard = m.vehicles()[3].last_heartbeat_us
         m.run_for(3.0)  # powered off: nothing sent, motors off
         assert not boat.powered and not boat.armed and m.vehicles()[3].last_heartbeat_us <= heard + 1_000_000
@@ -107,11 +107,11 @@ def test_a_gps_loss_fires_the_ekf_failsafe_silences_detections_and_the_boat_rejo
         sent = pub.seq
         assert not boat.position_ready()
         m.run_for(1.5)
-        assert boat.ekf_failsafe and boat.mode == RoverMode.HOLD
+        assert boat.ekf_failsafe.active and boat.mode == RoverMode.HOLD
         m.run_for(8.0)
         assert pub.seq == sent  # nothing placed, nothing sent
         m.run_for(5.0)
-        assert boat.position_ready() and not boat.ekf_failsafe and boat.mode == RoverMode.GUIDED
+        assert boat.position_ready() and not boat.ekf_failsafe.active and boat.mode == RoverMode.GUIDED
         assert pub.seq > sent
     finally:
         m.close()
@@ -123,7 +123,7 @@ def test_a_central_radio_outage_cuts_the_boat_off_both_ways_and_it_rejoins(tmp_p
         m.run_for(20.0)
         v, boat = m.vehicles()[5], m.host.boats[4]
         assert not v.alive(m.now_us) and boat.counters.guided_timeouts >= 1
-        assert boat.gcs_last_seen_us < 15_100_000  # it heard nothing either
+        assert boat.gcs_failsafe.last_seen_us < 15_100_000  # it heard nothing either
         m.run_for(10.0)
         assert v.alive(m.now_us) and boat.mode == RoverMode.GUIDED
         assert m.boats.plane.snapshot()["detections"]["muted"] > 0
