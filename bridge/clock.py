@@ -2,7 +2,8 @@
 
 Sim time is an integer count of microseconds since the simulation started, as in ArduPilot's
 SITL (`time_now_us`), so lock-step runs are exact and reproducible. Only `WallClock` reads
-the host's monotonic clock.
+the host's monotonic clock to drive sim time; `Stopwatch` and `poll_until` read it to report
+and to wait for other processes, never to drive sim time.
 """
 
 from __future__ import annotations
@@ -86,3 +87,23 @@ class Stopwatch:
     @property
     def elapsed_s(self) -> float:
         return time.monotonic() - self._start
+
+
+SPIN_POLLS = 20  # a wait polls this many times at once before it sleeps ...
+IDLE_SLEEP_S = 0.0005  # ... this long between polls (a sleep costs ~0.4 ms here: not at every poll)
+
+
+def poll_until(cond: Callable[[], bool], timeout_s: float, between: Callable[[], None] = lambda: None) -> bool:
+    """Poll `cond()` until it holds (True) or `timeout_s` of wall time has passed (False): a
+    few times at once (what a lock-step wait waits for is usually almost there), then with
+    short sleeps, so a waiting process leaves the CPU to the one it waits for. `between()`
+    runs after each failed poll (it may raise)."""
+    watch = Stopwatch()
+    polls = 0
+    while not cond():
+        between()
+        if watch.elapsed_s > timeout_s:
+            return False
+        polls += 1
+        time.sleep(0.0 if polls < SPIN_POLLS else IDLE_SLEEP_S)
+    return True

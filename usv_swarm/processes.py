@@ -44,7 +44,7 @@ from pathlib import Path
 
 import yaml
 
-from bridge.clock import Stopwatch, WallClock
+from bridge.clock import Stopwatch, WallClock, poll_until
 from bridge.config import from_dict, to_dict
 from bridge.dataplane import DataPlaneFactory
 from bridge.endpoint import parse_endpoint
@@ -63,7 +63,7 @@ from usv_swarm.mission_config import MissionConfig
 from usv_swarm.planner_side import PlannerSide
 from usv_swarm.results import RunEnd, failed_by, write_results
 from usv_swarm.run_observer import RunObserver, RunRecord
-from usv_swarm.supervise import RunStopped, Supervisor, exit_with_parent, poll_until
+from usv_swarm.supervise import RunStopped, Supervisor, exit_with_parent
 
 CLOCK_QOS = QoS(congestion="block", priority="real_time")  # batched: an express put costs 10x the CPU
 START_TIMEOUT_S = 30.0
@@ -201,8 +201,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     """Step the planner side on each `go` until the coordinator's stop: wait for the tick's
     frames and samples, step, and acknowledge with what was sent and the new lookahead when
     the last one is reached or the tick is a sync point (between the two, nothing is sent)."""
-    promised_us = 0  # the lookahead of the last acknowledgement
-    said = None  # what that acknowledgement reported sending
+    promise = LookaheadPromise(side)
     while True:
         _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
         if clock.stopped:
@@ -228,14 +227,32 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         side.step(go["now_us"])
         sent = ({str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)},
                 {k: p.sent for k, p in pubs.items()})
-        if go["now_us"] < promised_us and not go["sync"]:
-            if sent != said:  # the boats have run on: the runs would differ
-                raise RuntimeError(f"processes deployment: the planner side sent at tick {go['k']} "
-                                   f"({go['now_us']} us), before the lookahead it announced ({promised_us} us)")
+        if promise.kept(go["now_us"], go["sync"], sent):
             continue
-        promised_us, said = side.quiet_until_us(go["now_us"]), sent
         ack.put(json.dumps({"k": go["k"], "frames": sent[0], "published": sent[1],
-                            "quiet_until_us": promised_us}).encode())
+                            "quiet_until_us": promise.until_us}).encode())
+
+
+class LookaheadPromise:
+    """A planner side's promise to send nothing before its lookahead, tick by tick. `kept`
+    is True for a tick inside the last promise (nothing to acknowledge), and raises if the
+    side sent anyway: the boats have run on, so the run would differ from in process. At a
+    sync point or once the lookahead is reached it takes a new promise
+    (`PlannerSide.quiet_until_us`) and is False: acknowledge."""
+
+    def __init__(self, side: PlannerSide) -> None:
+        self.side = side
+        self.until_us = 0
+        self._said = None  # what the side had sent when it promised
+
+    def kept(self, now_us: int, sync: bool, sent) -> bool:
+        if now_us < self.until_us and not sync:
+            if sent != self._said:
+                raise RuntimeError(f"processes deployment: the planner side sent at {now_us} us, "
+                                   f"before the lookahead it announced ({self.until_us} us)")
+            return True
+        self.until_us, self._said = self.side.quiet_until_us(now_us), sent
+        return False
 
 
 def _covers(ack: dict, k: int, now_us: int, sync: bool) -> bool:

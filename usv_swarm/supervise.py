@@ -20,32 +20,12 @@ import multiprocessing.connection as mpc
 import os
 import signal
 import threading
-import time
 from collections.abc import Callable
 
-from bridge.clock import Stopwatch
+from bridge.clock import Stopwatch, poll_until
 
 PARENT_POLL_S = 0.2  # how often a child checks that its parent lives
 CHECK_EVERY_S = 0.05  # how often a wait looks at the children (a select call per look)
-SPIN_POLLS = 20  # a wait polls this many times at once before it sleeps ...
-IDLE_SLEEP_S = 0.0005  # ... this long between polls (a sleep costs ~0.4 ms here: not at every poll)
-
-
-def poll_until(cond: Callable[[], bool], timeout_s: float, between: Callable[[], None] = lambda: None) -> bool:
-    """Poll `cond()` until it holds (True) or `timeout_s` of wall time has passed (False): a
-    few times at once (what a lock-step wait waits for is usually almost there), then with
-    short sleeps, so a waiting process leaves the CPU to the one it waits for. `between()`
-    runs after each failed poll (it may raise)."""
-    watch = Stopwatch()
-    polls = 0
-    while not cond():
-        between()
-        if watch.elapsed_s > timeout_s:
-            return False
-        polls += 1
-        time.sleep(0.0 if polls < SPIN_POLLS else IDLE_SLEEP_S)
-    return True
-
 
 class RunStopped(Exception):
     """The run ended before its duration; `status` is "interrupted" or "failed"."""

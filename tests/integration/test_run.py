@@ -210,20 +210,19 @@ def test_the_planner_side_sends_nothing_before_its_lookahead(mode):
     (`quiet_until_us`). In process, every tick: while the boats stay settled, the side sends
     no frame and no sample before the lookahead it gave at its last sync; and the boats do
     settle, so most ticks are checked."""
+    from usv_swarm.processes import LookaheadPromise
+
     cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 30}, source="test")
     m = Mission(cfg)
     side = m.planner
     pubs = [p.state_pub for p in side.boat_planners] + [pic.tracks_pub for k, pic in side.pictures.items() if k]
-    seen = {"promised_us": 0, "said": None, "was_settled": False, "checked": 0, "ticks": 0}
+    promise = LookaheadPromise(side)  # raises at a tick that breaks it
+    seen = {"was_settled": False, "checked": 0, "ticks": 0}
 
     def audit(now_us: int) -> None:
         sent = ([lk.link.counters.frames_out for lk in side.links], [p.sent for p in pubs])
         settled = m.boats.settled()
-        if settled and seen["was_settled"] and now_us < seen["promised_us"]:
-            assert sent == seen["said"], f"sent at {now_us} us, before the lookahead {seen['promised_us']} us"
-            seen["checked"] += 1
-        else:
-            seen["promised_us"], seen["said"] = side.quiet_until_us(now_us), sent
+        seen["checked"] += promise.kept(now_us, not (settled and seen["was_settled"]), sent)
         seen["was_settled"] = settled
         seen["ticks"] += 1
 
