@@ -83,7 +83,7 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
     every assignment in plain Python, larger ones (and near ties) by the solver itself."""
     if track.size == 0:
         return track, det
-    key = track.astype(np.int64) * (int(group.max()) + 1) + group
+    key = track * (int(group.max()) + 1) + group if group.any() else track
     alone = (np.bincount(key)[key] == 1) & (np.bincount(det)[det] == 1)
     if alone.all():
         return track, det

@@ -80,7 +80,11 @@ class MissesOrSigmaDeleter(Deleter):
             trace = cov[:, 0, 0] + cov[:, 1, 1]
             dy = pos[:, None, :] - pos[None, :, :]
             near = dy[..., 0] ** 2 + dy[..., 1] ** 2 <= self.threshold * 2.0 * trace.max()
-            i, j = np.nonzero(np.triu(near, 1))
+            i, j = near.nonzero()
+            upper = i < j
+            if not upper.any():
+                return drop
+            i, j = i[upper], j[upper]
             close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold
         else:
             i, j = candidate_pairs(pos, pos, gate_radius(self.threshold, cov, cov))

@@ -76,8 +76,9 @@ class MOfNInitiator(Initiator):
         k, label = len(z), None
         if len(scan.radius_m) > 1 and group.min() != group.max():  # one boat's are all different targets
             if len(z) ** 2 <= DENSE_PAIRS:
-                near = mahalanobis_sq(z, R, z, R) < threshold
-                i, j = np.nonzero(np.triu(near & (group[:, None] != group[None, :]), 1))
+                i, j = ((mahalanobis_sq(z, R, z, R) < threshold) & (group[:, None] != group[None, :])).nonzero()
+                upper = i < j
+                i, j = i[upper], j[upper]
             else:
                 i, j = candidate_pairs(z, z, gate_radius(threshold, R, R))
                 pair = (i < j) & (group[i] != group[j])

@@ -72,6 +72,7 @@ class MotionModel(ABC):
         self.dim = dim
         self.H = np.zeros((2, dim))
         self.H[0, 0] = self.H[1, 1] = 1.0
+        self._rest: dict[float, np.ndarray] = {}
 
     @abstractmethod
     def predict(self, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -84,10 +85,12 @@ class MotionModel(ABC):
         k = len(pos)
         x = np.zeros((k, self.dim))
         x[:, :2] = pos
-        rest = np.zeros((self.dim, self.dim))
-        for d in range(2, self.dim):
-            rest[d, d] = self._prior_sigma(d, speed_sigma_mps) ** 2
-        P = np.repeat(rest[None], k, axis=0)
+        rest = self._rest.get(speed_sigma_mps)
+        if rest is None:
+            rest = self._rest[speed_sigma_mps] = np.diag(
+                [0.0, 0.0] + [self._prior_sigma(d, speed_sigma_mps) ** 2 for d in range(2, self.dim)])
+        P = np.empty((k, self.dim, self.dim))
+        P[:] = rest
         P[:, :2, :2] = pos_cov
         return x, P
 

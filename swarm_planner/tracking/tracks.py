@@ -46,7 +46,8 @@ class TrackTable:
     def add(self, x: np.ndarray, P: np.ndarray, now_us: int, extra: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Append tentative tracks (one hit each); returns their ids."""
         k = len(x)
-        rows = np.tile(np.array([0, 1, 1, 1, 0, now_us, -1], dtype=np.int64), (k, 1))
+        rows = np.empty((k, len(_COLUMNS)), dtype=np.int64)
+        rows[:] = (0, 1, 1, 1, 0, now_us, -1)
         rows[:, _ID] = np.arange(self.next_id, self.next_id + k)
         self.next_id += k
         self.life = np.concatenate([self.life, rows])
