@@ -33,8 +33,10 @@ def covariance_intersection_many(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray,
     """CI of n pairs at once (x (n, d), P (n, d, d)): (x, P, w (n,)). The generalised
     eigenproblem is solved by Cholesky whitening (P_b^-1 = L L^T, then a symmetric eigh of
     L^-1 P_a^-1 L^-T), batched by numpy."""
-    Ia, Ib = np.linalg.inv(Pa), np.linalg.inv(Pb)
-    Ia, Ib = 0.5 * (Ia + np.swapaxes(Ia, 1, 2)), 0.5 * (Ib + np.swapaxes(Ib, 1, 2))
+    n = len(Pa)
+    I = np.linalg.inv(np.concatenate([Pa, Pb]))  # one LAPACK call for both sides
+    I = 0.5 * (I + I.transpose(0, 2, 1))
+    Ia, Ib = I[:n], I[n:]
     Linv = np.linalg.inv(np.linalg.cholesky(Ib))
     lam, U = np.linalg.eigh(Linv @ Ia @ np.swapaxes(Linv, 1, 2))
     V = np.swapaxes(Linv, 1, 2) @ U  # V^T Ib V = I, V^T Ia V = diag(lam)
@@ -59,8 +61,9 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
     flat = np.all(np.abs(g) < 1e-9, axis=1)  # equal covariances: any w is as good; weigh evenly
     at0 = (slope(1.0 + 0.0 * g) >= 0.0) & ~flat  # the slope at w = 0 and w = 1
     at1 = (slope(1.0 + g) <= 0.0) & ~flat
+    settled = flat | at0 | at1  # rows whose weight is known without iterating
     lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
-    for _ in range(iterations):
+    for _ in range(0 if settled.all() else iterations):
         den = 1.0 + w[:, None] * g  # 1 + w g_i, shared by the slope and the curvature
         d1 = slope(den)
         hi = np.where(d1 > 0, w, hi)
@@ -70,7 +73,7 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
             step = w - d1 / d2
         inside = (d2 > 0) & (step > lo) & (step < hi)
         nxt = np.where(inside, step, 0.5 * (lo + hi))
-        done = np.all((np.abs(nxt - w) < 1e-12) | at0 | at1)
+        done = np.all((np.abs(nxt - w) < 1e-12) | settled)
         w = nxt
         if done:
             break
