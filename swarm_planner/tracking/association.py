@@ -62,12 +62,14 @@ class GnnAssociator(Associator):
 
 
 def gnn(d2: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
-    """(track rows, detection columns) of the gated 2-D assignment minimising total d^2."""
+    """(track rows, detection columns) of the gated 2-D assignment minimising total d^2, in
+    row order. Gated pairs that share neither row nor column are that assignment as they are
+    (any other drops one of them), so the solver runs only on contests."""
     inside = d2 < threshold
-    rows = np.flatnonzero(inside.any(axis=1))
-    cols = np.flatnonzero(inside.any(axis=0))
-    if rows.size == 0:
-        return rows, cols
+    per_row, per_col = inside.sum(axis=1), inside.sum(axis=0)
+    if per_row.max(initial=0) <= 1 and per_col.max(initial=0) <= 1:  # no contest: every gated pair
+        return inside.nonzero()
+    rows, cols = per_row.nonzero()[0], per_col.nonzero()[0]
     sub = np.where(inside[np.ix_(rows, cols)], d2[np.ix_(rows, cols)], threshold * 1e3)
     r, c = linear_sum_assignment(sub)
     ok = sub[r, c] < threshold

@@ -300,3 +300,26 @@ def test_gnn_matches_one_assignment_solve_per_batch(seed, n_tracks, n_dets, n_gr
     d2 = rng.uniform(0, 13.8, len(track))
     rows, cols = gnn_sparse(track, det, dets_group[det], d2)
     assert sorted(zip(rows.tolist(), cols.tolist())) == _gnn_by_solver(track, det, dets_group[det], d2)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 7), st.integers(0, 7), st.floats(0.0, 0.6))
+def test_dense_gnn_matches_the_solver_with_and_without_contests(seed, n_rows, n_cols, density):
+    """gnn (fusion's matching) takes uncontested gated pairs directly: the same pairs, in
+    row order, as the solver on the gated rows and columns."""
+    from scipy.optimize import linear_sum_assignment
+
+    from swarm_planner.tracking.association import gnn
+    rng = np.random.default_rng(seed)
+    threshold = 9.0
+    d2 = np.where(rng.random((n_rows, n_cols)) < density, rng.uniform(0, threshold, (n_rows, n_cols)),
+                  rng.uniform(threshold, 100, (n_rows, n_cols)))
+    rows, cols = gnn(d2, threshold)
+    assert np.all(np.diff(rows) > 0)
+    r0, c0 = np.flatnonzero((d2 < threshold).any(axis=1)), np.flatnonzero((d2 < threshold).any(axis=0))
+    expected = []
+    if r0.size:
+        sub = np.where(d2[np.ix_(r0, c0)] < threshold, d2[np.ix_(r0, c0)], threshold * 1e3)
+        r, c = linear_sum_assignment(sub)
+        expected = [(int(r0[i]), int(c0[j])) for i, j in zip(r, c) if sub[i, j] < threshold]
+    assert list(zip(rows.tolist(), cols.tolist())) == expected
