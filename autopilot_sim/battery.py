@@ -26,6 +26,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from autopilot_sim.hull import clamp
+
 #: 3S lithium pack: 12.6 V full (ArduPilot SITL's SIM_BATT_VOLTAGE), 3.3 V/cell empty.
 FULL_VOLTAGE_V = 12.6
 EMPTY_RATIO = 9.9 / 12.6
@@ -53,7 +55,7 @@ class FleetBattery:
         i = IDLE_CURRENT_A + (self.max_current_a - IDLE_CURRENT_A) * np.abs(throttle)
         self.current_a = i
         self.consumed_mah += i * dt_s / 3.6
-        soc = np.clip(1.0 - self.consumed_mah / self.capacity_mah, 0.0, 1.0)
+        soc = clamp(1.0 - self.consumed_mah / self.capacity_mah, 0.0, 1.0)
         self.resting_voltage_v = self.full_voltage_v * (EMPTY_RATIO + (1.0 - EMPTY_RATIO) * soc)
         self.voltage_v = np.maximum(self.resting_voltage_v - i * self.resistance_ohm, 0.0)
         self.consumed_wh += self.voltage_v * i * dt_s / 3600.0

@@ -21,7 +21,7 @@ from enum import IntEnum
 import numpy as np
 
 from autopilot_sim.dynamics import FleetDynamics
-from autopilot_sim.hull import wrap_pi
+from autopilot_sim.hull import clamp, wrap_pi
 
 
 class TargetKind(IntEnum):
@@ -96,43 +96,41 @@ class FleetController:
         heading = np.where(to_point, bearing, self.heading_rad)
         # Stop-at-the-point speed profile, and slowing for large heading errors.
         stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
-        align = np.clip(np.cos(wrap_pi(bearing - yaw)), 0.1, 1.0)
+        align = clamp(np.cos(wrap_pi(bearing - yaw)), 0.1, 1.0)
         wp_speed = np.minimum(self.speed_max_mps, stopping) * align
         loiter_out = dist > self.loiter_radius_m
         loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
                                                        0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)
-        speed = np.select(
-            [kind == _WAYPOINT, kind == _LOITER,
-             (kind == _HEADING_SPEED) | (kind == _TURN_RATE_SPEED)],
-            [wp_speed, loiter_speed, np.clip(self.speed_mps, -self.speed_max_mps, self.speed_max_mps)],
-            0.0)
+        speed = np.where(kind == _WAYPOINT, wp_speed, np.where(kind == _LOITER, loiter_speed, np.where(
+            (kind == _HEADING_SPEED) | (kind == _TURN_RATE_SPEED),
+            clamp(self.speed_mps, -self.speed_max_mps, self.speed_max_mps), 0.0)))
         self.arrived = (kind == _WAYPOINT) & (dist <= self.wp_radius_m)
 
         step_max = self.accel_max_mps2 * dt_s
-        self.speed_slewed_mps += np.clip(speed - self.speed_slewed_mps, -step_max, step_max)
+        self.speed_slewed_mps += clamp(speed - self.speed_slewed_mps, -step_max, step_max)
         target = self.speed_slewed_mps
         err = target - dyn.surge_mps
-        self.speed_integral = np.clip(self.speed_integral + err * dt_s, -2.0, 2.0)
+        self.speed_integral = clamp(self.speed_integral + err * dt_s, -2.0, 2.0)
         ratio = target / dyn.max_speed_mps
         ff = np.where(ratio >= 0, ratio * ratio, -ratio * ratio / np.maximum(dyn.reverse_ratio, 1e-3))
         thr = ff + self.speed_p * err + self.speed_i * self.speed_integral
 
         hold_heading = np.where(kind == _STOP, yaw, heading)
-        rate = np.clip(self._turn_rate_for(wrap_pi(hold_heading - yaw) - TURN_LEAD_S * dyn.yaw_rate_rps),
+        rate = clamp(self._turn_rate_for(wrap_pi(hold_heading - yaw) - TURN_LEAD_S * dyn.yaw_rate_rps),
                        -self.turn_rate_max_rps, self.turn_rate_max_rps)
         rate = np.where(kind == _TURN_RATE_SPEED,
-                        np.clip(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
+                        clamp(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
         loiter_in = (kind == _LOITER) & ~loiter_out
         rate = np.where(loiter_in, 0.0, rate)
         # The turn rate itself is slewed by ATC_STR_ACC_MAX (AR_AttitudeControl's
         # get_steering_out_rate): what sets how long a boat takes to swing onto a new course.
         rate_step = self.turn_accel_max_rps2 * dt_s
-        self.turn_rate_slewed_rps += np.clip(rate - self.turn_rate_slewed_rps, -rate_step, rate_step)
+        self.turn_rate_slewed_rps += clamp(rate - self.turn_rate_slewed_rps, -rate_step, rate_step)
         rate = np.where(self.turn_accel_max_rps2 > 0, self.turn_rate_slewed_rps, rate)
 
         off = kind == _MOTORS_OFF
         self.speed_integral[off] = 0.0
         self.speed_slewed_mps[off] = dyn.surge_mps[off]
         self.turn_rate_slewed_rps[off] = dyn.yaw_rate_rps[off]
-        dyn.demand.throttle = np.where(off, 0.0, np.clip(thr, -1.0, 1.0))
+        dyn.demand.throttle = np.where(off, 0.0, clamp(thr, -1.0, 1.0))
         dyn.demand.yaw_rate_rps = np.where(off, 0.0, rate)

@@ -54,6 +54,13 @@ HULL_PRESETS: dict[str, HullParams] = {
 }
 
 
+def clamp(x, lo, hi):
+    """np.clip(x, lo, hi) - the same values, NaN kept - as two ufunc calls: np.clip passes
+    through four Python-level layers, several microseconds a call on a fleet's small arrays,
+    and the controller clamps a dozen of them every tick."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def wrap_pi(angle_rad):
     """Wrap to [-pi, pi)."""
     return (np.asarray(angle_rad) + math.pi) % (2 * math.pi) - math.pi

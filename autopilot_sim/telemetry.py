@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_sim.battery import BatteryFailsafe
 from autopilot_sim.control import TargetKind
-from autopilot_sim.hull import wrap_pi
+from autopilot_sim.hull import clamp, wrap_pi
 from autopilot_sim.modes import AUTOPILOT_MODES, MANUAL_INPUT_MODES, RoverMode
 from autopilot_sim.servo import pwm_outputs
 from bridge.mavlink_batch import batch_layout
@@ -329,7 +329,7 @@ def _boat_index(boats: list[RoverAutopilot]) -> np.ndarray:
 
 def _cms_rows(v: np.ndarray) -> np.ndarray:
     """m/s as cm/s, rounded half to even and held to int16 (GLOBAL_POSITION_INT vx, vy)."""
-    return np.clip(np.rint(v * 100.0), -32768, 32767)
+    return clamp(np.rint(v * 100.0), -32768, 32767)
 
 
 def _cdeg_rows(yaw_rad: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot_sim.boat_models.base import GROUND_STEERING, THROTTLE, BoatModel, Demand, HullState
+from autopilot_sim.hull import clamp
 
 #: Below this speed a rudder boat still turns slowly (outboard thrust), so R_min cannot freeze it.
 PIVOT_SPEED_MPS = 0.5
@@ -26,13 +27,13 @@ class MotorboatModel(BoatModel):
     def step(self, dt_s: float, s: HullState, demand: Demand, current_ne_mps: tuple[float, float],
              wind_ne_mps: tuple[float, float]) -> None:
         i = self.idx
-        thr_cmd = np.clip(demand.throttle[i], -1.0, 1.0)
+        thr_cmd = clamp(demand.throttle[i], -1.0, 1.0)
         thr = s.throttle[i]
         thr = thr + (thr_cmd - thr) * np.minimum(dt_s / self.thr_tau_s, 1.0)
         s.throttle[i] = thr
         u = self._surge(dt_s, s, i, thr)
         limit = np.minimum(self.max_rate_rps, np.maximum(np.abs(u), PIVOT_SPEED_MPS) / self.min_radius_m)
-        rate_cmd = np.clip(demand.yaw_rate_rps[i], -limit, limit)
+        rate_cmd = clamp(demand.yaw_rate_rps[i], -limit, limit)
         rate = s.yaw_rate_rps[i]
         rate = rate + (rate_cmd - rate) * np.minimum(dt_s / self.yaw_tau_s, 1.0)
         self._integrate(dt_s, s, i, u, rate, current_ne_mps, wind_ne_mps)

@@ -21,6 +21,7 @@ from autopilot_sim.boat_models.base import (
     Demand,
     HullState,
 )
+from autopilot_sim.hull import clamp
 
 
 class SkidMotorboatModel(BoatModel):
@@ -40,8 +41,8 @@ class SkidMotorboatModel(BoatModel):
     def step(self, dt_s: float, s: HullState, demand: Demand, current_ne_mps: tuple[float, float],
              wind_ne_mps: tuple[float, float]) -> None:
         i = self.idx
-        steer = np.clip(demand.yaw_rate_rps[i] / self.max_rate_rps, -1.0, 1.0)
-        thr = np.clip(demand.throttle[i], -1.0, 1.0)
+        steer = clamp(demand.yaw_rate_rps[i] / self.max_rate_rps, -1.0, 1.0)
+        thr = clamp(demand.throttle[i], -1.0, 1.0)
         over = np.abs(thr) + np.abs(steer)
         thr = np.where(over > 1.0, np.sign(thr) * (1.0 - np.abs(steer)), thr)
         gain = np.minimum(dt_s / self.thr_tau_s, 1.0)

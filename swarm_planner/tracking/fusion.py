@@ -34,9 +34,9 @@ def covariance_intersection_many(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray,
     eigenproblem is solved by Cholesky whitening (P_b^-1 = L L^T, then a symmetric eigh of
     L^-1 P_a^-1 L^-T), batched by numpy."""
     n = len(Pa)
-    I = np.linalg.inv(np.concatenate([Pa, Pb]))  # one LAPACK call for both sides
-    I = 0.5 * (I + I.transpose(0, 2, 1))
-    Ia, Ib = I[:n], I[n:]
+    inverses = np.linalg.inv(np.concatenate([Pa, Pb]))  # one LAPACK call for both sides
+    inverses = 0.5 * (inverses + inverses.transpose(0, 2, 1))
+    Ia, Ib = inverses[:n], inverses[n:]
     Linv = np.linalg.inv(np.linalg.cholesky(Ib))
     lam, U = np.linalg.eigh(Linv @ Ia @ np.swapaxes(Linv, 1, 2))
     V = np.swapaxes(Linv, 1, 2) @ U  # V^T Ib V = I, V^T Ia V = diag(lam)
