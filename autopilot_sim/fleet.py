@@ -96,11 +96,18 @@ class Fleet:
 
     def snapshot(self) -> FleetSnapshot:
         d = self.dyn
-        return FleetSnapshot(np.stack([d.north_m, d.east_m], axis=1), np.stack([self.est_n_m, self.est_e_m], axis=1),
-                             np.stack([self.est_vn_mps, self.est_ve_mps], axis=1), d.yaw_rad.copy())
+        return FleetSnapshot(_columns(d.north_m, d.east_m), _columns(self.est_n_m, self.est_e_m),
+                             _columns(self.est_vn_mps, self.est_ve_mps), d.yaw_rad.copy())
 
     def set_gps(self, i: int, sigma_m: float | None = None, rate_hz: float | None = None) -> None:
         if sigma_m is not None:
             self.gps_sigma_m[i] = max(0.0, sigma_m)
         if rate_hz is not None and rate_hz > 0:
             self.gps_period_us[i] = int(1e6 / min(rate_hz, 50.0))
+
+
+def _columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.stack([a, b], axis=1) without np.stack's Python-level checks: taken twice a tick."""
+    out = np.empty((len(a), 2))
+    out[:, 0], out[:, 1] = a, b
+    return out
