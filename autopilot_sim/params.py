@@ -185,9 +185,10 @@ class ParamSpec:
 
 @functools.lru_cache(maxsize=4096)
 def _spec(name: str, default: float) -> ParamSpec:
-    """One parameter's spec; boats with the same default share it (memory per boat)."""
+    """One parameter's spec; boats with the same default share it, and its float, which a
+    table's lists then hold without a copy (memory per boat)."""
     bounds, alias = PARAM_BOUNDS[name]
-    return ParamSpec(name, default, bounds, alias)
+    return ParamSpec(name, float(default), bounds, alias)
 
 
 def _base_defaults(sysid: int) -> dict[str, float]:
@@ -242,21 +243,43 @@ def build_specs(sysid: int, hull_values: dict[str, float], gps_noise_m: float,
     return [_spec(name, value) for name, value in defaults.items()]
 
 
+class _Layout:
+    """Where each parameter sits in a table's lists, by canonical name or alias: the same
+    for every boat with the same parameter list, so one copy serves the whole fleet."""
+
+    def __init__(self, specs: list[ParamSpec]) -> None:
+        self.position: dict[str, int] = {}
+        for i, s in enumerate(specs):
+            self.position[s.name] = i
+            if s.alias:
+                self.position[s.alias] = i
+
+
+_LAYOUTS: dict[tuple, _Layout] = {}
+
+
+def _layout_of(specs: list[ParamSpec]) -> _Layout:
+    key = tuple((s.name, s.alias) for s in specs)
+    layout = _LAYOUTS.get(key)
+    if layout is None:
+        layout = _LAYOUTS[key] = _Layout(specs)
+    return layout
+
+
 class ParamTable:
     """Ordered parameter values with lookup by either spelling, and each one's default: the
-    spec's, or the scenario's when it sets the parameter (as a SITL defaults file does)."""
+    spec's, or the scenario's when it sets the parameter (as a SITL defaults file does).
+
+    Values and defaults are lists in listing order; the name lookup is shared by every table
+    of the same parameter list (`_Layout`), so a boat's parameters cost two lists of floats,
+    not four dictionaries (about 4 kB a boat instead of 28)."""
 
     def __init__(self, specs: list[ParamSpec], spelling: Spelling = "4.6") -> None:
         self.spelling = spelling
         self._specs = specs
-        self._values = {s.name: float(s.default) for s in specs}
-        self._defaults = dict(self._values)
-        self._by_name: dict[str, ParamSpec] = {}
-        for s in specs:
-            self._by_name[s.name] = s
-            if s.alias:
-                self._by_name[s.alias] = s
-        self._index = {s.name: i for i, s in enumerate(specs)}
+        self._position = _layout_of(specs).position
+        self._values = [float(s.default) for s in specs]
+        self._defaults = list(self._values)
 
     def __len__(self) -> int:
         return len(self._specs)
@@ -265,36 +288,39 @@ class ParamTable:
         return spec.alias if (self.spelling == "4.7" and spec.alias) else spec.name
 
     def spec(self, name: str) -> ParamSpec | None:
-        return self._by_name.get(name)
+        i = self._position.get(name)
+        return None if i is None else self._specs[i]
 
     def at(self, index: int) -> ParamSpec | None:
         return self._specs[index] if 0 <= index < len(self._specs) else None
 
     def index_of(self, spec: ParamSpec) -> int:
-        return self._index[spec.name]
+        return self._position[spec.name]
 
     def get(self, name: str) -> float:
         """Value by canonical (4.6) name or alias; KeyError if unknown."""
-        return self._values[self._by_name[name].name]
+        return self._values[self._position[name]]
 
     def set(self, name: str, value: float) -> ParamSpec | None:
         """Store `value` (rounded for integer types); None if the name is unknown. Callers
         check `spec.bounds.refusal` first where the value comes from outside."""
-        spec = self._by_name.get(name)
-        if spec is None:
+        i = self._position.get(name)
+        if i is None:
             return None
-        self._values[spec.name] = spec.bounds.stored(value)
+        spec = self._specs[i]
+        self._values[i] = spec.bounds.stored(value)
         return spec
 
     def default(self, name: str) -> float:
         """Default by canonical name or alias; KeyError if unknown."""
-        return self._defaults[self._by_name[name].name]
+        return self._defaults[self._position[name]]
 
     def set_default(self, name: str, value: float) -> ParamSpec | None:
         """Set `name` and make that value its default; None if the name is unknown."""
         spec = self.set(name, value)
         if spec is not None:
-            self._defaults[spec.name] = self._values[spec.name]
+            i = self._position[name]
+            self._defaults[i] = self._values[i]
         return spec
 
     def specs(self) -> list[ParamSpec]:
