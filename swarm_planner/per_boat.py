@@ -63,9 +63,7 @@ class BoatPlanner:
                 self.neighbours[msg.sysid] = (msg, now_us)
         self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
         v = self.vehicle
-        if v is None or not v.alive(now_us):
-            return
-        if not v.ready:  # not in the swarm until it can be commanded
+        if not _in_swarm(v, now_us):
             return
         if now_us >= self._next_us:
             self._next_us = now_us + self.iteration_us
@@ -73,6 +71,11 @@ class BoatPlanner:
         if now_us >= self._next_state_us:
             self._next_state_us = now_us + self.state_period_us
             self._announce(v, now_us)
+
+    def iteration_due(self, now_us: int) -> bool:
+        """Whether this tick's step will plan, as far as is known before its link steps (so
+        that the pictures of the boats planning together can be fused together)."""
+        return _in_swarm(self.vehicle, now_us) and now_us >= self._next_us
 
     def quiet_until_us(self, now_us: int) -> int:
         """The earliest sim time after `now_us` at which this planner may send: its next
@@ -99,3 +102,9 @@ class BoatPlanner:
             float(best[0]), float(best[1]), float(p.pbest_fitness_m[0]) if p is not None else math.nan,
             int(p.target_index[0]) if p is not None else -1,
             float(self.last_target_ne_m[0]), float(self.last_target_ne_m[1])))
+
+
+def _in_swarm(v, now_us: int) -> bool:
+    """A boat plans and announces while it is alive and ready: not in the swarm until it
+    can be commanded."""
+    return v is not None and v.alive(now_us) and v.ready

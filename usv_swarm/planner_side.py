@@ -20,7 +20,7 @@ from swarm_planner.planner import SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
 from swarm_planner.tracking.measurement import SensorModel
 from swarm_planner.tracking.metrics import Gospa, TrackScorer
-from swarm_planner.tracking.picture import BoatPicture, CentralPicture
+from swarm_planner.tracking.picture import BoatPicture, CentralPicture, fuse_together
 from usv_swarm.faults import CENTRAL, FaultSchedule, PlannerFaults, RadioEnds
 from usv_swarm.mission_config import MissionConfig
 from usv_swarm.recorder import PlannerRecorder
@@ -129,6 +129,9 @@ class PlannerSide:
                     link.link.poll()
             else:
                 self.central.step(now_us)
+        # the pictures of the boats that plan this tick, fused in one batch (the same results)
+        fuse_together([p.targets for p in self.boat_planners if isinstance(p.targets, BoatPicture)
+                       and p.sysid not in down and p.sysid not in self.killed and p.iteration_due(now_us)], now_us)
         for p in self.boat_planners:
             if p.sysid in down:
                 p.link.link.poll()
@@ -195,6 +198,9 @@ class PlannerSide:
         central station that is down leaves the swarm with no picture, scored as empty."""
         scores, tracks = [], []
         down = self.down
+        if self.truth is not None:  # every boat's picture scored now is fused in one batch
+            fuse_together([p for key, p in self.pictures.items() if isinstance(p, BoatPicture)
+                           and key not in self.killed and key not in down], now_us)
         for key, scorer in self.scorers.items():
             if key in self.killed or self.truth is None or (key in down and key is not CENTRAL):
                 continue

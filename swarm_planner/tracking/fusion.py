@@ -28,11 +28,12 @@ def covariance_intersection(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray, Pb: 
     return x[0], P[0], float(w[0])
 
 
-def covariance_intersection_many(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray,
-                                 Pb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def covariance_intersection_many(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray, Pb: np.ndarray,
+                                 group: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CI of n pairs at once (x (n, d), P (n, d, d)): (x, P, w (n,)). The generalised
     eigenproblem is solved by Cholesky whitening (P_b^-1 = L L^T, then a symmetric eigh of
-    L^-1 P_a^-1 L^-T), batched by numpy."""
+    L^-1 P_a^-1 L^-T), batched by numpy. `group` (n,) names independent fusions batched
+    together (`ci_weights`); every pair of one call is one fusion by default."""
     n = len(Pa)
     inverses = np.linalg.inv(np.concatenate([Pa, Pb]))  # one LAPACK call for both sides
     inverses = 0.5 * (inverses + inverses.transpose(0, 2, 1))
@@ -41,29 +42,37 @@ def covariance_intersection_many(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray,
     lam, U = np.linalg.eigh(Linv @ Ia @ np.swapaxes(Linv, 1, 2))
     V = np.swapaxes(Linv, 1, 2) @ U  # V^T Ib V = I, V^T Ia V = diag(lam)
     c, g = np.einsum("nij,nij->nj", V, V), lam - 1.0
-    w = ci_weights(c, g)
+    w = ci_weights(c, g, group)
     P = (V / (1.0 + w[:, None, None] * g[:, None, :])) @ np.swapaxes(V, 1, 2)
     info = w[:, None] * np.einsum("nij,nj->ni", Ia, xa) + (1.0 - w[:, None]) * np.einsum("nij,nj->ni", Ib, xb)
     x = np.einsum("nij,nj->ni", P, info)
     return x, 0.5 * (P + np.swapaxes(P, 1, 2)), w
 
 
-def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray:
+def ci_weights(c: np.ndarray, g: np.ndarray, group: np.ndarray | None = None,
+               iterations: int = 40) -> np.ndarray:
     """Per row, argmin over [0, 1] of f(w) = sum_i c_i / (1 + w g_i) (c_i >= 0, 1 + w g_i >
     0 there): an end if f slopes away from the interval there, else the root of f' (f is
-    convex) by Newton's method kept inside a shrinking bracket."""
+    convex) by Newton's method kept inside a shrinking bracket.
+
+    The rows of one `group` iterate together until all of them have converged, as one
+    fusion's matched tracks do; groups stop on their own, so fusions batched into one call
+    (several boats' pictures) get the weights they would get one call each."""
     cg, cgg2 = c * g, 2.0 * c * g * g
 
     def slope(den):
         return -np.sum(cg / den ** 2, axis=1)
 
     n = len(c)
+    if group is None:
+        group = np.zeros(n, dtype=np.int64)
     flat = np.all(np.abs(g) < 1e-9, axis=1)  # equal covariances: any w is as good; weigh evenly
     at0 = (slope(1.0 + 0.0 * g) >= 0.0) & ~flat  # the slope at w = 0 and w = 1
     at1 = (slope(1.0 + g) <= 0.0) & ~flat
     settled = flat | at0 | at1  # rows whose weight is known without iterating
+    active = (np.bincount(group, ~settled) > 0)[group]  # rows of groups that iterate
     lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
-    for _ in range(0 if settled.all() else iterations):
+    for _ in range(iterations if active.any() else 0):
         den = 1.0 + w[:, None] * g  # 1 + w g_i, shared by the slope and the curvature
         d1 = slope(den)
         hi = np.where(d1 > 0, w, hi)
@@ -73,9 +82,10 @@ def ci_weights(c: np.ndarray, g: np.ndarray, iterations: int = 40) -> np.ndarray
             step = w - d1 / d2
         inside = (d2 > 0) & (step > lo) & (step < hi)
         nxt = np.where(inside, step, 0.5 * (lo + hi))
-        done = np.all((np.abs(nxt - w) < 1e-12) | settled)
-        w = nxt
-        if done:
+        moving = ~((np.abs(nxt - w) < 1e-12) | settled)
+        w = np.where(active, nxt, w)
+        active &= (np.bincount(group, moving) > 0)[group]
+        if not active.any():
             break
     return np.where(flat, 0.5, np.where(at0, 0.0, np.where(at1, 1.0, w)))
 
@@ -94,19 +104,48 @@ def fuse_pictures(x: np.ndarray, P: np.ndarray, others: list[tuple[np.ndarray, n
     """Own tracks (x (T, d), P (T, d, d)) fused with each neighbour's (same time, same
     model): matched pairs by CI, unmatched neighbour tracks appended. A neighbour's track
     whose covariance is not positive definite (it decodes, but cannot be fused) is left out."""
-    x, P = x.copy(), P.copy()
-    for xo, Po in others:
-        keep = _positive_definite(Po)
-        xo, Po = xo[keep], Po[keep]
-        if len(xo) == 0:
-            continue
-        if len(x) == 0:
-            x, P = xo.copy(), Po.copy()
-            continue
-        rows, cols = gnn(mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]), threshold)
-        if len(rows):
-            x[rows], P[rows], _ = covariance_intersection_many(x[rows], P[rows], xo[cols], Po[cols])
-        rest = np.ones(len(xo), dtype=bool)  # the neighbour's tracks no own track matched
-        rest[cols] = False
-        x, P = np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]])
-    return x, P
+    return fuse_many([(x, P, others)], threshold)[0]
+
+
+def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]],
+              threshold: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`fuse_pictures` of several boats' pictures (x, P, others) at once, with the same
+    results: each picture takes its neighbours in order, and the k-th neighbour of every
+    picture is taken in the same step, its positive-definiteness checks and covariance
+    intersections batched across pictures (one call instead of one per boat: small batches
+    are all fixed cost). Track matching stays one 2-D assignment per picture and neighbour."""
+    state = [(x.copy(), P.copy()) for x, P, _ in pictures]
+    for k in range(max((len(o) for _, _, o in pictures), default=0)):
+        takers = [b for b, (_, _, o) in enumerate(pictures) if k < len(o)]
+        theirs = [pictures[b][2][k] for b in takers]
+        keep = np.split(_positive_definite(np.concatenate([Po for _, Po in theirs])),
+                        np.cumsum([len(Po) for _, Po in theirs])[:-1])
+        jobs = []  # (picture, own rows, its tracks x, P, matched columns, unmatched)
+        for b, (xo, Po), ok in zip(takers, theirs, keep):
+            xo, Po = xo[ok], Po[ok]
+            if len(xo) == 0:
+                continue
+            x, P = state[b]
+            if len(x) == 0:
+                state[b] = (xo.copy(), Po.copy())
+                continue
+            rows, cols = gnn(mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]), threshold)
+            rest = np.ones(len(xo), dtype=bool)  # the neighbour's tracks no own track matched
+            rest[cols] = False
+            jobs.append((b, rows, xo, Po, cols, rest))
+        matched = [j for j in jobs if len(j[1])]
+        if matched:
+            xa = np.concatenate([state[b][0][rows] for b, rows, *_ in matched])
+            Pa = np.concatenate([state[b][1][rows] for b, rows, *_ in matched])
+            xb = np.concatenate([xo[cols] for _, _, xo, _, cols, _ in matched])
+            Pb = np.concatenate([Po[cols] for _, _, _, Po, cols, _ in matched])
+            group = np.repeat(np.arange(len(matched)), [len(rows) for _, rows, *_ in matched])
+            xf, Pf, _ = covariance_intersection_many(xa, Pa, xb, Pb, group)
+            at = 0
+            for b, rows, *_ in matched:
+                state[b][0][rows], state[b][1][rows] = xf[at:at + len(rows)], Pf[at:at + len(rows)]
+                at += len(rows)
+        for b, _, xo, Po, _, rest in jobs:
+            x, P = state[b]
+            state[b] = (np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]]))
+    return state

@@ -21,7 +21,7 @@ import numpy as np
 
 from bridge.dataplane import DataPlane
 from bridge.payload import TrackBatch
-from swarm_planner.tracking.fusion import fuse_pictures
+from swarm_planner.tracking.fusion import fuse_many
 from swarm_planner.tracking.kalman import predict
 from swarm_planner.tracking.measurement import SensorModel
 from swarm_planner.tracking.models import LinearMotionModel
@@ -103,21 +103,37 @@ class BoatPicture:
     def tracks(self, now_us: int) -> tuple[np.ndarray, np.ndarray]:
         """(x, P) of the fused picture at `now_us`, [n, e, vn, ve], read-only. Fused once per
         step and time: the planner's targets and the scoring of one tick ask for the same."""
-        if self._fused is not None and self._fused[0] == now_us:
-            return self._fused[1], self._fused[2]
-        x, P = self._fuse(now_us)
-        x.flags.writeable = P.flags.writeable = False
-        self._fused = (now_us, x, P)
-        return x, P
+        if not self.fused_at(now_us):
+            fuse_together([self], now_us)
+        return self._fused[1], self._fused[2]
 
-    def _fuse(self, now_us: int) -> tuple[np.ndarray, np.ndarray]:
+    def fused_at(self, now_us: int) -> bool:
+        return self._fused is not None and self._fused[0] == now_us
+
+    def _fusion_input(self, now_us: int) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+        """Own confirmed tracks at `now_us` and the neighbours' predicted to it, by sysid."""
         _, x, P = self.tracker.confirmed(now_us)
-        x, P = x[:, :4], P[:, :4, :4]
         others = []
         for tb, _ in sorted(self.neighbours.values(), key=lambda e: e[0].sysid):
             dt = (now_us - tb.time_us) / 1e6
             others.append(predict(self.shared_model, tb.x, tb.cov, dt) if dt > 0 else (tb.x, tb.cov))
-        return fuse_pictures(x, P, others, self.tracker.threshold)
+        return x[:, :4], P[:, :4, :4], others
+
+    def _keep(self, now_us: int, x: np.ndarray, P: np.ndarray) -> None:
+        x.flags.writeable = P.flags.writeable = False
+        self._fused = (now_us, x, P)
 
     def estimates(self, now_us: int, viewer_sysid: int | None = None) -> np.ndarray:
         return self.tracks(now_us)[0][:, :2]
+
+
+def fuse_together(pictures: list[BoatPicture], now_us: int) -> None:
+    """Fuse the pictures not yet fused at `now_us` in one batch (`fuse_many`: the same
+    results as one at a time). The mission scores every boat's picture at the same tick."""
+    by_gate: dict[float, list[BoatPicture]] = {}
+    for p in pictures:
+        if not p.fused_at(now_us):
+            by_gate.setdefault(p.tracker.threshold, []).append(p)
+    for threshold, todo in by_gate.items():
+        for p, (x, P) in zip(todo, fuse_many([p._fusion_input(now_us) for p in todo], threshold)):
+            p._keep(now_us, x, P)

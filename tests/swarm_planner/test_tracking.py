@@ -323,3 +323,52 @@ def test_dense_gnn_matches_the_solver_with_and_without_contests(seed, n_rows, n_
         r, c = linear_sum_assignment(sub)
         expected = [(int(r0[i]), int(c0[j])) for i, j in zip(r, c) if sub[i, j] < threshold]
     assert list(zip(rows.tolist(), cols.tolist())) == expected
+
+
+def _picture(rng, n_tracks, spread_m=60.0):
+    """Random [n, e, vn, ve] tracks with random SPD covariances."""
+    x = np.c_[rng.uniform(-spread_m, spread_m, (n_tracks, 2)), rng.normal(0, 1, (n_tracks, 2))]
+    a = rng.normal(0, 1.0, (n_tracks, 4, 4))
+    P = a @ a.transpose(0, 2, 1) + np.eye(4) * rng.uniform(0.1, 3.0, (n_tracks, 1, 1))
+    return x, P
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(0, 5))
+def test_fusing_several_pictures_at_once_gives_each_the_picture_it_gets_alone(seed, n_pictures, n_neighbours):
+    """fuse_many batches the pictures' CI and checks; every result is bit-for-bit what
+    fuse_pictures gives that picture alone (neighbours matched, unmatched, non-PD, empty)."""
+    from swarm_planner.tracking.fusion import fuse_many
+    rng = np.random.default_rng(seed)
+    pictures = []
+    for _ in range(n_pictures):
+        own = _picture(rng, int(rng.integers(0, 6)))
+        others = []
+        for _ in range(int(rng.integers(0, n_neighbours + 1))):
+            xo, Po = _picture(rng, int(rng.integers(0, 6)))
+            if len(xo) and rng.random() < 0.3:  # one of its tracks cannot be fused
+                Po[0] = -Po[0]
+            if len(own[0]) and len(xo) and rng.random() < 0.7:  # near-duplicates of own tracks
+                m = min(len(xo), len(own[0]))
+                xo[:m] = own[0][:m] + rng.normal(0, 0.5, (m, 4))
+                Po[:m] = own[1][:m] * rng.uniform(0.5, 2.0)
+            others.append((xo, Po))
+        pictures.append((own[0], own[1], others))
+    together = fuse_many(pictures, 9.21)
+    for (x, P, others), (xt, Pt) in zip(pictures, together):
+        xa, Pa = fuse_pictures(x, P, others, 9.21)
+        assert np.array_equal(xa, xt) and np.array_equal(Pa, Pt)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 5))
+def test_ci_weights_of_groups_batched_equal_each_group_alone(seed, n_groups):
+    from swarm_planner.tracking.fusion import ci_weights
+    rng = np.random.default_rng(seed)
+    sizes = rng.integers(1, 4, n_groups)
+    c = rng.uniform(0, 2, (sizes.sum(), 4))
+    g = rng.uniform(-0.9, 3.0, (sizes.sum(), 4)) * (rng.random((sizes.sum(), 1)) < 0.9)  # some rows flat
+    group = np.repeat(np.arange(n_groups), sizes)
+    alone = np.concatenate([ci_weights(c[group == k], g[group == k]) for k in range(n_groups)])
+    assert np.array_equal(ci_weights(c, g, group), alone)
+    assert np.all((alone >= 0) & (alone <= 1))
