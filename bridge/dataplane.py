@@ -25,6 +25,8 @@ import shutil
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from bridge import payload as codec
 from bridge.config import bounds
 from bridge.keyspace import boat_key, check_fleet, parse_boat_key, truth_key
@@ -235,7 +237,7 @@ class StreamSubscription:
         plane = self._plane
         counters = plane.counters[self.stream]
         try:
-            seq, msg = codec.decode(payload, plane.limits)
+            seq, msg = plane.decoder.decode(payload)
         except codec.PayloadError as exc:
             counters.reject(exc.reason)
             return
@@ -285,14 +287,44 @@ class Membership:
         self._sub.close()
 
 
+class SharedDecoder:
+    """Decoded payloads by their bytes, for the planes of one process: a sample fanned out
+    to many receivers here (each boat's planner hears every neighbour's state and tracks) is
+    decoded and bounds-checked once. Messages are frozen dataclasses and their arrays are
+    made read-only, so receivers can share them. A payload that fails to decode is not kept:
+    each receiver decodes it again and counts its own rejection."""
+
+    SIZE = 1024  # payloads kept (a tick's fan-out is a few dozen); then it starts again
+
+    def __init__(self, limits: PayloadLimits = codec.DEFAULT_LIMITS) -> None:
+        self.limits = limits
+        self._memo: dict[bytes, tuple[int, codec.Message]] = {}
+
+    def decode(self, payload: bytes) -> tuple[int, codec.Message]:
+        """(sequence number, message); PayloadError as `bridge.payload.decode`."""
+        payload = bytes(payload)  # a no-op for bytes; a buffer (a link's copy) is hashable as bytes
+        got = self._memo.get(payload)
+        if got is None:
+            got = codec.decode(payload, self.limits)
+            for f in dataclasses.fields(got[1]):
+                value = getattr(got[1], f.name)
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+            if len(self._memo) >= self.SIZE:
+                self._memo.clear()
+            self._memo[payload] = got
+        return got
+
+
 class DataPlane:
     """One participant's typed access to the fleet's streams."""
 
     def __init__(self, pubsub: PubSub, fleet: str = "fleet", links: StreamLinks | None = None,
-                 limits: PayloadLimits = codec.DEFAULT_LIMITS) -> None:
+                 limits: PayloadLimits = codec.DEFAULT_LIMITS, decoder: SharedDecoder | None = None) -> None:
         self.pubsub = pubsub
         self.fleet = check_fleet(fleet)
         self.limits = limits
+        self.decoder = decoder if decoder is not None and decoder.limits == limits else SharedDecoder(limits)
         #: Emulated radio links of what this participant receives (None: ideal links).
         self.links = links
         self.counters = {s: StreamCounters() for s in STREAM_QOS}
@@ -356,6 +388,7 @@ class DataPlaneFactory:
         self._credentials: dict[str, str] | None = None
         self._generated: str | None = None
         self._opened: list[DataPlane] = []
+        self._decoder = SharedDecoder(cfg.limits)  # one per process: every plane opened here
 
     @property
     def router_endpoint(self) -> str | None:
@@ -389,13 +422,13 @@ class DataPlaneFactory:
         `identity` (`bridge.zenoh_security`: a boat's, the station's, the simulation's), its
         incoming links emulated by `links` if given."""
         if self.bus is not None:
-            plane = DataPlane(self.bus.session(), self.cfg.fleet, links, self.cfg.limits)
+            plane = DataPlane(self.bus.session(), self.cfg.fleet, links, self.cfg.limits, self._decoder)
         else:
             endpoint = self.router_endpoint
             if self._credentials is None and self.credentials_file is not None:
                 self._credentials = read_credentials(self.credentials_file)
             plane = DataPlane(open_zenoh(self.cfg.zenoh, endpoint, identity, self._credentials), self.cfg.fleet,
-                              links, self.cfg.limits)
+                              links, self.cfg.limits, self._decoder)
         self._opened.append(plane)
         return plane
 
@@ -405,7 +438,8 @@ class DataPlaneFactory:
         access rules), else as `open` with the simulation's identity."""
         if self.bus is not None or self.router_endpoint is None:
             return self.open()
-        plane = DataPlane(ZenohPubSub.over(self.router.session), self.cfg.fleet, limits=self.cfg.limits)
+        plane = DataPlane(ZenohPubSub.over(self.router.session), self.cfg.fleet, limits=self.cfg.limits,
+                          decoder=self._decoder)
         self._opened.append(plane)
         return plane
 

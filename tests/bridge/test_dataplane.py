@@ -234,3 +234,29 @@ def test_peers_reach_each_other_without_a_router():
     finally:
         a.close()
         b.close()
+
+
+def test_planes_of_one_factory_decode_a_fanned_out_sample_once_and_share_it_read_only(monkeypatch):
+    """Receivers in one process share one decode of each payload; its arrays are read-only,
+    and a payload that fails is rejected (and counted) by every receiver."""
+    factory = DataPlaneFactory(DataPlaneConfig())
+    try:
+        sender = factory.open()
+        receivers = [factory.open() for _ in range(3)]
+        subs = [r.subscribe("tracks") for r in receivers]
+        decodes = []
+        real = codec.decode
+        monkeypatch.setattr(codec, "decode", lambda data, limits: decodes.append(data) or real(data, limits))
+        batch = codec.TrackBatch(4, 10, np.arange(2, dtype=np.uint32), np.ones((2, 4)), np.tile(np.eye(4), (2, 1, 1)))
+        sender.publisher("tracks", 4).put(batch)
+        got = [collect(s, 1)[0] for s in subs]
+        assert len(decodes) == 1 and all(g is got[0] for g in got)
+        assert np.array_equal(got[0].x, batch.x) and not got[0].x.flags.writeable
+        with pytest.raises(ValueError):
+            got[0].cov[0, 0, 0] = 5.0
+        sender.pubsub.publisher("usv/fleet/4/tracks").put(b"\x01garbage")
+        for r, s in zip(receivers, subs):
+            s.poll()
+            assert r.snapshot()["tracks"]["decode_errors"] == 1
+    finally:
+        factory.close()
