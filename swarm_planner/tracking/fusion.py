@@ -118,8 +118,10 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
     for k in range(max((len(o) for _, _, o in pictures), default=0)):
         takers = [b for b, (_, _, o) in enumerate(pictures) if k < len(o)]
         theirs = [pictures[b][2][k] for b in takers]
-        keep = np.split(_positive_definite(np.concatenate([Po for _, Po in theirs])),
-                        np.cumsum([len(Po) for _, Po in theirs])[:-1])
+        distinct = list({id(Po): Po for _, Po in theirs}.values())  # a neighbour shared by pictures: checked once
+        checked = dict(zip(map(id, distinct), np.split(_positive_definite(np.concatenate(distinct)),
+                                                       np.cumsum([len(Po) for Po in distinct])[:-1])))
+        keep = [checked[id(Po)] for _, Po in theirs]
         jobs = []  # (picture, own rows, its tracks x, P, matched columns, unmatched)
         for b, (xo, Po), ok in zip(takers, theirs, keep):
             xo, Po = xo[ok], Po[ok]

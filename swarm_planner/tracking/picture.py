@@ -110,13 +110,20 @@ class BoatPicture:
     def fused_at(self, now_us: int) -> bool:
         return self._fused is not None and self._fused[0] == now_us
 
-    def _fusion_input(self, now_us: int) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
-        """Own confirmed tracks at `now_us` and the neighbours' predicted to it, by sysid."""
+    def _fusion_input(self, now_us: int, predicted: dict) -> tuple[np.ndarray, np.ndarray,
+                                                                   list[tuple[np.ndarray, np.ndarray]]]:
+        """Own confirmed tracks at `now_us` and the neighbours' predicted to it, by sysid.
+        `predicted` keeps the predictions of one fusion batch: a neighbour's batch that
+        several pictures hold (one decoded sample, `bridge.dataplane.SharedDecoder`) is
+        predicted once."""
         _, x, P = self.tracker.confirmed(now_us)
         others = []
         for tb, _ in sorted(self.neighbours.values(), key=lambda e: e[0].sysid):
-            dt = (now_us - tb.time_us) / 1e6
-            others.append(predict(self.shared_model, tb.x, tb.cov, dt) if dt > 0 else (tb.x, tb.cov))
+            key = (id(tb), self.shared_model.q)
+            if key not in predicted:
+                dt = (now_us - tb.time_us) / 1e6
+                predicted[key] = predict(self.shared_model, tb.x, tb.cov, dt) if dt > 0 else (tb.x, tb.cov)
+            others.append(predicted[key])
         return x[:, :4], P[:, :4, :4], others
 
     def _keep(self, now_us: int, x: np.ndarray, P: np.ndarray) -> None:
@@ -134,6 +141,7 @@ def fuse_together(pictures: list[BoatPicture], now_us: int) -> None:
     for p in pictures:
         if not p.fused_at(now_us):
             by_gate.setdefault(p.tracker.threshold, []).append(p)
+    predicted: dict = {}  # the batches are alive throughout, so their ids stay theirs
     for threshold, todo in by_gate.items():
-        for p, (x, P) in zip(todo, fuse_many([p._fusion_input(now_us) for p in todo], threshold)):
+        for p, (x, P) in zip(todo, fuse_many([p._fusion_input(now_us, predicted) for p in todo], threshold)):
             p._keep(now_us, x, P)
