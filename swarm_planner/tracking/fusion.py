@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_planner.tracking.association import gnn
-from swarm_planner.tracking.gating import mahalanobis_sq
+from swarm_planner.tracking.gating import pair_mahalanobis_sq
 
 
 def covariance_intersection(xa: np.ndarray, Pa: np.ndarray, xb: np.ndarray, Pb: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -122,16 +122,18 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
         checked = dict(zip(map(id, distinct), np.split(_positive_definite(np.concatenate(distinct)),
                                                        np.cumsum([len(Po) for Po in distinct])[:-1])))
         keep = [checked[id(Po)] for _, Po in theirs]
-        jobs = []  # (picture, own rows, its tracks x, P, matched columns, unmatched)
+        pairs = []  # (picture, its neighbour's fusable tracks x, P): to match
         for b, (xo, Po), ok in zip(takers, theirs, keep):
             xo, Po = xo[ok], Po[ok]
             if len(xo) == 0:
                 continue
-            x, P = state[b]
-            if len(x) == 0:
+            if len(state[b][0]) == 0:
                 state[b] = (xo.copy(), Po.copy())
                 continue
-            rows, cols = gnn(mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]), threshold)
+            pairs.append((b, xo, Po))
+        jobs = []  # (picture, own rows, its tracks x, P, matched columns, unmatched)
+        for (b, xo, Po), d2 in zip(pairs, _distances([state[b] for b, _, _ in pairs], [(xo, Po) for _, xo, Po in pairs])):
+            rows, cols = gnn(d2, threshold)
             rest = np.ones(len(xo), dtype=bool)  # the neighbour's tracks no own track matched
             rest[cols] = False
             jobs.append((b, rows, xo, Po, cols, rest))
@@ -151,3 +153,24 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
             x, P = state[b]
             state[b] = (np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]]))
     return state
+
+
+def _distances(own: list[tuple[np.ndarray, np.ndarray]],
+               theirs: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """Per (own, theirs) pair of track sets, the positions' squared Mahalanobis distances
+    (T_own, T_theirs), as `gating.mahalanobis_sq` computes them, all pairs of all sets in one
+    `pair_mahalanobis_sq` call."""
+    if not own:
+        return []
+    rows = np.array([len(x) for x, _ in own])
+    cols = np.array([len(x) for x, _ in theirs])
+    sizes = rows * cols
+    start = np.cumsum(sizes) - sizes
+    q = np.arange(int(sizes.sum())) - np.repeat(start, sizes)  # index within each set's grid
+    width = np.repeat(cols, sizes)
+    i = q // width + np.repeat(np.cumsum(rows) - rows, sizes)
+    j = q % width + np.repeat(np.cumsum(cols) - cols, sizes)
+    xa, Pa = np.concatenate([x for x, _ in own]), np.concatenate([P for _, P in own])
+    xb, Pb = np.concatenate([x for x, _ in theirs]), np.concatenate([P for _, P in theirs])
+    d2 = pair_mahalanobis_sq(xa[i, :2], Pa[i, :2, :2], xb[j, :2], Pb[j, :2, :2])
+    return [d2[s:s + n].reshape(r, c) for s, n, r, c in zip(start.tolist(), sizes.tolist(), rows.tolist(), cols.tolist())]

@@ -372,3 +372,15 @@ def test_ci_weights_of_groups_batched_equal_each_group_alone(seed, n_groups):
     alone = np.concatenate([ci_weights(c[group == k], g[group == k]) for k in range(n_groups)])
     assert np.array_equal(ci_weights(c, g, group), alone)
     assert np.all((alone >= 0) & (alone <= 1))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.lists(st.tuples(st.integers(1, 6), st.integers(1, 6)), min_size=1, max_size=5))
+def test_batched_fusion_distances_are_the_gating_distances_bit_for_bit(seed, shapes):
+    from swarm_planner.tracking.fusion import _distances
+    from swarm_planner.tracking.gating import mahalanobis_sq
+    rng = np.random.default_rng(seed)
+    own = [_picture(rng, t) for t, _ in shapes]
+    theirs = [_picture(rng, d) for _, d in shapes]
+    for (x, P), (xo, Po), d2 in zip(own, theirs, _distances(own, theirs)):
+        assert np.array_equal(d2, mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]))
