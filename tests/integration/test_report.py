@@ -169,13 +169,16 @@ def test_the_live_view_shows_real_boats_moving_as_an_external_endpoints_run_goes
                 b.page.goto(url)
                 b.wait("doc.get_model_by_name('frames').data.time_s.length >= 2", 90_000)
                 first = b.doc(SHOWN_JS)
-                b.wait(f"doc.get_model_by_name('frames').data.time_s.length >= {first['k'] + 5}")
-                later = b.doc(SHOWN_JS)
+                for frames in range(5, 16):  # a boat slowing near the target takes a few more frames to cover 1 m
+                    b.wait(f"doc.get_model_by_name('frames').data.time_s.length >= {first['k'] + frames}")
+                    later = b.doc(SHOWN_JS)
+                    moved = np.hypot(np.subtract(later["north_m"], first["north_m"]),
+                                     np.subtract(later["east_m"], first["east_m"]))
+                    if np.all(moved > 1.0):
+                        break
                 assert later["k"] >= first["k"] + 4 and later["time_s"] > first["time_s"]  # it follows the run
                 assert "running" in later["status"]
                 assert first["sysid"] == later["sysid"] == [1, 2, 3]
-                moved = np.hypot(np.subtract(later["north_m"], first["north_m"]),
-                                 np.subtract(later["east_m"], first["east_m"]))
                 assert np.all(moved > 1.0), moved  # the boats move on the page as they move for real
                 assert len(later["target_id"]) == 2  # the virtual targets are there too
                 b.wait("doc.get_model_by_name('tracks').data.track.length > 0")  # and the tracks of them
