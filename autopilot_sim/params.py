@@ -243,27 +243,21 @@ def build_specs(sysid: int, hull_values: dict[str, float], gps_noise_m: float,
     return [_spec(name, value) for name, value in defaults.items()]
 
 
-class _Layout:
+_POSITIONS: dict[tuple, dict[str, int]] = {}
+
+
+def _positions_of(specs: list[ParamSpec]) -> dict[str, int]:
     """Where each parameter sits in a table's lists, by canonical name or alias: the same
-    for every boat with the same parameter list, so one copy serves the whole fleet."""
-
-    def __init__(self, specs: list[ParamSpec]) -> None:
-        self.position: dict[str, int] = {}
-        for i, s in enumerate(specs):
-            self.position[s.name] = i
-            if s.alias:
-                self.position[s.alias] = i
-
-
-_LAYOUTS: dict[tuple, _Layout] = {}
-
-
-def _layout_of(specs: list[ParamSpec]) -> _Layout:
+    for every boat with the same parameter list, so one dict serves the whole fleet."""
     key = tuple((s.name, s.alias) for s in specs)
-    layout = _LAYOUTS.get(key)
-    if layout is None:
-        layout = _LAYOUTS[key] = _Layout(specs)
-    return layout
+    positions = _POSITIONS.get(key)
+    if positions is None:
+        positions = _POSITIONS[key] = {}
+        for i, s in enumerate(specs):
+            positions[s.name] = i
+            if s.alias:
+                positions[s.alias] = i
+    return positions
 
 
 class ParamTable:
@@ -271,13 +265,13 @@ class ParamTable:
     spec's, or the scenario's when it sets the parameter (as a SITL defaults file does).
 
     Values and defaults are lists in listing order; the name lookup is shared by every table
-    of the same parameter list (`_Layout`), so a boat's parameters cost two lists of floats,
+    of the same parameter list (`_positions_of`), so a boat's parameters cost two lists of floats,
     not four dictionaries (about 4 kB a boat instead of 28)."""
 
     def __init__(self, specs: list[ParamSpec], spelling: Spelling = "4.6") -> None:
         self.spelling = spelling
         self._specs = specs
-        self._position = _layout_of(specs).position
+        self._position = _positions_of(specs)
         self._values = [float(s.default) for s in specs]
         self._defaults = list(self._values)
 

@@ -320,11 +320,12 @@ class DataPlane:
     """One participant's typed access to the fleet's streams."""
 
     def __init__(self, pubsub: PubSub, fleet: str = "fleet", links: StreamLinks | None = None,
-                 limits: PayloadLimits = codec.DEFAULT_LIMITS, decoder: SharedDecoder | None = None) -> None:
+                 decoder: SharedDecoder | None = None) -> None:
         self.pubsub = pubsub
         self.fleet = check_fleet(fleet)
-        self.limits = limits
-        self.decoder = decoder if decoder is not None and decoder.limits == limits else SharedDecoder(limits)
+        #: How this plane decodes what arrives, and within which limits (shared by the planes
+        #: of a factory; default limits for a plane of its own).
+        self.decoder = decoder if decoder is not None else SharedDecoder()
         #: Emulated radio links of what this participant receives (None: ideal links).
         self.links = links
         self.counters = {s: StreamCounters() for s in STREAM_QOS}
@@ -422,13 +423,13 @@ class DataPlaneFactory:
         `identity` (`bridge.zenoh_security`: a boat's, the station's, the simulation's), its
         incoming links emulated by `links` if given."""
         if self.bus is not None:
-            plane = DataPlane(self.bus.session(), self.cfg.fleet, links, self.cfg.limits, self._decoder)
+            plane = DataPlane(self.bus.session(), self.cfg.fleet, links, self._decoder)
         else:
             endpoint = self.router_endpoint
             if self._credentials is None and self.credentials_file is not None:
                 self._credentials = read_credentials(self.credentials_file)
             plane = DataPlane(open_zenoh(self.cfg.zenoh, endpoint, identity, self._credentials), self.cfg.fleet,
-                              links, self.cfg.limits, self._decoder)
+                              links, self._decoder)
         self._opened.append(plane)
         return plane
 
@@ -438,8 +439,7 @@ class DataPlaneFactory:
         access rules), else as `open` with the simulation's identity."""
         if self.bus is not None or self.router_endpoint is None:
             return self.open()
-        plane = DataPlane(ZenohPubSub.over(self.router.session), self.cfg.fleet, limits=self.cfg.limits,
-                          decoder=self._decoder)
+        plane = DataPlane(ZenohPubSub.over(self.router.session), self.cfg.fleet, decoder=self._decoder)
         self._opened.append(plane)
         return plane
 

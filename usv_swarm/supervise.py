@@ -27,6 +27,7 @@ from bridge.clock import Stopwatch, poll_until
 PARENT_POLL_S = 0.2  # how often a child checks that its parent lives
 CHECK_EVERY_S = 0.05  # how often a wait looks at the children (a select call per look)
 
+
 class RunStopped(Exception):
     """The run ended before its duration; `status` is "interrupted" or "failed"."""
 

@@ -72,7 +72,9 @@ def ci_weights(c: np.ndarray, g: np.ndarray, group: np.ndarray | None = None,
     settled = flat | at0 | at1  # rows whose weight is known without iterating
     active = (np.bincount(group, ~settled) > 0)[group]  # rows of groups that iterate
     lo, hi, w = np.zeros(n), np.ones(n), np.full(n, 0.5)
-    for _ in range(iterations if active.any() else 0):
+    for _ in range(iterations):
+        if not active.any():
+            break
         den = 1.0 + w[:, None] * g  # 1 + w g_i, shared by the slope and the curvature
         d1 = slope(den)
         hi = np.where(d1 > 0, w, hi)
@@ -85,8 +87,6 @@ def ci_weights(c: np.ndarray, g: np.ndarray, group: np.ndarray | None = None,
         moving = ~((np.abs(nxt - w) < 1e-12) | settled)
         w = np.where(active, nxt, w)
         active &= (np.bincount(group, moving) > 0)[group]
-        if not active.any():
-            break
     return np.where(flat, 0.5, np.where(at0, 0.0, np.where(at1, 1.0, w)))
 
 
