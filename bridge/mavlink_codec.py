@@ -25,7 +25,7 @@ import hashlib
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import fastcrc
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -219,9 +219,10 @@ class ParserCounters:
     bad_lengths: int = 0
 
 
-@dataclass(frozen=True)
-class Frame:
-    """One checked MAVLink frame (CRC verified; signature, if any, not yet checked)."""
+class Frame(NamedTuple):
+    """One checked MAVLink frame (CRC verified; signature, if any, not yet checked). A named
+    tuple: immutable (one frame may reach many receivers) and about 3x cheaper to build than
+    a frozen dataclass, which matters at a frame per boat per message."""
 
     raw: bytes
     msgid: int
@@ -230,6 +231,12 @@ class Frame:
     seq: int
     signed: bool
     version: int
+
+
+#: Per known message id: its CRC_EXTRA as one byte (continued into the frame's CRC register)
+#: and its payload size (the longest payload a MAVLink 1 frame of it may have).
+_CHECK: dict[int, tuple[bytes, int]] = {msgid: (bytes((cls.crc_extra,)), cls.unpacker.size)
+                                        for msgid, cls in MESSAGE_CLASSES.items()}
 
 
 class FrameParser:
@@ -250,7 +257,7 @@ class FrameParser:
 
     def __init__(self) -> None:
         self.counters = ParserCounters()
-        self._buf = bytearray()
+        self._buf = b""
 
     @property
     def buffered_bytes(self) -> int:
@@ -258,23 +265,16 @@ class FrameParser:
         return len(self._buf)
 
     def feed(self, data: bytes) -> list[Frame]:
-        buf = self._buf
-        buf += data
-        self.counters.bytes += len(data)
+        counters = self.counters
+        counters.bytes += len(data)
+        # What is left over is at most one frame's worth (<= 280 bytes), so joining is cheap;
+        # immutable bytes slice without a second copy.
+        buf = self._buf + data if self._buf else bytes(data)
         frames: list[Frame] = []
         pos = 0
         n = len(buf)
-        counters = self.counters
         while pos < n:
             magic = buf[pos]
-            if magic != MAGIC_V2 and magic != MAGIC_V1:
-                nxt_v2 = buf.find(MAGIC_V2, pos)
-                nxt_v1 = buf.find(MAGIC_V1, pos)
-                candidates = [i for i in (nxt_v2, nxt_v1) if i >= 0]
-                nxt = min(candidates) if candidates else n
-                counters.garbage_bytes += nxt - pos
-                pos = nxt
-                continue
             if magic == MAGIC_V2:
                 if n - pos < HEADER_LEN_V2:
                     break
@@ -285,14 +285,20 @@ class FrameParser:
                     counters.garbage_bytes += 1
                     pos += 1
                     continue
-                total = HEADER_LEN_V2 + plen + 2 + (SIGNATURE_LEN if flags & IFLAG_SIGNED else 0)
+                total = HEADER_LEN_V2 + plen + 2 + (SIGNATURE_LEN if flags else 0)
                 if n - pos < total:
                     break
                 msgid = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
+                check = _CHECK.get(msgid)
+                if check is None:
+                    counters.unknown_ids += 1
+                    counters.garbage_bytes += 1
+                    pos += 1
+                    continue
                 crc_end = pos + HEADER_LEN_V2 + plen
                 sysid, compid, seq = buf[pos + 5], buf[pos + 6], buf[pos + 4]
                 version = 2
-            else:
+            elif magic == MAGIC_V1:
                 if n - pos < HEADER_LEN_V1:
                     break
                 plen = buf[pos + 1]
@@ -301,31 +307,37 @@ class FrameParser:
                 if n - pos < total:
                     break
                 msgid = buf[pos + 5]
+                check = _CHECK.get(msgid)
+                if check is None:
+                    counters.unknown_ids += 1
+                    counters.garbage_bytes += 1
+                    pos += 1
+                    continue
+                if plen > check[1]:
+                    counters.bad_lengths += 1
+                    counters.garbage_bytes += 1
+                    pos += 1
+                    continue
                 crc_end = pos + HEADER_LEN_V1 + plen
                 sysid, compid, seq = buf[pos + 3], buf[pos + 4], buf[pos + 2]
                 version = 1
-            cls = MESSAGE_CLASSES.get(msgid)
-            if cls is None:
-                counters.unknown_ids += 1
-                counters.garbage_bytes += 1
-                pos += 1
+            else:
+                nxt_v2 = buf.find(MAGIC_V2, pos)
+                nxt_v1 = buf.find(MAGIC_V1, pos)
+                nxt = n if nxt_v2 < 0 and nxt_v1 < 0 else \
+                    nxt_v2 if nxt_v1 < 0 else nxt_v1 if nxt_v2 < 0 else min(nxt_v2, nxt_v1)
+                counters.garbage_bytes += nxt - pos
+                pos = nxt
                 continue
-            if version == 1 and plen > cls.unpacker.size:
-                counters.bad_lengths += 1
-                counters.garbage_bytes += 1
-                pos += 1
-                continue
-            crc = _crc16(bytes(buf[pos + 1:crc_end]) + bytes((cls.crc_extra,)))
-            if crc != (buf[crc_end] | (buf[crc_end + 1] << 8)):
+            if _crc16(check[0], _crc16(buf[pos + 1:crc_end])) != (buf[crc_end] | (buf[crc_end + 1] << 8)):
                 counters.crc_errors += 1
                 counters.garbage_bytes += 1
                 pos += 1
                 continue
-            frames.append(Frame(bytes(buf[pos:pos + total]), msgid, sysid, compid, seq,
-                                bool(flags & IFLAG_SIGNED), version))
-            counters.frames += 1
+            frames.append(Frame(buf[pos:pos + total], msgid, sysid, compid, seq, flags == IFLAG_SIGNED, version))
             pos += total
-        del buf[:pos]
+        counters.frames += len(frames)
+        self._buf = buf[pos:] if pos < n else b""
         return frames
 
 
