@@ -8,8 +8,9 @@ built as arrays instead of one pymavlink object each:
   `struct.pack` casts it (float32 rounding, little-endian integers);
 - MAVLink 2 trailing-zero truncation per row (at least one payload byte);
 - headers with each row's own sequence number, system and component id;
-- CRC-16/MCRF4XX over header and payload plus the message's CRC_EXTRA, vectorised over the
-  rows (`crc_x25_rows`, a byte-pair table: two bytes per numpy step).
+- CRC-16/MCRF4XX over header and payload plus the message's CRC_EXTRA: vectorised over the
+  rows (`crc_x25_rows`, a byte-pair table: two bytes per numpy step) for big batches, one C
+  call per row below `VECTOR_CRC_MIN_ROWS`, where numpy's fixed cost per step dominates.
 
 Rows come out as a list of frame bytes, byte-identical to pymavlink's `pack` of the same
 values (tested with hypothesis over messages, ids, sequence numbers and values). Signed frames
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import fastcrc
 import numpy as np
 
 from bridge.mavlink_codec import HEADER_LEN_V2, MAGIC_V2, MESSAGE_CLASSES
@@ -41,6 +43,11 @@ def _byte_table() -> np.ndarray:
 
 
 _T1 = _byte_table()
+_crc16 = fastcrc.crc16.mcrf4xx
+#: From this many rows of one message the numpy CRC beats a C CRC call per row (fastcrc,
+#: pymavlink's own CRC library): about 500 rows of one length on this 2-core machine, against
+#: 250-300 us of numpy steps per length group at 20 rows, where fastcrc takes 21 us.
+VECTOR_CRC_MIN_ROWS = 512
 # Two bytes at once: for a 16-bit register, crc' = T2[crc ^ (b0 | b1 << 8)].
 _w = np.arange(65536, dtype=np.uint32)
 _step = (_w >> 8) ^ _T1[_w & 0xFF]
@@ -120,14 +127,23 @@ def encode_rows(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: 
     frame[:, 8] = (msgid >> 8) & 0xFF
     frame[:, 9] = msgid >> 16
     frame[:, HEADER_LEN_V2:HEADER_LEN_V2 + layout.dtype.itemsize] = raw
-    crc = crc_x25_rows(frame[:, 1:], plen + HEADER_LEN_V2 - 1, layout.crc_extra)
-    end = HEADER_LEN_V2 + plen
-    r = np.arange(rows)
-    frame[r, end] = crc & 0xFF
-    frame[r, end + 1] = crc >> 8
-    blob = frame.tobytes()
+    end = (HEADER_LEN_V2 + plen).tolist()
     width = frame.shape[1]
-    return [blob[i * width:i * width + e + 2] for i, e in enumerate(end.tolist())]
+    if rows < VECTOR_CRC_MIN_ROWS:
+        blob = memoryview(frame.tobytes())
+        extra = bytes((layout.crc_extra,))
+        out = []
+        for i, e in enumerate(end):
+            body = blob[i * width:i * width + e]
+            out.append(body.tobytes() + _crc16(extra, _crc16(body[1:])).to_bytes(2, "little"))
+        return out
+    crc = crc_x25_rows(frame[:, 1:], plen + HEADER_LEN_V2 - 1, layout.crc_extra)
+    r = np.arange(rows)
+    ends = np.array(end)
+    frame[r, ends] = crc & 0xFF
+    frame[r, ends + 1] = crc >> 8
+    blob = frame.tobytes()
+    return [blob[i * width:i * width + e + 2] for i, e in enumerate(end)]
 
 
 def decode_rows(frames: list) -> dict[str, np.ndarray]:

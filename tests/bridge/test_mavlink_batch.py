@@ -9,7 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.mavlink_batch import batch_layout, crc_x25_rows, decode_rows, encode_rows
+from bridge.mavlink_batch import (
+    VECTOR_CRC_MIN_ROWS,
+    batch_layout,
+    crc_x25_rows,
+    decode_rows,
+    encode_rows,
+)
 from bridge.mavlink_codec import MESSAGE_CLASSES, FrameParser, decode
 
 BATCHABLE = sorted(i for i in MESSAGE_CLASSES if batch_layout(i) is not None)
@@ -58,6 +64,28 @@ def test_batched_frames_equal_pymavlink_pack(case):
         mav.seq = s
         msg = cls(**{name: v[name] for name in cls.fieldnames})
         assert got[row] == msg.pack(mav), (cls.__name__, row)
+
+
+@settings(max_examples=25, deadline=None)
+@given(batches(), st.integers(0, 40))
+def test_big_batches_take_the_vectorised_crc_and_give_the_same_frames(case, extra_rows):
+    """A batch of `VECTOR_CRC_MIN_ROWS` rows or more is checked by the numpy CRC, a smaller
+    one by a C call per row: both give pymavlink's bytes (rows drawn, then repeated)."""
+    msgid, values, ids = case
+    cls = MESSAGE_CLASSES[msgid]
+    layout = batch_layout(msgid)
+    reps = -(-(VECTOR_CRC_MIN_ROWS + extra_rows) // len(values))
+    values, ids = values * reps, ids * reps
+    columns = {name: np.array([v[name] for v in values], dtype=layout.dtype[name]) for name in layout.field_names}
+    seq, sysid, compid = (np.array(c) for c in zip(*ids))
+    got = encode_rows(msgid, columns, seq, sysid, compid)
+    small = encode_rows(msgid, {n: c[:len(values) // reps] for n, c in columns.items()},
+                        seq[:len(values) // reps], sysid[:len(values) // reps], compid[:len(values) // reps])
+    assert got == small * reps
+    v, (s, sy, co) = values[-1], ids[-1]
+    mav = M.MAVLink(None, srcSystem=sy, srcComponent=co)
+    mav.seq = s
+    assert got[-1] == cls(**{name: v[name] for name in cls.fieldnames}).pack(mav)
 
 
 @settings(max_examples=200, deadline=None)
