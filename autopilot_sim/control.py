@@ -86,25 +86,33 @@ class FleetController:
         """Write every boat's `dyn.demand` (throttle, yaw-rate command); a disarmed
         boat (`armed` False) gets no thrust whatever its target."""
         kind = self.kind if armed is None else np.where(armed, self.kind, _MOTORS_OFF)
-        dn = self.point_n_m - est_n_m
-        de = self.point_e_m - est_e_m
-        dist = np.hypot(dn, de)
-        bearing = np.arctan2(de, dn)
+        # Which kinds are present this tick: the terms of absent kinds are skipped, not
+        # computed and then masked away (a GUIDED velocity swarm has no point to go to).
+        present = np.bincount(kind, minlength=6).tolist()
         yaw = dyn.yaw_rad
-
-        to_point = (kind == _WAYPOINT) | (kind == _LOITER)
-        heading = np.where(to_point, bearing, self.heading_rad)
-        # Stop-at-the-point speed profile, and slowing for large heading errors.
-        stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
-        align = clamp(np.cos(wrap_pi(bearing - yaw)), 0.1, 1.0)
-        wp_speed = np.minimum(self.speed_max_mps, stopping) * align
-        loiter_out = dist > self.loiter_radius_m
-        loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
-                                                       0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)
-        speed = np.where(kind == _WAYPOINT, wp_speed, np.where(kind == _LOITER, loiter_speed, np.where(
-            (kind == _HEADING_SPEED) | (kind == _TURN_RATE_SPEED),
-            clamp(self.speed_mps, -self.speed_max_mps, self.speed_max_mps), 0.0)))
-        self.arrived = (kind == _WAYPOINT) & (dist <= self.wp_radius_m)
+        guided = (kind == _HEADING_SPEED) | (kind == _TURN_RATE_SPEED)
+        speed = np.where(guided, clamp(self.speed_mps, -self.speed_max_mps, self.speed_max_mps), 0.0)
+        if present[_WAYPOINT] or present[_LOITER]:
+            dn = self.point_n_m - est_n_m
+            de = self.point_e_m - est_e_m
+            dist = np.hypot(dn, de)
+            bearing = np.arctan2(de, dn)
+            to_point = (kind == _WAYPOINT) | (kind == _LOITER)
+            heading = np.where(to_point, bearing, self.heading_rad)
+            # Stop-at-the-point speed profile, and slowing for large heading errors.
+            stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
+            align = clamp(np.cos(wrap_pi(bearing - yaw)), 0.1, 1.0)
+            wp_speed = np.minimum(self.speed_max_mps, stopping) * align
+            loiter_out = dist > self.loiter_radius_m
+            loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
+                                                           0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)
+            speed = np.where(kind == _WAYPOINT, wp_speed, np.where(kind == _LOITER, loiter_speed, speed))
+            self.arrived = (kind == _WAYPOINT) & (dist <= self.wp_radius_m)
+            loiter_in = (kind == _LOITER) & ~loiter_out
+        else:
+            heading = self.heading_rad
+            self.arrived = np.zeros(self.n, dtype=bool)
+            loiter_in = None
 
         step_max = self.accel_max_mps2 * dt_s
         self.speed_slewed_mps += clamp(speed - self.speed_slewed_mps, -step_max, step_max)
@@ -115,22 +123,27 @@ class FleetController:
         ff = np.where(ratio >= 0, ratio * ratio, -ratio * ratio / np.maximum(dyn.reverse_ratio, 1e-3))
         thr = ff + self.speed_p * err + self.speed_i * self.speed_integral
 
-        hold_heading = np.where(kind == _STOP, yaw, heading)
+        hold_heading = np.where(kind == _STOP, yaw, heading) if present[_STOP] else heading
         rate = clamp(self._turn_rate_for(wrap_pi(hold_heading - yaw) - TURN_LEAD_S * dyn.yaw_rate_rps),
-                       -self.turn_rate_max_rps, self.turn_rate_max_rps)
-        rate = np.where(kind == _TURN_RATE_SPEED,
-                        clamp(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
-        loiter_in = (kind == _LOITER) & ~loiter_out
-        rate = np.where(loiter_in, 0.0, rate)
+                     -self.turn_rate_max_rps, self.turn_rate_max_rps)
+        if present[_TURN_RATE_SPEED]:
+            rate = np.where(kind == _TURN_RATE_SPEED,
+                            clamp(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
+        if loiter_in is not None:
+            rate = np.where(loiter_in, 0.0, rate)
         # The turn rate itself is slewed by ATC_STR_ACC_MAX (AR_AttitudeControl's
         # get_steering_out_rate): what sets how long a boat takes to swing onto a new course.
         rate_step = self.turn_accel_max_rps2 * dt_s
         self.turn_rate_slewed_rps += clamp(rate - self.turn_rate_slewed_rps, -rate_step, rate_step)
         rate = np.where(self.turn_accel_max_rps2 > 0, self.turn_rate_slewed_rps, rate)
 
-        off = kind == _MOTORS_OFF
-        self.speed_integral[off] = 0.0
-        self.speed_slewed_mps[off] = dyn.surge_mps[off]
-        self.turn_rate_slewed_rps[off] = dyn.yaw_rate_rps[off]
-        dyn.demand.throttle = np.where(off, 0.0, clamp(thr, -1.0, 1.0))
-        dyn.demand.yaw_rate_rps = np.where(off, 0.0, rate)
+        thr = clamp(thr, -1.0, 1.0)
+        if present[_MOTORS_OFF]:
+            off = kind == _MOTORS_OFF
+            self.speed_integral[off] = 0.0
+            self.speed_slewed_mps[off] = dyn.surge_mps[off]
+            self.turn_rate_slewed_rps[off] = dyn.yaw_rate_rps[off]
+            thr = np.where(off, 0.0, thr)
+            rate = np.where(off, 0.0, rate)
+        dyn.demand.throttle = thr
+        dyn.demand.yaw_rate_rps = rate
