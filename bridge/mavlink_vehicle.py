@@ -25,6 +25,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.config import bounds
@@ -120,7 +121,13 @@ class MavlinkVehicle:
 
     def position(self, lat_e7: int, lon_e7: int, vx_cms: int, vy_cms: int, hdg_cdeg: int, now_us: int) -> None:
         """A GLOBAL_POSITION_INT report (fields as sent), into the fleet's frame."""
-        self.north_m, self.east_m = self.gcs.plane.latlon_e7_to_ned(lat_e7, lon_e7)
+        north_m, east_m = self.gcs.plane.latlon_e7_to_ned(lat_e7, lon_e7)
+        self.place(north_m, east_m, vx_cms, vy_cms, hdg_cdeg, now_us)
+
+    def place(self, north_m, east_m, vx_cms: int, vy_cms: int, hdg_cdeg: int, now_us: int) -> None:
+        """A position report already in the fleet's frame (m), its velocity (cm/s) and
+        heading (cdeg, 65535 unknown) as sent."""
+        self.north_m, self.east_m = north_m, east_m
         self.vn_mps, self.ve_mps = vx_cms / 100.0, vy_cms / 100.0
         if hdg_cdeg != 65535:
             self.heading_rad = math.radians(hdg_cdeg / 100.0)
@@ -216,9 +223,10 @@ class GcsLink:
 
     def step(self, now_us: int) -> None:
         """Read the link, heartbeat at 1 Hz, let each vehicle retry and refresh."""
-        frames = [f for _peer, f in self.link.poll() if f.msgid in HANDLED]
-        if frames:
-            self._receive(frames, now_us)
+        step_links([self], now_us)
+
+    def _tick(self, now_us: int) -> None:
+        """Heartbeat at 1 Hz, let each vehicle retry and refresh."""
         if now_us >= self._next_heartbeat_us:
             self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
                                                   M.MAV_STATE_ACTIVE, 3))
@@ -234,19 +242,16 @@ class GcsLink:
             return now_us + 1
         return min(self._next_heartbeat_us, *(v.quiet_until_us(now_us) for v in self.vehicles.values()))
 
-    def _receive(self, frames: list, now_us: int) -> None:
-        """What the link brought this tick, in arrival order: position reports decoded in
-        one batch (they are most of the traffic), the rest as messages."""
-        positions = [f for f in frames if f.msgid == GLOBAL_POSITION_INT]
-        cols = decode_rows(positions) if positions else None
-        k = 0
+    def _receive(self, frames: list, reports, now_us: int) -> None:
+        """What the link brought this tick, in arrival order: its position reports come
+        decoded and placed from `reports` (an iterator, one per GLOBAL_POSITION_INT frame,
+        in order), the rest decoded here as messages."""
         for frame in frames:
             if frame.msgid == GLOBAL_POSITION_INT:
+                report = next(reports)
                 v = self.vehicles.get(frame.sysid)
                 if v is not None and frame.compid == v.compid:
-                    v.position(int(cols["lat"][k]), int(cols["lon"][k]), int(cols["vx"][k]), int(cols["vy"][k]),
-                               int(cols["hdg"][k]), now_us)
-                k += 1
+                    v.place(*report, now_us)
                 continue
             try:
                 msg = decode(frame)
@@ -270,3 +275,31 @@ class GcsLink:
 
     def close(self) -> None:
         self.link.close()
+
+
+def step_links(links: list[GcsLink], now_us: int) -> None:
+    """Step the links of one planner at `now_us`, each as `GcsLink.step` would, with what
+    they all received this tick read first: the position reports (most of the traffic) of
+    every link decoded in one batch and placed in the fleet frame in one call per plane, then
+    each link's frames handled in arrival order, its heartbeat and its vehicles stepped."""
+    received = [[f for _peer, f in link.link.poll() if f.msgid in HANDLED] for link in links]
+    positions = [(k, f) for k, frames in enumerate(received) for f in frames if f.msgid == GLOBAL_POSITION_INT]
+    reports: list = []
+    if positions:
+        cols = decode_rows([f for _, f in positions])
+        north = np.empty(len(positions))
+        east = np.empty(len(positions))
+        owner = np.fromiter((k for k, _ in positions), dtype=np.intp, count=len(positions))
+        planes: dict[int, LocalTangentPlane] = {}
+        for link in links:
+            planes.setdefault(id(link.plane), link.plane)
+        for key, plane in planes.items():
+            rows = slice(None) if len(planes) == 1 else np.isin(
+                owner, [k for k, link in enumerate(links) if id(link.plane) == key])
+            north[rows], east[rows] = plane.latlon_e7_to_ned(cols["lat"][rows], cols["lon"][rows])
+        reports = list(zip(north, east, cols["vx"].tolist(), cols["vy"].tolist(), cols["hdg"].tolist()))
+    taken = iter(reports)
+    for link, frames in zip(links, received):
+        if frames:
+            link._receive(frames, taken, now_us)
+        link._tick(now_us)

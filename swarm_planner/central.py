@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bridge.mavlink_vehicle import GcsLink
+from bridge.mavlink_vehicle import GcsLink, step_links
 from swarm_planner.planner import Boats, Plan, SwarmPlanner
 from swarm_planner.ports import BoatPort, BoatSpec, TargetSource
 
@@ -41,8 +41,7 @@ class CentralPlanner:
         return [v for v in self.vehicles() if v.alive(now_us) and v.ready and v.sysid in self.specs]
 
     def step(self, now_us: int) -> None:
-        for link in self.links:
-            link.step(now_us)
+        step_links(self.links, now_us)
         if now_us >= self._next_us:
             self._next_us = now_us + self.iteration_us
             self._iterate(now_us)

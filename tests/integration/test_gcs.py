@@ -10,9 +10,17 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim.scenario import BoatConfig, FleetConfig
 from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from bridge.clock import LockstepClock
+from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_codec import FrameParser, decode
 from bridge.mavlink_link import MavlinkLink
-from bridge.mavlink_vehicle import DEFAULT_GCS, GUIDED, VELOCITY_ONLY_MASK, GcsConfig, GcsLink
+from bridge.mavlink_vehicle import (
+    DEFAULT_GCS,
+    GUIDED,
+    VELOCITY_ONLY_MASK,
+    GcsConfig,
+    GcsLink,
+    step_links,
+)
 from bridge.transport import InProcessTransport
 
 
@@ -134,3 +142,45 @@ def test_a_silent_boat_is_not_alive_and_rejoins_when_it_heartbeats_again():
     boat.silent = False
     host.run_for(2.0)
     assert v.alive(host.now_us) and v.counters.commands_sent > before  # streams asked for again
+
+
+def test_links_stepped_together_see_what_each_sees_stepped_alone():
+    """`step_links` reads every link first and decodes all position reports in one batch
+    (placed per plane): each vehicle ends each tick as it would with its link stepped alone,
+    here with the third link in a frame of its own origin."""
+    other = LocalTangentPlane(-35.30, 149.20)
+
+    def rig():
+        host, links = _rig([BoatConfig(north_m=10.0 * i, east_m=-5.0 * i) for i in range(3)])
+        host.tick_hooks.clear()
+        gcs = [g for g, _ in links]
+        gcs[2].plane = other
+        return host, gcs
+
+    alone_host, alone = rig()
+    together_host, together = rig()
+    alone_host.tick_hooks.append(lambda now: [g.step(now) for g in alone])
+    together_host.tick_hooks.append(lambda now: step_links(together, now))
+
+    def state(links):
+        return [(s, v.north_m, v.east_m, v.vn_mps, v.ve_mps, v.heading_rad, v.position_us, v.mode, v.armed,
+                 v.last_heartbeat_us) for g in links for s, v in sorted(g.vehicles.items())]
+
+    placed, commanded = 0, set()
+    for _ in range(500):
+        alone_host.step()
+        together_host.step()
+        assert state(together) == state(alone)
+        placed += sum(v.has_position for g in together for v in g.vehicles.values())
+        for r, links in enumerate((alone, together)):  # boat 1 heads north, boat 2 east, once ready
+            for k, (g, (vn, ve)) in enumerate(zip(links[:2], ((1.5, 0.0), (0.0, 1.5)))):
+                v = next(iter(g.vehicles.values()), None)
+                if v is not None and v.ready and (r, k) not in commanded:
+                    v.command_velocity(vn, ve, alone_host.now_us)
+                    commanded.add((r, k))
+    assert placed > 0 and len(state(together)) == 3
+    north, east = together[0].vehicles[1], together[1].vehicles[2]
+    assert north.vn_mps > 1.0 and abs(north.ve_mps) < 0.3 and abs(north.heading_rad) < 0.3
+    assert east.ve_mps > 1.0 and abs(east.vn_mps) < 0.3 and abs(east.heading_rad - np.pi / 2) < 0.3
+    far = together[2].vehicles[3]
+    assert abs(far.north_m) > 1000.0  # placed in its own plane, not the fleet's
