@@ -2,8 +2,8 @@
 
 Each boat streams HEARTBEAT at 1 Hz and GLOBAL_POSITION_INT, LOCAL_POSITION_NED and ATTITUDE
 at 10 Hz (other streams off); a client per boat sends a 10 Hz velocity setpoint and parses
-every frame it receives (CRC checked, fields decoded: in batches per message type, as the
-planner's GCS links do). Reports real-time factor, microseconds per frame (all frames in both
+every frame it receives (CRC checked, fields decoded: in batches per message type across all
+links, as the planner's GCS links do). Reports real-time factor, microseconds per frame (all frames in both
 directions, encode and parse included), CPU per boat at 1x (ardurover SITL: about 3 % of a
 core), memory per boat (tracemalloc, Python heap), and pymavlink's pack + parse of the same
 frames measured in the same run.
@@ -49,19 +49,28 @@ class BenchClient:
         self.t.send(self.enc.encode(msg))
         self.frames_out += 1
 
-    def receive(self) -> None:
+    def read(self) -> list:
+        """The frames this link brought (CRC checked), counted."""
+        frames = []
         for _, data in self.t.poll():
-            frames = self.parser.feed(data)
-            by_msg: dict[int, list] = {}
-            for frame in frames:
-                by_msg.setdefault(frame.msgid, []).append(frame)
-            for msgid, group in by_msg.items():
-                if batch_layout(msgid) is not None:
-                    decode_rows(group)
-                else:
-                    for frame in group:
-                        decode(frame)
-            self.frames_in += len(frames)
+            frames.extend(self.parser.feed(data))
+        self.frames_in += len(frames)
+        return frames
+
+
+def receive(clients: list[BenchClient]) -> None:
+    """What every link brought this tick, decoded in batches across links (one batch per
+    message type, as the planner's `step_links` decodes its position reports)."""
+    by_msg: dict[int, list] = {}
+    for c in clients:
+        for frame in c.read():
+            by_msg.setdefault(frame.msgid, []).append(frame)
+    for msgid, group in by_msg.items():
+        if batch_layout(msgid) is not None:
+            decode_rows(group)
+        else:
+            for frame in group:
+                decode(frame)
 
 
 def build(n: int) -> tuple[SitlHost, list[BenchClient]]:
@@ -89,8 +98,7 @@ def run(n: int, sim_s: float) -> dict:
     tracemalloc.start()
     host, clients = build(n)
     host.step()
-    for c in clients:
-        c.receive()
+    receive(clients)
     mem_bytes = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
     woken: list[BenchClient] = []
@@ -109,8 +117,7 @@ def run(n: int, sim_s: float) -> dict:
                     host.now_us // 1000, c.target, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0,
                     2.0 * math.cos(a), 2.0 * math.sin(a), 0, 0, 0, 0, 0, 0))
         host.step()
-        for c in woken:  # only the clients whose link brought something, as a GCS of many links reads
-            c.receive()
+        receive(woken)  # only the clients whose link brought something, as a GCS of many links reads
         woken.clear()
     wall = time.perf_counter() - wall0
     frames = sum(c.frames_in for c in clients) - start_in + sum(c.frames_out for c in clients) - start_out
