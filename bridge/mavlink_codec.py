@@ -271,6 +271,7 @@ class FrameParser:
         # immutable bytes slice without a second copy.
         buf = self._buf + data if self._buf else bytes(data)
         frames: list[Frame] = []
+        new_frame = tuple.__new__  # what Frame(...) calls, without its Python-level __new__
         pos = 0
         n = len(buf)
         while pos < n:
@@ -334,7 +335,8 @@ class FrameParser:
                 counters.garbage_bytes += 1
                 pos += 1
                 continue
-            frames.append(Frame(buf[pos:pos + total], msgid, sysid, compid, seq, flags == IFLAG_SIGNED, version))
+            frames.append(new_frame(Frame, (buf[pos:pos + total], msgid, sysid, compid, seq, flags == IFLAG_SIGNED,
+                                            version)))
             pos += total
         counters.frames += len(frames)
         self._buf = buf[pos:] if pos < n else b""
