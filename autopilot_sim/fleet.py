@@ -21,6 +21,10 @@ from autopilot_sim.hull import HullParams
 from autopilot_sim.scenario import EnvironmentConfig, GpsConfig
 from bridge.rng import RngStreams
 
+#: GPS noise is drawn for this many fixes of a boat at once (32 normals, 256 bytes a boat).
+GPS_BLOCK_FIXES = 8
+_FOUR = np.arange(4)
+
 
 @dataclass(frozen=True)
 class FleetSnapshot:
@@ -56,6 +60,12 @@ class Fleet:
         self._err_n = np.array([r.normal(0.0, 1.0) for r in self._rngs]) * self.gps_sigma_m
         self._err_e = np.array([r.normal(0.0, 1.0) for r in self._rngs]) * self.gps_sigma_m
         self._gps_due_us = np.zeros(n, dtype=np.int64)
+        self._gps_z = np.empty((n, 4 * GPS_BLOCK_FIXES))
+        self._gps_z_used = np.full(n, 4 * GPS_BLOCK_FIXES, dtype=np.int64)  # all used: draw at the first fix
+        self._gps_a = np.empty(n)
+        self._gps_s = np.empty(n)
+        for i in range(n):
+            self._gps_factors(i)
         self.est_n_m = self.dyn.north_m + self._err_n
         self.est_e_m = self.dyn.east_m + self._err_e
         self.est_vn_mps = np.zeros(n)
@@ -72,21 +82,38 @@ class Fleet:
             self._fix(due, now_us)
 
     def _fix(self, idx: np.ndarray, now_us: int) -> None:
+        """A GPS fix for boats `idx`: each one's error a first-order Gauss-Markov step (its
+        own `_gps_a`, `_gps_s`), its velocity a noisy sample, its next fix one period on."""
         dyn = self.dyn
-        for i in idx:
-            i = int(i)
-            period_s = self.gps_period_us[i] / 1e6
-            a = math.exp(-period_s / self.gps_tau_s)
-            s = self.gps_sigma_m[i] * math.sqrt(1.0 - a * a)
-            z = self._rngs[i].normal(0.0, 1.0, 4)
-            self._err_n[i] = a * self._err_n[i] + s * z[0]
-            self._err_e[i] = a * self._err_e[i] + s * z[1]
-            vs = self.gps_vel_sigma_mps[i]
-            self.est_vn_mps[i] = dyn.vn_mps[i] + vs * z[2]
-            self.est_ve_mps[i] = dyn.ve_mps[i] + vs * z[3]
-            self._gps_due_us[i] = now_us + self.gps_period_us[i]
+        z = self._gps_normals(idx)
+        self._err_n[idx] = self._gps_a[idx] * self._err_n[idx] + self._gps_s[idx] * z[:, 0]
+        self._err_e[idx] = self._gps_a[idx] * self._err_e[idx] + self._gps_s[idx] * z[:, 1]
+        vs = self.gps_vel_sigma_mps[idx]
+        self.est_vn_mps[idx] = dyn.vn_mps[idx] + vs * z[:, 2]
+        self.est_ve_mps[idx] = dyn.ve_mps[idx] + vs * z[:, 3]
+        self._gps_due_us[idx] = now_us + self.gps_period_us[idx]
         self.est_n_m[idx] = dyn.north_m[idx] + self._err_n[idx]
         self.est_e_m[idx] = dyn.east_m[idx] + self._err_e[idx]
+
+    def _gps_normals(self, idx: np.ndarray) -> np.ndarray:
+        """The next 4 standard normals of each boat's GPS stream, (len(idx), 4). Each stream
+        is drawn `GPS_BLOCK_FIXES` fixes at a time and handed out 4 by 4: a Generator gives
+        the same sequence whatever the size of its draws, so this equals drawing 4 a fix."""
+        width = 4 * GPS_BLOCK_FIXES
+        used = self._gps_z_used[idx]
+        for i in idx[used >= width].tolist():
+            self._gps_z[i] = self._rngs[i].standard_normal(width)
+            self._gps_z_used[i] = 0
+        start = self._gps_z_used[idx]
+        self._gps_z_used[idx] = start + 4
+        return self._gps_z[idx[:, None], start[:, None] + _FOUR]
+
+    def _gps_factors(self, i: int) -> None:
+        """Boat `i`'s Gauss-Markov factors for its period and sigma: a = exp(-T / tau) and
+        s = sigma sqrt(1 - a^2), so the error keeps its sigma from fix to fix."""
+        a = math.exp(-(self.gps_period_us[i] / 1e6) / self.gps_tau_s)
+        self._gps_a[i] = a
+        self._gps_s[i] = self.gps_sigma_m[i] * math.sqrt(1.0 - a * a)
 
     def actuator_outputs(self, i: int) -> dict[int, float]:
         """Boat `i`'s actuators by servo function, each in [-1, 1], as its boat model drives
@@ -104,6 +131,7 @@ class Fleet:
             self.gps_sigma_m[i] = max(0.0, sigma_m)
         if rate_hz is not None and rate_hz > 0:
             self.gps_period_us[i] = int(1e6 / min(rate_hz, 50.0))
+        self._gps_factors(i)
 
 
 def _columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
