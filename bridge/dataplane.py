@@ -316,6 +316,9 @@ class SharedDecoder:
         return got
 
 
+_UNASKED = object()  # a canonical key not looked up yet (None is an answer)
+
+
 class DataPlane:
     """One participant's typed access to the fleet's streams."""
 
@@ -330,6 +333,7 @@ class DataPlane:
         self.links = links
         self.counters = {s: StreamCounters() for s in STREAM_QOS}
         self._seq: dict[str, dict[str, _SeqTracker]] = {s: {} for s in STREAM_QOS}
+        self._canonical: dict[tuple[str, int], str | None] = {}
 
     def _key(self, stream: str, sysid: int | str) -> str:
         if stream == "truth":
@@ -338,10 +342,16 @@ class DataPlane:
 
     def canonical_key(self, stream: str, sysid: int) -> str | None:
         """The one key a message of `stream` from `sysid` may arrive on (None: no such key,
-        e.g. sysid 0 on a boat stream)."""
-        if stream == "truth":
-            return truth_key(self.fleet) if sysid == 0 else None
-        return boat_key(self.fleet, sysid, stream) if 0 < sysid <= 0xFFFF else None
+        e.g. sysid 0 on a boat stream). Kept per (stream, sysid) once asked: every sample
+        received asks, and the pairs are bounded (a stream's payload holds 16-bit sysids)."""
+        key = self._canonical.get((stream, sysid), _UNASKED)
+        if key is _UNASKED:
+            if stream == "truth":
+                key = truth_key(self.fleet) if sysid == 0 else None
+            else:
+                key = boat_key(self.fleet, sysid, stream) if 0 < sysid <= 0xFFFF else None
+            self._canonical[(stream, sysid)] = key
+        return key
 
     def publisher(self, stream: Stream, sysid: int = 0) -> StreamPublisher:
         """Publisher of boat `sysid`'s `stream` (the truth stream has no sysid)."""

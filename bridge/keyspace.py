@@ -12,6 +12,7 @@ counting (the payload holds 16 bits). Wildcards follow Zenoh: `*` one chunk, `**
 
 from __future__ import annotations
 
+import functools
 import re
 
 STREAMS = ("state", "detections", "tracks")
@@ -39,6 +40,7 @@ def truth_key(fleet: str) -> str:
     return f"usv/{check_fleet(fleet)}/sim/truth"
 
 
+@functools.lru_cache(maxsize=4096)  # a fleet's keys repeat every tick; hostile ones are bounded
 def parse_boat_key(key: str) -> tuple[str, int, str] | None:
     """(fleet, sysid, stream) of a concrete boat key, None for any other key."""
     m = _BOAT_KEY.fullmatch(key)

@@ -93,10 +93,12 @@ class PulledQueue:
     def push(self, item) -> None:
         if not self.closed:
             self._items.append(item)
-            self._ready.set()
+            if not self._ready.is_set():  # is_set takes no lock; set and clear do
+                self._ready.set()
 
     def poll(self) -> list:
-        self._ready.clear()
+        if self._ready.is_set():
+            self._ready.clear()
         items = self._items
         out = []
         while items:
