@@ -33,6 +33,8 @@ class BoatPlanner:
         self.state_pub = plane.publisher("state", spec.sysid)
         self.state_sub = plane.subscribe("state")
         self.neighbours: dict[int, tuple[NeighbourState, int]] = {}
+        #: No neighbour was last heard before this (a bound, exact after each purge).
+        self._oldest_heard_us = 0
         self.timeout_us = int(neighbour_timeout_s * 1e6)
         self.iteration_us = int(round(planner.cfg.iteration_s * 1e6))
         self.state_period_us = int(round(1e6 / state_rate_hz))
@@ -46,6 +48,7 @@ class BoatPlanner:
         neighbours, no plan; the data-plane ends stay, so sequence numbers go on."""
         self.planner = planner
         self.neighbours = {}
+        self._oldest_heard_us = 0
         self._next_us = self._next_state_us = 0
         self.last_plan = None
         self.last_target_ne_m = np.full(2, math.nan)
@@ -56,12 +59,20 @@ class BoatPlanner:
 
     def step(self, now_us: int) -> None:
         self.link.step(now_us)
+        self.after_link(now_us)
+
+    def after_link(self, now_us: int) -> None:
+        """The step once its link has stepped at `now_us` (`step`, or `step_links` over the
+        links of many planners: links are independent, so stepping them first changes
+        nothing): hear the neighbours, plan and announce when due."""
         # Only what neighbours said in earlier ticks: then planners of one tick never see each
         # other's current output, and the order they step in (or their process) cannot matter.
         for msg in self.state_sub.poll(before_us=now_us):
             if msg.sysid != self.sysid:
                 self.neighbours[msg.sysid] = (msg, now_us)
-        self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
+        if now_us - self._oldest_heard_us > self.timeout_us:  # else none can have timed out
+            self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
+            self._oldest_heard_us = min((t for _, t in self.neighbours.values()), default=now_us)
         v = self.vehicle
         if not _in_swarm(v, now_us):
             return

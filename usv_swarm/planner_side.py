@@ -10,7 +10,7 @@ import numpy as np
 
 from autopilot_sim.sensors import SensorConfig
 from bridge.dataplane import DataPlaneFactory
-from bridge.mavlink_vehicle import GcsLink
+from bridge.mavlink_vehicle import GcsLink, step_links
 from bridge.payload import TruthBatch
 from bridge.rng import RngStreams
 from bridge.zenoh_security import SIM, STATION, boat_identity
@@ -132,11 +132,15 @@ class PlannerSide:
         # the pictures of the boats that plan this tick, fused in one batch (the same results)
         fuse_together([p.targets for p in self.boat_planners if isinstance(p.targets, BoatPicture)
                        and p.sysid not in down and p.sysid not in self.killed and p.iteration_due(now_us)], now_us)
+        stepping = []
         for p in self.boat_planners:
             if p.sysid in down:
                 p.link.link.poll()
             elif p.sysid not in self.killed:
-                p.step(now_us)
+                stepping.append(p)
+        step_links([p.link for p in stepping], now_us)  # their position reports in one batch
+        for p in stepping:
+            p.after_link(now_us)
         if now_us >= self._next_us:
             self._next_us = now_us + self.period_us
             self._iteration_end(now_us)
