@@ -35,6 +35,7 @@ DistanceFn = Callable[[int, int | None, int], float | None]
 STAMPED_AT_SEND = ("state", "tracks")
 #: A stamp older than this (or newer than now) is not believed: the sample enters at once.
 MAX_STAMP_AGE_US = 1_000_000
+_NOTHING_DUE_US = 1 << 62
 
 
 class RadioPositions:
@@ -102,6 +103,9 @@ class StreamReceiver:
         self._by_sender: dict[int, LinkEmulator | None] = {}
         self._active: list[LinkEmulator] = []  # the emulated senders' links, in sysid order
         self._held: list[tuple[LinkEmulator, int, int, str, bytes]] = []  # sent this tick: (em, sender, sent_us, ...)
+        #: No link of this subscription has a sample due before this (exact after each `due`
+        #: that looks, lowered by each submit): most ticks deliver nothing and skip the links.
+        self._soonest_us = _NOTHING_DUE_US
 
     def _emulator(self, sender: int) -> LinkEmulator | None:
         if sender not in self._by_sender:
@@ -134,7 +138,13 @@ class StreamReceiver:
         return True
 
     def _submit(self, em: LinkEmulator, sender: int, sent_us: int, key: str, payload: bytes) -> None:
-        em.submit(payload, sent_us, self.links.distance_m(sender, self.links.receiver, sent_us), tag=(key, payload))
+        # Only a range model reads the distance (an emulator ignores it without comm_range_m)
+        ranged = em.model.comm_range_m > 0
+        distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if ranged else None
+        em.submit(payload, sent_us, distance_m, tag=(key, payload))
+        due_us = em.next_due_us
+        if due_us is not None and due_us < self._soonest_us:
+            self._soonest_us = due_us
 
     def due(self) -> list[tuple[str, bytes, bool]]:
         """(key, payload, intact) of the samples whose delivery time has come, sender by
@@ -147,8 +157,16 @@ class StreamReceiver:
                     self._submit(*entry)
                 else:
                     self._held.append(entry)
-        out = []
+        out: list[tuple[str, bytes, bool]] = []
+        if self._soonest_us > now:  # no link has anything due yet: none is looked at
+            return out
+        soonest = _NOTHING_DUE_US
         for em in self._active:
-            if em.next_due_us is not None and em.next_due_us <= now:
+            due_us = em.next_due_us
+            if due_us is not None and due_us <= now:
                 out.extend((key, data, data == sent) for (key, sent), data in em.due(now))
+                due_us = em.next_due_us
+            if due_us is not None and due_us < soonest:
+                soonest = due_us
+        self._soonest_us = soonest
         return out

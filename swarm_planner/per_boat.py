@@ -16,6 +16,7 @@ import numpy as np
 from bridge.dataplane import DataPlane
 from bridge.mavlink_vehicle import GcsLink
 from bridge.payload import NeighbourState
+from swarm_planner.heard import Heard
 from swarm_planner.planner import Boats, Neighbour, Plan, SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
 
@@ -32,10 +33,8 @@ class BoatPlanner:
         self._token = plane.announce(spec.sysid)
         self.state_pub = plane.publisher("state", spec.sysid)
         self.state_sub = plane.subscribe("state")
-        self.neighbours: dict[int, tuple[NeighbourState, int]] = {}
-        #: No neighbour was last heard before this (a bound, exact after each purge).
-        self._oldest_heard_us = 0
         self.timeout_us = int(neighbour_timeout_s * 1e6)
+        self.neighbours: Heard[NeighbourState] = Heard(self.timeout_us)
         self.iteration_us = int(round(planner.cfg.iteration_s * 1e6))
         self.state_period_us = int(round(1e6 / state_rate_hz))
         self._next_us = 0
@@ -47,8 +46,7 @@ class BoatPlanner:
         """Start again with nothing in memory (a restarted process): `planner` fresh, no
         neighbours, no plan; the data-plane ends stay, so sequence numbers go on."""
         self.planner = planner
-        self.neighbours = {}
-        self._oldest_heard_us = 0
+        self.neighbours = Heard(self.timeout_us)
         self._next_us = self._next_state_us = 0
         self.last_plan = None
         self.last_target_ne_m = np.full(2, math.nan)
@@ -69,10 +67,8 @@ class BoatPlanner:
         # other's current output, and the order they step in (or their process) cannot matter.
         for msg in self.state_sub.poll(before_us=now_us):
             if msg.sysid != self.sysid:
-                self.neighbours[msg.sysid] = (msg, now_us)
-        if now_us - self._oldest_heard_us > self.timeout_us:  # else none can have timed out
-            self.neighbours = {k: (m, t) for k, (m, t) in self.neighbours.items() if now_us - t <= self.timeout_us}
-            self._oldest_heard_us = min((t for _, t in self.neighbours.values()), default=now_us)
+                self.neighbours.hear(msg.sysid, msg, now_us)
+        self.neighbours.forget_old(now_us)
         v = self.vehicle
         if not _in_swarm(v, now_us):
             return

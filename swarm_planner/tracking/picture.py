@@ -21,6 +21,7 @@ import numpy as np
 
 from bridge.dataplane import DataPlane
 from bridge.payload import TrackBatch
+from swarm_planner.heard import Heard
 from swarm_planner.tracking.fusion import fuse_many
 from swarm_planner.tracking.kalman import predict
 from swarm_planner.tracking.measurement import SensorModel
@@ -67,7 +68,7 @@ class BoatPicture:
         self.share_period_us = int(round(1e6 / share_rate_hz))
         self.timeout_us = int(neighbour_timeout_s * 1e6)
         self._next_share_us = 0
-        self.neighbours: dict[int, tuple[TrackBatch, int]] = {}
+        self.neighbours: Heard[TrackBatch] = Heard(self.timeout_us)
         self._fused: tuple[int, np.ndarray, np.ndarray] | None = None  # (now_us, x, P) since the last step
 
     def subscriptions(self) -> list:
@@ -77,7 +78,7 @@ class BoatPicture:
         """Forget every track and every neighbour's picture, as a restarted process would
         (subscriptions and publisher stay, so sequence numbers go on)."""
         self.tracker = MultiTargetTracker(self.tracker.cfg, self._sensor)
-        self.neighbours = {}
+        self.neighbours = Heard(self.timeout_us)
         self._next_share_us = 0
         self._fused = None
 
@@ -88,8 +89,8 @@ class BoatPicture:
         self.tracker.step(now_us)
         for tb in self._theirs.poll(before_us=now_us):  # earlier ticks only, as for neighbour state
             if tb.sysid != self.sysid:
-                self.neighbours[tb.sysid] = (tb, now_us)
-        self.neighbours = {k: v for k, v in self.neighbours.items() if now_us - v[1] <= self.timeout_us}
+                self.neighbours.hear(tb.sysid, tb, now_us)
+        self.neighbours.forget_old(now_us)
         if now_us >= self._next_share_us:
             self._next_share_us = now_us + self.share_period_us
             ids, x, P = self.tracker.confirmed(now_us)
