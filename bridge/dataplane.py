@@ -194,6 +194,8 @@ class StreamSubscription:
         earlier; the rest wait for a later poll (lock-step consumers read what was said in
         earlier ticks, whatever the delivery timing). `received` counts what is handed out."""
         staged = self._staged + self._read()
+        if not staged:  # most polls of most ticks
+            return []
         if before_us is None:
             out, self._staged = staged, []
         else:
