@@ -21,6 +21,7 @@ decode error and dropped, as a MAVLink receiver drops a frame with a bad CRC.
 from __future__ import annotations
 
 import bisect
+import heapq
 from collections.abc import Callable
 
 import numpy as np
@@ -35,7 +36,6 @@ DistanceFn = Callable[[int, int | None, int], float | None]
 STAMPED_AT_SEND = ("state", "tracks")
 #: A stamp older than this (or newer than now) is not believed: the sample enters at once.
 MAX_STAMP_AGE_US = 1_000_000
-_NOTHING_DUE_US = 1 << 62
 
 
 class RadioPositions:
@@ -101,11 +101,11 @@ class StreamReceiver:
         self.stream = stream
         self._stamped = stream in STAMPED_AT_SEND
         self._by_sender: dict[int, LinkEmulator | None] = {}
-        self._active: list[LinkEmulator] = []  # the emulated senders' links, in sysid order
         self._held: list[tuple[LinkEmulator, int, int, str, bytes]] = []  # sent this tick: (em, sender, sent_us, ...)
-        #: No link of this subscription has a sample due before this (exact after each `due`
-        #: that looks, lowered by each submit): most ticks deliver nothing and skip the links.
-        self._soonest_us = _NOTHING_DUE_US
+        #: (due_us, sender) heap: every link with a sample in flight has an entry no later
+        #: than its next delivery (pushed at each submit and after each delivery; entries
+        #: left behind only cost a look), so a tick looks at the links with something due.
+        self._due: list[tuple[int, int]] = []
 
     def _emulator(self, sender: int) -> LinkEmulator | None:
         if sender not in self._by_sender:
@@ -117,7 +117,6 @@ class StreamReceiver:
                 em = LinkEmulator(model, links.rng.stream(f"link/{self.stream}/{sender}->{to}"))
                 links.emulators.append((self.stream, sender, links.receiver, em))
             self._by_sender[sender] = em
-            self._active = [e for _, e in sorted(self._by_sender.items()) if e is not None]
         return self._by_sender[sender]
 
     def offer(self, sender: int, key: str, payload: bytes) -> bool:
@@ -143,8 +142,8 @@ class StreamReceiver:
         distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if ranged else None
         em.submit(payload, sent_us, distance_m, tag=(key, payload))
         due_us = em.next_due_us
-        if due_us is not None and due_us < self._soonest_us:
-            self._soonest_us = due_us
+        if due_us is not None:
+            heapq.heappush(self._due, (due_us, sender))
 
     def due(self) -> list[tuple[str, bytes, bool]]:
         """(key, payload, intact) of the samples whose delivery time has come, sender by
@@ -158,15 +157,18 @@ class StreamReceiver:
                 else:
                     self._held.append(entry)
         out: list[tuple[str, bytes, bool]] = []
-        if self._soonest_us > now:  # no link has anything due yet: none is looked at
+        heap = self._due
+        if not heap or heap[0][0] > now:  # most ticks: nothing due on any link
             return out
-        soonest = _NOTHING_DUE_US
-        for em in self._active:
+        ready = set()
+        while heap and heap[0][0] <= now:
+            ready.add(heapq.heappop(heap)[1])
+        for sender in sorted(ready):
+            em = self._by_sender[sender]
             due_us = em.next_due_us
             if due_us is not None and due_us <= now:
                 out.extend((key, data, data == sent) for (key, sent), data in em.due(now))
                 due_us = em.next_due_us
-            if due_us is not None and due_us < soonest:
-                soonest = due_us
-        self._soonest_us = soonest
+            if due_us is not None:
+                heapq.heappush(heap, (due_us, sender))
         return out
