@@ -225,8 +225,9 @@ class GcsLink:
         """Read the link, heartbeat at 1 Hz, let each vehicle retry and refresh."""
         step_links([self], now_us)
 
-    def _tick(self, now_us: int) -> None:
-        """Heartbeat at 1 Hz, let each vehicle retry and refresh."""
+    def tick(self, now_us: int) -> None:
+        """The rest of a step once the tick's frames are handled (`step_links`): heartbeat at
+        1 Hz, let each vehicle retry and refresh."""
         if now_us >= self._next_heartbeat_us:
             self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
                                                   M.MAV_STATE_ACTIVE, 3))
@@ -242,10 +243,10 @@ class GcsLink:
             return now_us + 1
         return min(self._next_heartbeat_us, *(v.quiet_until_us(now_us) for v in self.vehicles.values()))
 
-    def _receive(self, frames: list, reports, now_us: int) -> None:
-        """What the link brought this tick, in arrival order: its position reports come
-        decoded and placed from `reports` (an iterator, one per GLOBAL_POSITION_INT frame,
-        in order), the rest decoded here as messages."""
+    def receive_frames(self, frames: list, reports, now_us: int) -> None:
+        """What the link brought this tick (`step_links`), in arrival order: its position
+        reports come decoded and placed from `reports` (an iterator, one per
+        GLOBAL_POSITION_INT frame, in order), the rest decoded here as messages."""
         for frame in frames:
             if frame.msgid == GLOBAL_POSITION_INT:
                 report = next(reports)
@@ -301,5 +302,5 @@ def step_links(links: list[GcsLink], now_us: int) -> None:
     taken = iter(reports)
     for link, frames in zip(links, received):
         if frames:
-            link._receive(frames, taken, now_us)
-        link._tick(now_us)
+            link.receive_frames(frames, taken, now_us)
+        link.tick(now_us)
