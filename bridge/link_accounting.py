@@ -97,7 +97,7 @@ class IterationMeter:
             a[0] += c.sent - sent0
             a[1] += c.delivered - delivered0
             a[2] += dropped(c) - dropped0
-            a[3] += int(np.sum(np.asarray(em.latencies_us[delivered0:], dtype=np.int64)))
+            a[3] += sum(em.latencies_us[delivered0:])  # exact integer microseconds
             self._seen[id(em)] = (c.sent, dropped(c), c.delivered)
         out: dict[str, float] = {}
         for cls, (sent, delivered, drop, lat_us) in acc.items():

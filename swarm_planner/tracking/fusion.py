@@ -124,7 +124,8 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
         keep = [checked[id(Po)] for _, Po in theirs]
         pairs = []  # (picture, its neighbour's fusable tracks x, P): to match
         for b, (xo, Po), ok in zip(takers, theirs, keep):
-            xo, Po = xo[ok], Po[ok]
+            if not ok.all():  # else every track is fusable: read as it is (never written)
+                xo, Po = xo[ok], Po[ok]
             if len(xo) == 0:
                 continue
             if len(state[b][0]) == 0:
@@ -150,8 +151,9 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
                 state[b][0][rows], state[b][1][rows] = xf[at:at + len(rows)], Pf[at:at + len(rows)]
                 at += len(rows)
         for b, _, xo, Po, _, rest in jobs:
-            x, P = state[b]
-            state[b] = (np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]]))
+            if rest.any():  # the neighbour's unmatched tracks join the picture
+                x, P = state[b]
+                state[b] = (np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]]))
     return state
 
 
