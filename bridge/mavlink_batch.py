@@ -127,7 +127,8 @@ def encode_rows(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: 
     frame[:, 8] = (msgid >> 8) & 0xFF
     frame[:, 9] = msgid >> 16
     frame[:, HEADER_LEN_V2:HEADER_LEN_V2 + layout.dtype.itemsize] = raw
-    end = (HEADER_LEN_V2 + plen).tolist()
+    ends = HEADER_LEN_V2 + plen
+    end = ends.tolist()
     width = frame.shape[1]
     if rows < VECTOR_CRC_MIN_ROWS:
         blob = memoryview(frame.tobytes())
@@ -139,7 +140,6 @@ def encode_rows(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: 
         return out
     crc = crc_x25_rows(frame[:, 1:], plen + HEADER_LEN_V2 - 1, layout.crc_extra)
     r = np.arange(rows)
-    ends = np.array(end)
     frame[r, ends] = crc & 0xFF
     frame[r, ends + 1] = crc >> 8
     blob = frame.tobytes()

@@ -290,12 +290,6 @@ class FrameParser:
                 if n - pos < total:
                     break
                 msgid = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
-                check = _CHECK.get(msgid)
-                if check is None:
-                    counters.unknown_ids += 1
-                    counters.garbage_bytes += 1
-                    pos += 1
-                    continue
                 crc_end = pos + HEADER_LEN_V2 + plen
                 sysid, compid, seq = buf[pos + 5], buf[pos + 6], buf[pos + 4]
                 version = 2
@@ -308,17 +302,6 @@ class FrameParser:
                 if n - pos < total:
                     break
                 msgid = buf[pos + 5]
-                check = _CHECK.get(msgid)
-                if check is None:
-                    counters.unknown_ids += 1
-                    counters.garbage_bytes += 1
-                    pos += 1
-                    continue
-                if plen > check[1]:
-                    counters.bad_lengths += 1
-                    counters.garbage_bytes += 1
-                    pos += 1
-                    continue
                 crc_end = pos + HEADER_LEN_V1 + plen
                 sysid, compid, seq = buf[pos + 3], buf[pos + 4], buf[pos + 2]
                 version = 1
@@ -329,6 +312,17 @@ class FrameParser:
                     nxt_v2 if nxt_v1 < 0 else nxt_v1 if nxt_v2 < 0 else min(nxt_v2, nxt_v1)
                 counters.garbage_bytes += nxt - pos
                 pos = nxt
+                continue
+            check = _CHECK.get(msgid)
+            if check is None:
+                counters.unknown_ids += 1
+                counters.garbage_bytes += 1
+                pos += 1
+                continue
+            if version == 1 and plen > check[1]:
+                counters.bad_lengths += 1
+                counters.garbage_bytes += 1
+                pos += 1
                 continue
             if _crc16(check[0], _crc16(buf[pos + 1:crc_end])) != (buf[crc_end] | (buf[crc_end + 1] << 8)):
                 counters.crc_errors += 1
