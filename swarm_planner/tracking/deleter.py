@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.stats import chi2
 
 from bridge.config import bounds
 from swarm_planner.tracking.gating import (
     DENSE_PAIRS,
     candidate_pairs,
     gate_radius,
+    gate_threshold,
     max_eigenvalue_2x2,
     pair_mahalanobis_sq,
 )
@@ -57,7 +57,7 @@ class MissesOrSigmaDeleter(Deleter):
     def __init__(self, cfg: MissesOrSigmaConfig = MissesOrSigmaConfig(), gate_probability: float = 0.999) -> None:
         self.cfg = cfg
         self.dims = {"position": 2, "position_velocity": 4, "none": 0}[cfg.merge_gate]
-        self.threshold = float(chi2.ppf(gate_probability, max(self.dims, 1)))
+        self.threshold = gate_threshold(gate_probability, max(self.dims, 1))
 
     def deleted(self, tracks):
         lost = tracks.confirmed & (tracks.misses >= self.cfg.delete_after_misses)

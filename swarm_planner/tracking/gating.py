@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 
-def gate_threshold(probability: float) -> float:
-    return float(chi2.ppf(probability, 2))
+def gate_threshold(probability: float, dof: int = 2) -> float:
+    """The chi-square quantile of `dof` degrees of freedom at `probability`: 2 gammaincinv(dof
+    / 2, p), the very expression of scipy.stats.chi2.ppf, without importing scipy.stats (a
+    second of start-up for every mission process)."""
+    return float(2.0 * gammaincinv(dof / 2, probability))
 
 
 def mahalanobis_sq(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -54,7 +54,7 @@ def update_many(model: MotionModel, x: np.ndarray, P: np.ndarray, track_of: np.n
     if len(z) == 0:
         return x, P
     Rinv = inverse(R)
-    ascending = bool(np.all(track_of[1:] > track_of[:-1]))
+    ascending = bool((track_of[1:] > track_of[:-1]).all())
     touched = track_of if ascending else np.unique(track_of)
     info = np.linalg.inv(P[touched])
     vec = np.einsum("tij,tj->ti", info, x[touched])
@@ -76,22 +76,28 @@ def update_many(model: MotionModel, x: np.ndarray, P: np.ndarray, track_of: np.n
     return x, P
 
 
-_INVERSES: dict[bytes, np.ndarray] = {}
+_INVERSES: dict[tuple[bytes, int], np.ndarray] = {}
 
 
 def inverse(A: np.ndarray) -> np.ndarray:
-    """np.linalg.inv of a stack (k, d, d). A stack of one repeated matrix (every detection
-    of a sensor has the same covariance) is inverted once and remembered, which gives the
-    same numbers without a LAPACK call per matrix and scan."""
-    if len(A) == 0 or not (A == A[0]).all():
-        return np.linalg.inv(A)
-    key = A[0].tobytes()
-    inv = _INVERSES.get(key)
+    """np.linalg.inv of a stack (k, d, d), read-only. A stack of one repeated matrix (every
+    detection of a sensor has the same covariance) is inverted once and its stack of k
+    remembered, which gives the same numbers without a LAPACK call, a comparison and a
+    repeat per matrix and scan: repetition is told by the bytes (one bytes comparison)."""
+    k = len(A)
+    raw = A.tobytes()
+    one = raw[:len(raw) // k] if k else raw
+    if not k or raw != one * k:
+        inv = np.linalg.inv(A)
+        inv.flags.writeable = False
+        return inv
+    inv = _INVERSES.get((one, k))
     if inv is None:
         if len(_INVERSES) > 256:
             _INVERSES.clear()
-        inv = _INVERSES[key] = np.linalg.inv(A[:1])
-    return np.repeat(inv, len(A), axis=0)
+        inv = _INVERSES[(one, k)] = np.repeat(np.linalg.inv(A[:1]), k, axis=0)
+        inv.flags.writeable = False
+    return inv
 
 
 def inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,8 @@ from scipy import stats
 from bridge.payload import DetectionBatch, MeasurementModel
 from swarm_planner.tracking.deleter import MissesOrSigmaConfig
 from swarm_planner.tracking.fusion import covariance_intersection, fuse_pictures
-from swarm_planner.tracking.kalman import predict, update_many, update_one
+from swarm_planner.tracking.gating import gate_threshold
+from swarm_planner.tracking.kalman import inverse, predict, update_many, update_one
 from swarm_planner.tracking.measurement import position_measurements
 from swarm_planner.tracking.metrics import TrackScorer, gospa, ospa
 from swarm_planner.tracking.models import LinearMotionModel
@@ -112,6 +113,28 @@ def test_filter_consistency_nees_and_nis_within_chi_square_bounds():
     lo2, hi2 = stats.chi2.ppf([0.005, 0.995], 2 * runs * steps) / (runs * steps)
     assert lo4 < nees.sum() / (runs * steps) < hi4
     assert lo2 < nis.sum() / (runs * steps) < hi2
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 7), st.sampled_from([2, 4]), st.booleans())
+def test_stack_inverse_is_linalg_inv_bit_for_bit_repeated_or_not(seed, k, dim, repeated):
+    """`inverse` remembers the inverse of a repeated matrix: the same numbers as
+    np.linalg.inv, for every stack size, read-only so that no caller can spoil what it keeps."""
+    rng = np.random.default_rng(seed)
+    one = _spd(seed, dim, 3.0)
+    A = np.repeat(one[None], k, axis=0) if repeated else np.array([_spd(seed + i, dim, 3.0) for i in range(k)]).reshape(k, dim, dim)
+    if k > 1 and rng.random() < 0.3:  # one entry off the repeat: not the repeated path
+        A[rng.integers(k), 0, 0] += 1e-9
+    for _ in range(2):  # computed, then remembered
+        got = inverse(A)
+        assert got.shape == A.shape and not got.flags.writeable
+        assert np.array_equal(got, np.linalg.inv(A))
+
+
+@pytest.mark.parametrize("p", [0.5, 0.9, 0.95, 0.99, 0.999, 0.9999])
+@pytest.mark.parametrize("dof", [1, 2, 3, 4])
+def test_gate_threshold_is_the_chi_square_quantile(p, dof):
+    assert gate_threshold(p, dof) == stats.chi2.ppf(p, dof)
 
 
 def test_gating_rejects_an_outlier():
