@@ -111,68 +111,85 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
               threshold: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """`fuse_pictures` of several boats' pictures (x, P, others) at once, with the same
     results: each picture takes its neighbours in order, and the k-th neighbour of every
-    picture is taken in the same step, its positive-definiteness checks and covariance
-    intersections batched across pictures (one call instead of one per boat: small batches
-    are all fixed cost). Track matching stays one 2-D assignment per picture and neighbour."""
-    state = [(x.copy(), P.copy()) for x, P, _ in pictures]
-    for k in range(max((len(o) for _, _, o in pictures), default=0)):
+    picture is taken in the same step. A step costs the same few array operations however many
+    pictures take part (small batches are all fixed cost): the pictures' tracks are one table
+    (rows grouped by picture), every picture's distances to its neighbour's tracks are one
+    grid of pairs, uncontested gated pairs are taken directly and only contested grids are
+    solved one by one (`gnn`), and the covariance intersections, the positive-definiteness
+    checks and the joining of unmatched tracks are one call each."""
+    if not pictures:
+        return []
+    X = np.concatenate([x for x, _, _ in pictures])
+    P = np.concatenate([P for _, P, _ in pictures])
+    count = np.array([len(x) for x, _, _ in pictures])  # tracks per picture; X's rows are grouped by picture
+    owner = np.repeat(np.arange(len(pictures)), count)
+    for k in range(max(len(o) for _, _, o in pictures)):
         takers = [b for b, (_, _, o) in enumerate(pictures) if k < len(o)]
         theirs = [pictures[b][2][k] for b in takers]
         distinct = list({id(Po): Po for _, Po in theirs}.values())  # a neighbour shared by pictures: checked once
         checked = dict(zip(map(id, distinct), np.split(_positive_definite(np.concatenate(distinct)),
                                                        np.cumsum([len(Po) for Po in distinct])[:-1])))
-        keep = [checked[id(Po)] for _, Po in theirs]
-        pairs = []  # (picture, its neighbour's fusable tracks x, P): to match
-        for b, (xo, Po), ok in zip(takers, theirs, keep):
+        fed, fresh = [], []  # (picture, its neighbour's fusable tracks x, P): to match / to take whole
+        for b, (xo, Po) in zip(takers, theirs):
+            ok = checked[id(Po)]
             if not ok.all():  # else every track is fusable: read as it is (never written)
                 xo, Po = xo[ok], Po[ok]
-            if len(xo) == 0:
-                continue
-            if len(state[b][0]) == 0:
-                state[b] = (xo.copy(), Po.copy())
-                continue
-            pairs.append((b, xo, Po))
-        jobs = []  # (picture, own rows, its tracks x, P, matched columns, unmatched)
-        for (b, xo, Po), d2 in zip(pairs, _distances([state[b] for b, _, _ in pairs], [(xo, Po) for _, xo, Po in pairs])):
-            rows, cols = gnn(d2, threshold)
-            rest = np.ones(len(xo), dtype=bool)  # the neighbour's tracks no own track matched
-            rest[cols] = False
-            jobs.append((b, rows, xo, Po, cols, rest))
-        matched = [j for j in jobs if len(j[1])]
-        if matched:
-            xa = np.concatenate([state[b][0][rows] for b, rows, *_ in matched])
-            Pa = np.concatenate([state[b][1][rows] for b, rows, *_ in matched])
-            xb = np.concatenate([xo[cols] for _, _, xo, _, cols, _ in matched])
-            Pb = np.concatenate([Po[cols] for _, _, _, Po, cols, _ in matched])
-            group = np.repeat(np.arange(len(matched)), [len(rows) for _, rows, *_ in matched])
-            xf, Pf, _ = covariance_intersection_many(xa, Pa, xb, Pb, group)
-            at = 0
-            for b, rows, *_ in matched:
-                state[b][0][rows], state[b][1][rows] = xf[at:at + len(rows)], Pf[at:at + len(rows)]
-                at += len(rows)
-        for b, _, xo, Po, _, rest in jobs:
-            if rest.any():  # the neighbour's unmatched tracks join the picture
-                x, P = state[b]
-                state[b] = (np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]]))
-    return state
+            if len(xo):
+                (fed if count[b] else fresh).append((b, xo, Po))
+        joining = [(np.full(len(xo), b), xo, Po) for b, xo, Po in fresh]  # (owner, x, P) of new rows
+        if fed:
+            b_fed = np.array([b for b, _, _ in fed])
+            XB = np.concatenate([xo for _, xo, _ in fed])
+            PB = np.concatenate([Po for _, _, Po in fed])
+            cols = np.array([len(xo) for _, xo, _ in fed])
+            i, j, grid, start = _grids(np.cumsum(count)[b_fed] - count[b_fed], count[b_fed], cols)
+            d2 = pair_mahalanobis_sq(X[i, :2], P[i, :2, :2], XB[j, :2], PB[j, :2, :2])
+            taken = _assign(d2, i, j, grid, start, count[b_fed], cols, threshold, len(X), len(XB))
+            if taken.size:
+                ti, tj = i[taken], j[taken]
+                X[ti], P[ti], _ = covariance_intersection_many(X[ti], P[ti], XB[tj], PB[tj], grid[taken])
+            rest = np.ones(len(XB), dtype=bool)  # the neighbours' tracks no own track matched join
+            rest[j[taken]] = False
+            if rest.any():
+                joining.append((np.repeat(b_fed, cols)[rest], XB[rest], PB[rest]))
+        if joining:  # appended after each picture's own rows, in the neighbour's order
+            owner = np.concatenate([owner, *(o for o, _, _ in joining)])
+            order = np.argsort(owner, kind="stable")
+            owner = owner[order]
+            X = np.concatenate([X, *(x for _, x, _ in joining)])[order]
+            P = np.concatenate([P, *(p for _, _, p in joining)])[order]
+            count = np.bincount(owner, minlength=len(pictures))
+    cuts = np.cumsum(count)[:-1]
+    return list(zip(np.split(X, cuts), np.split(P, cuts)))
 
 
-def _distances(own: list[tuple[np.ndarray, np.ndarray]],
-               theirs: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
-    """Per (own, theirs) pair of track sets, the positions' squared Mahalanobis distances
-    (T_own, T_theirs), as `gating.mahalanobis_sq` computes them, all pairs of all sets in one
-    `pair_mahalanobis_sq` call."""
-    if not own:
-        return []
-    rows = np.array([len(x) for x, _ in own])
-    cols = np.array([len(x) for x, _ in theirs])
+def _grids(row_start: np.ndarray, rows: np.ndarray,
+           cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every (row, column) of grids g of rows[g] table rows from row_start[g] by cols[g]
+    columns numbered on from the previous grids', row-major, grid after grid: (rows i,
+    columns j, grid of each pair, first pair of each grid)."""
     sizes = rows * cols
     start = np.cumsum(sizes) - sizes
-    q = np.arange(int(sizes.sum())) - np.repeat(start, sizes)  # index within each set's grid
-    width = np.repeat(cols, sizes)
-    i = q // width + np.repeat(np.cumsum(rows) - rows, sizes)
-    j = q % width + np.repeat(np.cumsum(cols) - cols, sizes)
-    xa, Pa = np.concatenate([x for x, _ in own]), np.concatenate([P for _, P in own])
-    xb, Pb = np.concatenate([x for x, _ in theirs]), np.concatenate([P for _, P in theirs])
-    d2 = pair_mahalanobis_sq(xa[i, :2], Pa[i, :2, :2], xb[j, :2], Pb[j, :2, :2])
-    return [d2[s:s + n].reshape(r, c) for s, n, r, c in zip(start.tolist(), sizes.tolist(), rows.tolist(), cols.tolist())]
+    grid = np.repeat(np.arange(len(sizes)), sizes)
+    q = np.arange(int(sizes.sum())) - start[grid]  # index within its grid
+    width = cols[grid]
+    return q // width + row_start[grid], q % width + (np.cumsum(cols) - cols)[grid], grid, start
+
+
+def _assign(d2: np.ndarray, i: np.ndarray, j: np.ndarray, grid: np.ndarray, start: np.ndarray,
+            rows: np.ndarray, cols: np.ndarray, threshold: float, n_rows: int, n_cols: int) -> np.ndarray:
+    """The pairs (positions in d2, ascending) that `gnn` takes in each grid: a grid whose gated
+    pairs share neither row nor column takes them all, as gnn does; contested grids are
+    solved by gnn one by one."""
+    inside = d2 < threshold
+    gi, gj = i[inside], j[inside]
+    contest = (np.bincount(gi, minlength=n_rows)[gi] > 1) | (np.bincount(gj, minlength=n_cols)[gj] > 1)
+    if not contest.any():
+        return np.flatnonzero(inside)
+    taken = inside.copy()
+    for g in np.unique(grid[inside][contest]).tolist():
+        s, r, c = int(start[g]), int(rows[g]), int(cols[g])
+        taken[s:s + r * c] = False
+        rr, cc = gnn(d2[s:s + r * c].reshape(r, c), threshold)
+        taken[s + rr * c + cc] = True
+    return np.flatnonzero(taken)

@@ -356,11 +356,37 @@ def _picture(rng, n_tracks, spread_m=60.0):
     return x, P
 
 
-@settings(max_examples=60, deadline=None)
+def _fuse_one_by_one(x, P, others, threshold):
+    """The fusion `fuse_many` batches, written plainly for one picture: neighbour after
+    neighbour, its fusable tracks matched by gnn on the gating distances, matched pairs
+    intersected, the rest appended."""
+    from swarm_planner.tracking.association import gnn
+    from swarm_planner.tracking.fusion import _positive_definite, covariance_intersection_many
+    from swarm_planner.tracking.gating import mahalanobis_sq
+    x, P = x.copy(), P.copy()
+    for xo, Po in others:
+        ok = _positive_definite(Po)
+        xo, Po = xo[ok], Po[ok]
+        if not len(xo):
+            continue
+        if not len(x):
+            x, P = xo.copy(), Po.copy()
+            continue
+        rows, cols = gnn(mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]), threshold)
+        if len(rows):
+            x[rows], P[rows], _ = covariance_intersection_many(x[rows], P[rows], xo[cols], Po[cols])
+        rest = np.ones(len(xo), dtype=bool)
+        rest[cols] = False
+        x, P = np.concatenate([x, xo[rest]]), np.concatenate([P, Po[rest]])
+    return x, P
+
+
+@settings(max_examples=120, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(0, 5))
 def test_fusing_several_pictures_at_once_gives_each_the_picture_it_gets_alone(seed, n_pictures, n_neighbours):
-    """fuse_many batches the pictures' CI and checks; every result is bit-for-bit what
-    fuse_pictures gives that picture alone (neighbours matched, unmatched, non-PD, empty)."""
+    """fuse_many batches the pictures' matching, CI and checks; every result is bit-for-bit
+    what the plain one-picture fusion gives (neighbours matched, contested, unmatched,
+    non-PD, empty, shared by several pictures), and fuse_pictures is fuse_many of one."""
     from swarm_planner.tracking.fusion import fuse_many
     rng = np.random.default_rng(seed)
     pictures = []
@@ -368,6 +394,9 @@ def test_fusing_several_pictures_at_once_gives_each_the_picture_it_gets_alone(se
         own = _picture(rng, int(rng.integers(0, 6)))
         others = []
         for _ in range(int(rng.integers(0, n_neighbours + 1))):
+            if pictures and pictures[-1][2] and rng.random() < 0.3:  # the same neighbour's batch as the last picture's
+                others.append(pictures[-1][2][min(len(others), len(pictures[-1][2]) - 1)])
+                continue
             xo, Po = _picture(rng, int(rng.integers(0, 6)))
             if len(xo) and rng.random() < 0.3:  # one of its tracks cannot be fused
                 Po[0] = -Po[0]
@@ -375,12 +404,17 @@ def test_fusing_several_pictures_at_once_gives_each_the_picture_it_gets_alone(se
                 m = min(len(xo), len(own[0]))
                 xo[:m] = own[0][:m] + rng.normal(0, 0.5, (m, 4))
                 Po[:m] = own[1][:m] * rng.uniform(0.5, 2.0)
+                if m > 1 and rng.random() < 0.5:  # two of them near one own track: a contest
+                    xo[1] = own[0][0] + rng.normal(0, 0.5, 4)
             others.append((xo, Po))
         pictures.append((own[0], own[1], others))
     together = fuse_many(pictures, 9.21)
+    assert len(together) == len(pictures)
     for (x, P, others), (xt, Pt) in zip(pictures, together):
-        xa, Pa = fuse_pictures(x, P, others, 9.21)
+        xa, Pa = _fuse_one_by_one(x, P, others, 9.21)
         assert np.array_equal(xa, xt) and np.array_equal(Pa, Pt)
+        xs, Ps = fuse_pictures(x, P, others, 9.21)
+        assert np.array_equal(xs, xt) and np.array_equal(Ps, Pt)
 
 
 @settings(max_examples=100, deadline=None)
@@ -400,10 +434,22 @@ def test_ci_weights_of_groups_batched_equal_each_group_alone(seed, n_groups):
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.lists(st.tuples(st.integers(1, 6), st.integers(1, 6)), min_size=1, max_size=5))
 def test_batched_fusion_distances_are_the_gating_distances_bit_for_bit(seed, shapes):
-    from swarm_planner.tracking.fusion import _distances
-    from swarm_planner.tracking.gating import mahalanobis_sq
+    """The grids of pairs fuse_many computes its distances on: each picture's rows of the
+    table against its neighbour's tracks, row-major, the same d^2 as gating's dense matrix."""
+    from swarm_planner.tracking.fusion import _grids
+    from swarm_planner.tracking.gating import mahalanobis_sq, pair_mahalanobis_sq
     rng = np.random.default_rng(seed)
     own = [_picture(rng, t) for t, _ in shapes]
     theirs = [_picture(rng, d) for _, d in shapes]
-    for (x, P), (xo, Po), d2 in zip(own, theirs, _distances(own, theirs)):
-        assert np.array_equal(d2, mahalanobis_sq(x[:, :2], P[:, :2, :2], xo[:, :2], Po[:, :2, :2]))
+    order = rng.permutation(len(shapes))  # the table's pictures in any order
+    X, P = np.concatenate([own[g][0] for g in order]), np.concatenate([own[g][1] for g in order])
+    row_start = np.empty(len(shapes), dtype=int)
+    row_start[order] = np.cumsum([shapes[g][0] for g in order]) - [shapes[g][0] for g in order]
+    XB, PB = np.concatenate([x for x, _ in theirs]), np.concatenate([p for _, p in theirs])
+    rows, cols = np.array([t for t, _ in shapes]), np.array([d for _, d in shapes])
+    i, j, grid, start = _grids(row_start, rows, cols)
+    d2 = pair_mahalanobis_sq(X[i, :2], P[i, :2, :2], XB[j, :2], PB[j, :2, :2])
+    for g, ((x, Pg), (xo, Po)) in enumerate(zip(own, theirs)):
+        assert np.all(grid[start[g]:start[g] + rows[g] * cols[g]] == g)
+        got = d2[start[g]:start[g] + rows[g] * cols[g]].reshape(rows[g], cols[g])
+        assert np.array_equal(got, mahalanobis_sq(x[:, :2], Pg[:, :2, :2], xo[:, :2], Po[:, :2, :2]))
