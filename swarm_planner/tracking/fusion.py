@@ -115,27 +115,28 @@ def fuse_many(pictures: list[tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray
     pictures take part (small batches are all fixed cost): the pictures' tracks are one table
     (rows grouped by picture), every picture's distances to its neighbour's tracks are one
     grid of pairs, uncontested gated pairs are taken directly and only contested grids are
-    solved one by one (`gnn`), and the covariance intersections, the positive-definiteness
-    checks and the joining of unmatched tracks are one call each."""
+    solved one by one (`gnn`), and the covariance intersections and the joining of unmatched
+    tracks are one call each. Every neighbour's batch is checked for positive definiteness
+    once, all in one call, however many pictures hold it and at whichever step."""
     if not pictures:
         return []
     X = np.concatenate([x for x, _, _ in pictures])
     P = np.concatenate([P for _, P, _ in pictures])
     count = np.array([len(x) for x, _, _ in pictures])  # tracks per picture; X's rows are grouped by picture
     owner = np.repeat(np.arange(len(pictures)), count)
+    distinct = list({id(Po): (xo, Po) for _, _, o in pictures for xo, Po in o}.values())  # shared batches: checked once
+    fusable = {}  # id of a neighbour's batch -> its fusable tracks x, P
+    if distinct:
+        checks = _positive_definite(np.concatenate([Po for _, Po in distinct]))
+        for (xo, Po), ok in zip(distinct, np.split(checks, np.cumsum([len(Po) for _, Po in distinct])[:-1])):
+            fusable[id(Po)] = (xo, Po) if ok.all() else (xo[ok], Po[ok])  # all fusable: read as it is (never written)
     for k in range(max(len(o) for _, _, o in pictures)):
-        takers = [b for b, (_, _, o) in enumerate(pictures) if k < len(o)]
-        theirs = [pictures[b][2][k] for b in takers]
-        distinct = list({id(Po): Po for _, Po in theirs}.values())  # a neighbour shared by pictures: checked once
-        checked = dict(zip(map(id, distinct), np.split(_positive_definite(np.concatenate(distinct)),
-                                                       np.cumsum([len(Po) for Po in distinct])[:-1])))
         fed, fresh = [], []  # (picture, its neighbour's fusable tracks x, P): to match / to take whole
-        for b, (xo, Po) in zip(takers, theirs):
-            ok = checked[id(Po)]
-            if not ok.all():  # else every track is fusable: read as it is (never written)
-                xo, Po = xo[ok], Po[ok]
-            if len(xo):
-                (fed if count[b] else fresh).append((b, xo, Po))
+        for b, (_, _, o) in enumerate(pictures):
+            if k < len(o):
+                xo, Po = fusable[id(o[k][1])]
+                if len(xo):
+                    (fed if count[b] else fresh).append((b, xo, Po))
         joining = [(np.full(len(xo), b), xo, Po) for b, xo, Po in fresh]  # (owner, x, P) of new rows
         if fed:
             b_fed = np.array([b for b, _, _ in fed])
