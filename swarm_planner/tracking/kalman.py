@@ -71,8 +71,9 @@ def update_many(model: MotionModel, x: np.ndarray, P: np.ndarray, track_of: np.n
         np.add.at(vec[:, :2], slot, np.einsum("kij,kj->ki", Rinv, z))
     x, P = x.copy(), P.copy()
     P_t = np.linalg.inv(info)
-    P[touched] = 0.5 * (P_t + np.swapaxes(P_t, 1, 2))
-    x[touched] = np.einsum("tij,tj->ti", P[touched], vec)
+    P_t = 0.5 * (P_t + np.swapaxes(P_t, 1, 2))
+    P[touched] = P_t
+    x[touched] = np.einsum("tij,tj->ti", P_t, vec)
     return x, P
 
 

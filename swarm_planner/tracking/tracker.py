@@ -159,7 +159,7 @@ class MultiTargetTracker:
         self.counters.detections += len(scan)
         predicted = tr.x[:, :2].copy()
         hit, used = self.associator.associate(tr, self.filter, scan, self.threshold)
-        self.counters.associated += int(used.sum())
+        self.counters.associated += int(np.count_nonzero(used))
         seen = np.flatnonzero(_covered(predicted, scan) | hit)
         tr.record(seen, hit[seen], self.initiator.window)
         self._confirm(time_us)

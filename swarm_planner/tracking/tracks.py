@@ -59,14 +59,17 @@ class TrackTable:
         return rows[:, _ID]
 
     def record(self, rows: np.ndarray, hit: np.ndarray, window: int) -> None:
-        """One opportunity for `rows`, a hit or a miss each, in a history of `window` bits."""
-        life = self.life[rows]
+        """One opportunity for `rows` (ascending, distinct), a hit or a miss each, in a history
+        of `window` bits."""
+        every = len(rows) == len(self.life)  # then rows are every track: updated in place
+        life = self.life if every else self.life[rows]
         h, bit = life[:, _HISTORY], hit.astype(np.int64)
         life[:, _HIT_COUNT] += bit - ((h >> (window - 1)) & 1)  # the oldest bit leaves
         life[:, _HISTORY] = ((h << 1) | bit) & ((1 << window) - 1)
         life[:, _OPPORTUNITIES] += 1
         life[:, _MISSES] = np.where(hit, 0, life[:, _MISSES] + 1)
-        self.life[rows] = life
+        if not every:
+            self.life[rows] = life
 
     def hits(self) -> np.ndarray:
         """Hits among the last `window` opportunities."""
