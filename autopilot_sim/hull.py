@@ -62,5 +62,9 @@ def clamp(x, lo, hi):
 
 
 def wrap_pi(angle_rad):
-    """Wrap to [-pi, pi)."""
+    """Wrap to [-pi, pi). A Python float is wrapped in Python (a float back, ten times
+    cheaper than through numpy): Python's float % and numpy's remainder are the same fmod
+    and sign fix-up, so both give the same bits."""
+    if type(angle_rad) is float:
+        return (angle_rad + math.pi) % (2 * math.pi) - math.pi
     return (np.asarray(angle_rad) + math.pi) % (2 * math.pi) - math.pi
