@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim import telemetry
@@ -28,13 +29,14 @@ from autopilot_sim.scenario import BoatConfig, FleetConfig
 from autopilot_sim.services.commands import CommandService
 from autopilot_sim.services.failsafes import BatteryFailsafeHandler, EkfFailsafe, GcsFailsafe
 from autopilot_sim.services.file_transfer import FileTransfer
-from autopilot_sim.services.guided import GuidedSetpoints
+from autopilot_sim.services.guided import GuidedSetpoints, guide_velocity, plain_velocity_rows
 from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
 from autopilot_sim.services.vehicle import BoatCounters, Service
 from bridge.geodesy import LocalTangentPlane
+from bridge.mavlink_batch import decode_rows
 from bridge.mavlink_codec import Frame, MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
@@ -475,3 +477,35 @@ class RoverAutopilot:
         self.ekf_failsafe.check(now_us)
         self.battery_failsafe.check(now_us)
         self.mission_protocol.check_upload(now_us)
+
+
+SETPOINT_MSGID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+
+
+def receive_setpoints(boats: list[RoverAutopilot], frames: list[list[Frame]], now_us: int) -> list[bool]:
+    """The fleet's path for what planners stream every tick: boats whose frames of this tick
+    (`frames[k]` for `boats[k]`, every one SET_POSITION_TARGET_LOCAL_NED) are all plain
+    velocity setpoints for them (`guided.plain_velocity_rows`, addressed to the boat or to all,
+    to the autopilot or to all), while in GUIDED with a position estimate and without
+    signing, take them here: all decoded in one batch, each applied in order as `receive`
+    would. That changes the boat's target and nothing else, so no other boat can tell the
+    order. Returns which boats were taken; the rest go message by message."""
+    rows = [f for fs in frames for f in fs]
+    if not rows:
+        return [False] * len(boats)
+    columns = decode_rows(rows)
+    counts = [len(fs) for fs in frames]
+    owner = np.repeat(np.arange(len(boats)), counts)
+    sysid = np.array([b.sysid for b in boats])[owner]
+    plain = (plain_velocity_rows(columns)
+             & ((columns["target_system"] == 0) | (columns["target_system"] == sysid))
+             & ((columns["target_component"] == 0) | (columns["target_component"] == AUTOPILOT_COMPID)))
+    every = np.bincount(owner, ~plain, len(boats)) == 0
+    taken = [bool(ok) and b.mode == RoverMode.GUIDED and b.signing.verifier is None and b.position_ready(now_us)
+             for b, ok in zip(boats, every.tolist())]
+    vx, vy = columns["vx"].tolist(), columns["vy"].tolist()
+    for r, k in enumerate(owner.tolist()):
+        if taken[k]:
+            boats[k].now_us = now_us  # as `receive` sets it
+            guide_velocity(boats[k], vx[r], vy[r])
+    return taken

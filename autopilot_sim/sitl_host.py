@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from autopilot_sim.autopilot import RoverAutopilot
+from autopilot_sim.autopilot import SETPOINT_MSGID, RoverAutopilot, receive_setpoints
 from autopilot_sim.fleet import Fleet
 from autopilot_sim.param_store import ParamStore
 from autopilot_sim.port import Port
@@ -161,10 +161,13 @@ class SitlHost(TickLoop):
         if self._woken:  # in attach order, each link once, as a loop over every link would go
             ready = sorted(dict(self._polled + self._woken).items())
             self._woken = []
+        heard = []  # (link, port, boat, frames) of the boats that hear what came
         for _order, (link, port, boat) in ready:
             frames = link.poll()  # a stopped (or unpowered, or deaf) boat's input is drained and dropped
-            if boat.index in failures or not (boat.powered and boat.radio_rx):
-                continue
+            if frames and boat.index not in failures and boat.powered and boat.radio_rx:
+                heard.append((link, port, boat, frames))
+        heard = self._take_setpoints(heard, now)
+        for link, port, boat, frames in heard:
             for peer, frame in frames:
                 msg = self._decode(link, frame)
                 if msg is None:
@@ -213,6 +216,28 @@ class SitlHost(TickLoop):
                     self._contain(boat, "sending parameters", exc)
         for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it
             hook(self.now_us)
+
+    @staticmethod
+    def _take_setpoints(heard: list, now_us: int) -> list:
+        """The planners' setpoints in one batch (`receive_setpoints`), for the boats that
+        heard nothing else this tick (on any of their links, in link order); what is left
+        goes message by message."""
+        streamed: dict[int, tuple[RoverAutopilot, list]] = {}
+        mixed = set()
+        for _, _, boat, frames in heard:
+            if boat.index in mixed:
+                continue
+            if all(f.msgid == SETPOINT_MSGID for _, f in frames):
+                streamed.setdefault(boat.index, (boat, []))[1].extend(f for _, f in frames)
+            else:
+                mixed.add(boat.index)
+                streamed.pop(boat.index, None)
+        if not streamed:
+            return heard
+        entries = list(streamed.values())
+        taken = receive_setpoints([b for b, _ in entries], [fs for _, fs in entries], now_us)
+        done = {b.index for (b, _), ok in zip(entries, taken) if ok}
+        return [h for h in heard if h[2].index not in done] if done else heard
 
     def _contain(self, boat: RoverAutopilot, doing: str, exc: Exception) -> None:
         """Stop `boat` after an exception of its own, as a crashed autopilot stops.

@@ -14,12 +14,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim.hull import wrap_pi
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
-from autopilot_sim.services.vehicle import Service
+from autopilot_sim.services.vehicle import Service, Vehicle
 from bridge.transport import PeerId
 
 POS_IGNORE = 0x007
@@ -30,6 +31,10 @@ YAW_RATE_IGNORE = 0x800
 LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
                           M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
 BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+#: what planners stream (our GCS links, MAVProxy's `velocity`): velocity only, the rest ignored
+VELOCITY_ONLY = POS_IGNORE | ACC_IGNORE | YAW_IGNORE | YAW_RATE_IGNORE
+#: local frames in which a velocity is not turned by the boat's heading
+UNTURNED_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED)
 GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
                            M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                            M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
@@ -134,3 +139,21 @@ class GuidedSetpoints(Service):
 
     HANDLERS = {M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _on_local_ned,
                 M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: _on_global_int}
+
+
+def plain_velocity_rows(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """Which SET_POSITION_TARGET_LOCAL_NED rows (decoded columns) are plain velocity
+    setpoints: velocity only, finite, in a frame that does not turn it. In GUIDED with a
+    position estimate, `_on_local_ned` makes each a heading-and-speed target and nothing
+    else (no reply, no count): `guide_velocity`."""
+    mask = columns["type_mask"].astype(np.int64)
+    return (((mask & (VELOCITY_ONLY | VEL_IGNORE)) == VELOCITY_ONLY)
+            & np.isin(columns["coordinate_frame"], UNTURNED_FRAMES)
+            & np.isfinite(columns["vx"]) & np.isfinite(columns["vy"]))
+
+
+def guide_velocity(v: Vehicle, vx_mps: float, vy_mps: float) -> None:
+    """A plain velocity setpoint (`plain_velocity_rows`) as `_guide` takes it, step for step:
+    its course and its speed held to WP_SPEED/CRUISE_SPEED."""
+    speed = min(math.hypot(vx_mps, vy_mps), v.speed_default_mps())
+    v.guide_heading_and_speed(float(wrap_pi(math.atan2(vy_mps, vx_mps) + 0.0)), speed)
