@@ -222,19 +222,12 @@ class SitlHost(TickLoop):
         """The planners' setpoints in one batch (`receive_setpoints`), for the boats that
         heard nothing else this tick (on any of their links, in link order); what is left
         goes message by message."""
-        streamed: dict[int, tuple[RoverAutopilot, list]] = {}
-        mixed = set()
+        frames_of: dict[int, tuple[RoverAutopilot, list]] = {}  # boat index -> (boat, its frames in link order)
         for _, _, boat, frames in heard:
-            if boat.index in mixed:
-                continue
-            if all(f.msgid == SETPOINT_MSGID for _, f in frames):
-                streamed.setdefault(boat.index, (boat, []))[1].extend(f for _, f in frames)
-            else:
-                mixed.add(boat.index)
-                streamed.pop(boat.index, None)
-        if not streamed:
+            frames_of.setdefault(boat.index, (boat, []))[1].extend(f for _, f in frames)
+        entries = [e for e in frames_of.values() if all(f.msgid == SETPOINT_MSGID for f in e[1])]
+        if not entries:
             return heard
-        entries = list(streamed.values())
         taken = receive_setpoints([b for b, _ in entries], [fs for _, fs in entries], now_us)
         done = {b.index for (b, _), ok in zip(entries, taken) if ok}
         return [h for h in heard if h[2].index not in done] if done else heard
