@@ -34,6 +34,10 @@ class LinkCounters:
     peers_gone: int = 0
 
 
+def _never_idle() -> bool:
+    return False
+
+
 class MavlinkLink:
     """Frames over any `Transport`, parsed per peer, counted."""
 
@@ -44,6 +48,9 @@ class MavlinkLink:
         self._parsers: dict[PeerId, FrameParser] = {}
         self._retired = ParserCounters()
         self._staged: list[tuple[PeerId, Frame]] = []
+        #: A transport that can tell it has nothing (in-process) spares an empty poll its
+        #: reads; any other is read at every poll.
+        self._idle = getattr(transport, "idle", _never_idle)
 
     def send(self, frame: bytes, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send to `peer` (None: every peer). A `droppable` frame (streamed telemetry, which
@@ -99,6 +106,8 @@ class MavlinkLink:
         self._staged.extend(self._read())
 
     def poll(self) -> list[tuple[PeerId, Frame]]:
+        if not self._staged and self._idle():
+            return []
         out, self._staged = self._staged, []
         out.extend(self._read())
         return out

@@ -116,6 +116,7 @@ class MavlinkVehicle:
         self._velocity = (float(vn_mps), float(ve_mps))
         self._next_setpoint_us = now_us
         self._maybe_setpoint(now_us)
+        self.gcs.wake(self.due_us())
 
     # ------------------------------------------------------------ link side
 
@@ -179,6 +180,16 @@ class MavlinkVehicle:
             self._next_try_us = now_us + int(self.gcs.cfg.command_retry_s * 1e6)
         self._maybe_setpoint(now_us)
 
+    def due_us(self) -> int:
+        """The earliest sim time at which `step` may do anything: its next retry, or its
+        next setpoint refresh while it holds a velocity and is ready; never before its first
+        heartbeat. Until then `step` does nothing, so its link need not call it."""
+        if self.last_heartbeat_us < 0:
+            return NEVER_US
+        if self._velocity is not None and self._next_setpoint_us < self._next_try_us and self.ready:
+            return self._next_setpoint_us
+        return self._next_try_us
+
     def quiet_until_us(self, now_us: int) -> int:
         """The earliest sim time after `now_us` at which this vehicle may send, if what it
         hears until then changes nothing it knows (heartbeats of the same mode and arming,
@@ -217,6 +228,7 @@ class GcsLink:
         self.vehicles: dict[int, MavlinkVehicle] = {}
         self.decode_errors = 0
         self._next_heartbeat_us = 0
+        self._due_us = 0  # the earliest time `tick` may do anything (see `tick`)
 
     def send(self, msg) -> None:
         self.link.send(self.encoder.encode(msg))
@@ -227,13 +239,28 @@ class GcsLink:
 
     def tick(self, now_us: int) -> None:
         """The rest of a step once the tick's frames are handled (`step_links`): heartbeat at
-        1 Hz, let each vehicle retry and refresh."""
+        1 Hz, let each vehicle retry and refresh. Only what is due is touched: the link
+        keeps the earliest time anything of it is due (its heartbeat, its vehicles'
+        `due_us`), brought forward by whatever can change that (frames heard, a command)."""
+        if now_us < self._due_us:
+            return
         if now_us >= self._next_heartbeat_us:
             self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
                                                   M.MAV_STATE_ACTIVE, 3))
             self._next_heartbeat_us = now_us + HEARTBEAT_PERIOD_US
+        due = self._next_heartbeat_us
         for v in self.vehicles.values():
-            v.step(now_us)
+            if now_us >= v.due_us():
+                v.step(now_us)
+            t = v.due_us()
+            if t < due:
+                due = t
+        self._due_us = due
+
+    def wake(self, at_us: int) -> None:
+        """Something of this link may be due at `at_us` (a vehicle was commanded)."""
+        if at_us < self._due_us:
+            self._due_us = at_us
 
     def quiet_until_us(self, now_us: int) -> int:
         """The earliest sim time after `now_us` at which this link may send (its heartbeat
@@ -246,7 +273,9 @@ class GcsLink:
     def receive_frames(self, frames: list, reports, now_us: int) -> None:
         """What the link brought this tick (`step_links`), in arrival order: its position
         reports come decoded and placed from `reports` (an iterator, one per
-        GLOBAL_POSITION_INT frame, in order), the rest decoded here as messages."""
+        GLOBAL_POSITION_INT frame, in order), the rest decoded here as messages. What
+        they say may make a vehicle due at once, so the link ticks this time."""
+        self._due_us = now_us
         for frame in frames:
             if frame.msgid == GLOBAL_POSITION_INT:
                 report = next(reports)
@@ -270,7 +299,7 @@ class GcsLink:
 
     def restart(self) -> None:
         """The GCS process started again: it heartbeats at once and re-learns every vehicle."""
-        self._next_heartbeat_us = 0
+        self._next_heartbeat_us = self._due_us = 0
         for v in self.vehicles.values():
             v.forget()
 

@@ -84,6 +84,10 @@ class InProcessTransport:
         self.counters.chunks_out += 1
         self.counters.bytes_out += len(data)
 
+    def idle(self) -> bool:
+        """Nothing has arrived since the last poll (a poll now would bring nothing)."""
+        return not self._inbox
+
     def poll(self) -> list[tuple[PeerId, bytes]]:
         inbox = self._inbox
         if not inbox:

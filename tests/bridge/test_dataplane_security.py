@@ -94,9 +94,11 @@ def test_a_boat_may_publish_only_on_its_own_keys_and_never_the_clock(secured):
     go.put(b'{"k": 0}')
     own.put(_state(1))  # the sentinel: what boat 1 sent before it has arrived when it has
     keys = []
-    while "usv/f/1/state" not in keys:
+    # The coordinator's `go` comes from another session, unordered with boat 1's samples:
+    # wait for both boat 1's sentinel and the `go`.
+    while not {"usv/f/1/state", "usv/f/clock/go"} <= set(keys):
         got = collect(heard, 1)
-        assert got, f"boat 1's own state never arrived; heard {keys}"
+        assert got, f"boat 1's own state or the coordinator's go never arrived; heard {keys}"
         keys += [s.key for s in got]
     assert sorted(keys) == ["usv/f/1/state", "usv/f/clock/go"]
 

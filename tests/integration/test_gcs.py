@@ -11,7 +11,7 @@ from autopilot_sim.scenario import BoatConfig, FleetConfig
 from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from bridge.clock import LockstepClock
 from bridge.geodesy import LocalTangentPlane
-from bridge.mavlink_codec import FrameParser, decode
+from bridge.mavlink_codec import FrameParser, MavlinkEncoder, decode
 from bridge.mavlink_link import MavlinkLink
 from bridge.mavlink_vehicle import (
     DEFAULT_GCS,
@@ -19,6 +19,7 @@ from bridge.mavlink_vehicle import (
     VELOCITY_ONLY_MASK,
     GcsConfig,
     GcsLink,
+    MavlinkVehicle,
     step_links,
 )
 from bridge.transport import InProcessTransport
@@ -184,3 +185,72 @@ def test_links_stepped_together_see_what_each_sees_stepped_alone():
     assert east.ve_mps > 1.0 and abs(east.vn_mps) < 0.3 and abs(east.heading_rad - np.pi / 2) < 0.3
     far = together[2].vehicles[3]
     assert abs(far.north_m) > 1000.0  # placed in its own plane, not the fleet's
+
+
+class EveryTick(GcsLink):
+    """A link that heartbeats and steps every vehicle at every tick, due or not: what the
+    due-driven `GcsLink.tick` must be indistinguishable from."""
+
+    def tick(self, now_us: int) -> None:
+        if now_us >= self._next_heartbeat_us:
+            self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  M.MAV_STATE_ACTIVE, 3))
+            self._next_heartbeat_us = now_us + 1_000_000
+        for v in self.vehicles.values():
+            v.step(now_us)
+
+
+def test_links_tick_only_what_is_due_and_send_what_stepping_everything_sends(monkeypatch):
+    """Refused commands (a late position fix), a boat switched out of GUIDED by someone
+    else, a boat gone silent and back, a planner restart and velocity commands at odd
+    times: every byte the planner sends is the same as with every vehicle stepped at every
+    tick (`EveryTick`), and the link really skips the ticks where nothing is due. Positions
+    come at 0.5 Hz, so frames heard seldom wake a link: its own schedule must."""
+    gcs_cfg = GcsConfig(command_retry_s=0.9, setpoint_refresh_s=0.27, position_rate_hz=0.5)
+
+    def rig(link_class):
+        boats = [BoatConfig(north_m=10.0 * i, position_ready_s=3.0 if i == 1 else 0.0) for i in range(3)]
+        host, links = _rig(boats, gcs=gcs_cfg)
+        host.tick_hooks.clear()
+        rewired = []
+        for g, tap in links:
+            g2 = link_class(g.link, host.plane, gcs_cfg)
+            rewired.append((g2, tap))
+        gcs = [g for g, _ in rewired]
+        host.tick_hooks.append(lambda now: step_links(gcs, now))
+        other_end, station = InProcessTransport.pair()  # another ground station on boat 3
+        host.attach(2, other_end, 1)
+        return host, gcs, [tap for _, tap in rewired], MavlinkLink(station)
+
+    rigs = [rig(GcsLink), rig(EveryTick)]
+    stepped = []
+    step = MavlinkVehicle.step
+    monkeypatch.setattr(MavlinkVehicle, "step", lambda v, now: (stepped.append(v.gcs), step(v, now))[1])
+    for k in range(1500):
+        for host, gcs, _taps, station in rigs:
+            host.step()
+            now = host.now_us
+            if k == 400:  # the other station switches boat 3 to HOLD
+                station.send(MavlinkEncoder(250, 1).encode(M.MAVLink_command_long_message(
+                    3, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0, 0, 0, 0, 0)))
+            if k == 600:
+                host.boats[0].silent = True
+            if k == 900:
+                host.boats[0].silent = False
+            if k == 1100:
+                gcs[1].restart()
+            if k % 173 == 50:
+                for i, g in enumerate(gcs):
+                    for v in g.vehicles.values():
+                        v.command_velocity(0.5 + 0.1 * i, 0.01 * k, now)
+    due_driven, every = rigs[0], rigs[1]
+    for tap_a, tap_b in zip(due_driven[2], every[2]):
+        assert [(m.get_seq(), m.to_dict()) for m in tap_a.sent] == [(m.get_seq(), m.to_dict()) for m in tap_b.sent]
+    sent = [m.get_type() for tap in due_driven[2] for m in tap.sent]
+    assert {"SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT", "COMMAND_LONG"} <= set(sent)
+    modes = [m for m in due_driven[2][2].sent if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_DO_SET_MODE]
+    assert len(modes) >= 2  # boat 3 was brought back to GUIDED after the other station's HOLD
+    assert due_driven[1][1].vehicles[2].counters.commands_refused >= 3  # the late fix was retried
+    steps_due = sum(1 for g in stepped if g in due_driven[1])
+    steps_every = sum(1 for g in stepped if g in every[1])
+    assert 0 < steps_due < steps_every / 4  # refreshes every 0.27 s, retries every 0.9 s: not every tick
