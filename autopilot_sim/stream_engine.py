@@ -1,8 +1,9 @@
 """The fleet's telemetry streams, sent once per tick for every boat at once.
 
-Every port (a boat on one link) has its schedule (`Port.schedule`, from `SRn_*` rates and
-per-message intervals); the soonest time anything is due on each port lives in one array, so
-a tick touches only the ports with something due: one numpy comparison, then those ports.
+Every port (a boat on one link) has its schedule (from `SRn_*` rates and per-message
+intervals), kept here as a row of fleet arrays: an interval and a due time per message, and
+the soonest time anything is due on each port, so a tick touches only the ports with
+something due and advances all their schedules in a few array operations.
 What is due is grouped by message: each message type is built for all its boats in one batch
 (`telemetry.ROW_BUILDERS` columns, or the boats' message objects) and encoded as MAVLink 2
 frames in one go (`bridge.mavlink_batch`), with each port's own sequence numbers; a signed
@@ -19,61 +20,83 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from autopilot_sim import telemetry
+from autopilot_sim.port import NEVER_US
 from bridge.mavlink_batch import batch_layout, encode_rows
 
 if TYPE_CHECKING:
     from autopilot_sim.autopilot import RoverAutopilot
     from autopilot_sim.port import Port
 
-NEVER_US = 1 << 62
 
 
 class StreamEngine:
-    """Schedules and sends the telemetry of every registered port."""
+    """Schedules and sends the telemetry of every registered port.
+
+    The schedule is fleet arrays, a row per port and a column per message
+    (`telemetry.STREAMED`): `due_us` (the next time each is due), `interval_us` (0: not
+    streamed) and `next_any_us` (each row's soonest due time), advanced for all due ports in
+    a few array operations per tick."""
 
     def __init__(self) -> None:
         self.entries: list[tuple[RoverAutopilot, Port]] = []
+        width = len(telemetry.STREAMED)
+        self.due_us = np.zeros((0, width), dtype=np.int64)
+        self.interval_us = np.zeros((0, width), dtype=np.int64)
         self.next_any_us = np.zeros(0, dtype=np.int64)
 
     def add(self, boat: RoverAutopilot, port: Port) -> None:
-        """Serve `port`'s streams from now on (its `next_any_us` then lives here)."""
+        """Serve `port`'s streams from now on (its schedule then lives here)."""
         slot = len(self.entries)
         self.entries.append((boat, port))
-        self.next_any_us = np.append(self.next_any_us, port.next_any_us)
+        grow = np.zeros((1, self.due_us.shape[1]), dtype=np.int64)
+        self.due_us = np.concatenate([self.due_us, grow])
+        self.interval_us = np.concatenate([self.interval_us, grow])
+        self.next_any_us = np.append(self.next_any_us, NEVER_US)
         port.attach_schedule(self, slot)
+        self.refresh(slot)
+
+    def refresh(self, slot: int) -> None:
+        """Row `slot`'s schedule was rewritten (`Port.set_intervals`)."""
+        self.next_any_us[slot] = self.entries[slot][1].next_any_us()
 
     def remove_link(self, link) -> None:
         """A closed link's ports send nothing more."""
         for slot, (_, port) in enumerate(self.entries):
-            if port.link is link:
-                self.next_any_us[slot] = NEVER_US
+            if port.link is link and port.slot == slot:
                 port.detach_schedule()
+                self.interval_us[slot] = 0
+                self.next_any_us[slot] = NEVER_US
 
     def send_due(self, now_us: int, on_error: Callable[[RoverAutopilot, str, Exception], None]) -> None:
         """Send every streamed message due at `now_us` on every port. A boat whose message
         cannot be built is left out of the batch and reported to `on_error(boat, doing, exc)`
-        (the host stops that boat alone); the others' frames go out."""
+        (the host stops that boat alone); the others' frames go out. A port of a boat that
+        is not transmitting stays due, and sends once it is again."""
         due = np.flatnonzero(self.next_any_us <= now_us)
         if not due.size:
             return
-        by_msg: dict[int, list[tuple[RoverAutopilot, Port]]] = {}
+        entries = self.entries
+        slots = []
         for slot in due.tolist():
-            boat, port = self.entries[slot]
-            if not boat.transmitting:
-                continue
-            boat.now_us = now_us
-            nxt = NEVER_US
-            for msgid, interval in port.schedule:
-                t = port.next_due_us[msgid]
-                if now_us >= t:
-                    by_msg.setdefault(msgid, []).append((boat, port))
-                    t += interval
-                    if t <= now_us:
-                        t = now_us + interval
-                    port.next_due_us[msgid] = t
-                if t < nxt:
-                    nxt = t
-            self.next_any_us[slot] = nxt
+            boat = entries[slot][0]
+            if boat.transmitting:
+                boat.now_us = now_us
+                slots.append(slot)
+        if not slots:
+            return
+        sel = np.array(slots)
+        t = self.due_us[sel]
+        interval = self.interval_us[sel]
+        on = interval > 0
+        hit = on & (t <= now_us)
+        t = np.where(hit, t + interval, t)
+        t = np.where(hit & (t <= now_us), now_us + interval, t)  # fell behind: one interval from now
+        self.due_us[sel] = t
+        self.next_any_us[sel] = np.where(on, t, NEVER_US).min(axis=1)
+        by_msg: dict[int, list[tuple[RoverAutopilot, Port]]] = {}
+        streamed = telemetry.STREAMED
+        for j in np.flatnonzero(hit.any(axis=0)).tolist():
+            by_msg[streamed[j]] = [entries[s] for s in sel[hit[:, j]].tolist()]
         out: dict[int, tuple[Port, list[bytes], list[bool]]] = {}
         for msgid in telemetry.STREAMED:
             rows = by_msg.get(msgid)

@@ -2,7 +2,7 @@
 channel, MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL overrides of one message, and
 REQUEST_DATA_STREAM, as ArduPilot's `GCS_MAVLINK` streams them.
 
-The rates become each port's schedule (`Port.schedule`, `next_due_us`), which the host's
+The rates become each port's schedule (an interval and a due time per message), which the host's
 `StreamEngine` sends from; this service only rewrites it when a rate changes. Nothing
 streams faster than 50 Hz; HEARTBEAT goes at 1 Hz unless overridden.
 """
@@ -41,24 +41,18 @@ class StreamConfig(Service):
 
     def reschedule(self, port: Port) -> None:
         """Rebuild `port`'s schedule from its current intervals."""
-        now_us = self._vehicle.now_us
-        sched = []
+        intervals = {}
         for msgid in telemetry.STREAMED:
             interval = self.interval_us(port, msgid)
             if interval > 0:
-                interval = max(interval, MIN_INTERVAL_US)
-                sched.append((msgid, interval))
-                # A faster rate starts now, not after the slower rate's next send.
-                due = port.next_due_us.get(msgid, now_us)
-                port.next_due_us[msgid] = min(due, now_us + interval)
-        port.schedule = sched
-        port.next_any_us = min((port.next_due_us[m] for m, _ in sched), default=1 << 62)
+                intervals[msgid] = max(interval, MIN_INTERVAL_US)
+        port.set_intervals(intervals, self._vehicle.now_us)
 
     def restart(self) -> None:
         """A boot: every port back to its `SRn_*` rates alone, everything due now."""
         for port in self._vehicle.ports:
             port.overrides_us.clear()
-            port.next_due_us.clear()
+            port.clear_due()
             self.reschedule(port)
 
     @staticmethod
@@ -77,7 +71,7 @@ class StreamConfig(Service):
             port.overrides_us[msgid] = -1
         else:
             port.overrides_us[msgid] = int(interval_us)
-            port.next_due_us[msgid] = self._vehicle.now_us
+            port.set_due_us(msgid, self._vehicle.now_us)
         self.reschedule(port)
         return M.MAV_RESULT_ACCEPTED
 
