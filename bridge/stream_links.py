@@ -36,6 +36,7 @@ DistanceFn = Callable[[int, int | None, int], float | None]
 STAMPED_AT_SEND = ("state", "tracks")
 #: A stamp older than this (or newer than now) is not believed: the sample enters at once.
 MAX_STAMP_AGE_US = 1_000_000
+NO_ENTRY_US = 1 << 62
 
 
 class RadioPositions:
@@ -103,9 +104,12 @@ class StreamReceiver:
         self._by_sender: dict[int, LinkEmulator | None] = {}
         self._held: list[tuple[LinkEmulator, int, int, str, bytes]] = []  # sent this tick: (em, sender, sent_us, ...)
         #: (due_us, sender) heap: every link with a sample in flight has an entry no later
-        #: than its next delivery (pushed at each submit and after each delivery; entries
-        #: left behind only cost a look), so a tick looks at the links with something due.
+        #: than its next delivery, so a tick looks at the links with something due. An
+        #: entry is pushed after each delivery, and at a submit only when it brings that
+        #: link's next delivery before its latest entry (`_entry_us`); entries left behind
+        #: only cost a look.
         self._due: list[tuple[int, int]] = []
+        self._entry_us: dict[int, int] = {}
 
     def _emulator(self, sender: int) -> LinkEmulator | None:
         if sender not in self._by_sender:
@@ -142,8 +146,9 @@ class StreamReceiver:
         distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if ranged else None
         em.submit(payload, sent_us, distance_m, tag=(key, payload))
         due_us = em.next_due_us
-        if due_us is not None:
+        if due_us is not None and due_us < self._entry_us.get(sender, NO_ENTRY_US):
             heapq.heappush(self._due, (due_us, sender))
+            self._entry_us[sender] = due_us
 
     def due(self) -> list[tuple[str, bytes, bool]]:
         """(key, payload, intact) of the samples whose delivery time has come, sender by
@@ -163,6 +168,7 @@ class StreamReceiver:
         ready = set()
         while heap and heap[0][0] <= now:
             ready.add(heapq.heappop(heap)[1])
+        entry_us = self._entry_us
         for sender in sorted(ready):
             em = self._by_sender[sender]
             due_us = em.next_due_us
@@ -171,4 +177,7 @@ class StreamReceiver:
                 due_us = em.next_due_us
             if due_us is not None:
                 heapq.heappush(heap, (due_us, sender))
+                entry_us[sender] = due_us
+            else:
+                entry_us.pop(sender, None)
         return out

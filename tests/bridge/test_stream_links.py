@@ -11,6 +11,7 @@ import pytest
 from bridge.config import ConfigError, from_dict
 from bridge.dataplane import DataPlane
 from bridge.link_classes import DataplaneLinkConfig, MavlinkLinkConfig
+from bridge.linkem import LinkEmulator
 from bridge.payload import NeighbourState
 from bridge.pubsub import InProcessBus
 from bridge.rng import RngStreams
@@ -144,3 +145,28 @@ def test_two_overrides_for_one_boat_and_link_are_refused():
         from_dict(DataplaneLinkConfig, {"overrides": [{"sysid": 2, "link": "state", "model": {}},
                                                       {"sysid": 2, "link": "state", "model": {"delay_s": 1}}]},
                   source="s.yaml")
+
+
+def test_each_sample_is_handed_out_at_the_first_poll_after_its_link_delivers_it():
+    """Jitter and reordering move a link's next delivery earlier than what it already
+    holds: each subscription must still hand every sample out at the first poll at or after
+    its emulator's delivery time, sender by sender. The reference is one bare emulator per
+    sender on the same RNG stream, fed the same samples and asked at every poll."""
+    model = {"delay_s": 0.2, "jitter": "uniform", "jitter_s": 0.15, "reorder_prob": 0.3, "reorder_gap_s": 0.4}
+    pos = {1: (0, 0), 2: (5, 0), 3: (0, 7), 4: (3, 3)}
+    air = Air({"state": model}, pos, seed=11)
+    reference = {s: LinkEmulator(air.cfg.model("state", s, 1), RngStreams(11).stream(f"link/state/{s}->1"))
+                 for s in air.pubs}
+    got, expected = [], []
+    for k in range(400):  # a poll every 10 ms, a sample from each sender every 100 ms
+        if k % 10 == 0 and k < 300:
+            for s, pub in air.pubs.items():
+                pub.put(_state(s, air.now_us))
+                reference[s].submit(b"", air.now_us, tag=(s, air.now_us))
+        got.extend((air.now_us, m.sysid, m.time_us) for m in air.sub.poll())
+        for s in sorted(reference):
+            expected.extend((air.now_us, *tag) for tag, _ in reference[s].due(air.now_us))
+        air.now_us += 10_000
+    assert got == expected
+    assert len(got) == 3 * 30  # every sample delivered
+    assert sum(em.counters.reordered for em in reference.values()) > 0  # and some overtaken
