@@ -93,80 +93,120 @@ class StreamEngine:
         t = np.where(hit & (t <= now_us), now_us + interval, t)  # fell behind: one interval from now
         self.due_us[sel] = t
         self.next_any_us[sel] = np.where(on, t, NEVER_US).min(axis=1)
-        by_msg: dict[int, list[tuple[RoverAutopilot, Port]]] = {}
+        rows_all = [entries[s] for s in slots]
+        tick = _TickSeq([port for _, port in rows_all])
+        chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
+        order: list[int] = []  # positions in the order their first frame came (the send order)
         streamed = telemetry.STREAMED
         for j in np.flatnonzero(hit.any(axis=0)).tolist():
-            by_msg[streamed[j]] = [entries[s] for s in sel[hit[:, j]].tolist()]
-        out: dict[int, tuple[Port, list[bytes], list[bool]]] = {}
-        for msgid in telemetry.STREAMED:
-            rows = by_msg.get(msgid)
-            if not rows:
-                continue
+            msgid = streamed[j]
+            pos = np.flatnonzero(hit[:, j])
+            rows = [rows_all[k] for k in pos.tolist()]
             try:
-                built = list(zip(rows, self._frames(msgid, rows, now_us)))
+                built = list(zip(pos.tolist(), rows, self._frames(msgid, rows, pos, tick, now_us)))
             except Exception:  # find the boat(s) at fault, one by one
                 built = []
-                for row in rows:
+                for k, row in zip(pos.tolist(), rows):
                     try:
-                        built.append((row, self._frames(msgid, [row], now_us)[0]))
+                        built.append((k, row, self._frames(msgid, [row], pos[pos == k], tick, now_us)[0]))
                     except Exception as exc:
+                        mine = [m for m, (b, _) in enumerate(rows_all) if b is row[0]]
+                        tick.settle(mine)  # what the boat sends while it is stopped follows on
                         on_error(row[0], f"building message {msgid}", exc)
+                        tick.resume(mine)
             droppable = msgid != telemetry.M.MAVLINK_MSG_ID_HEARTBEAT  # heartbeats always queue
-            for (boat, port), frame in built:
+            for k, (boat, _), frame in built:
                 if frame is None or not boat.transmitting:
                     continue
-                entry = out.setdefault(port.slot, (port, [], []))
-                entry[1].append(frame)
-                entry[2].append(droppable)
-        for port, frames, droppable in out.values():
-            port.link.send_frames(frames, droppable)
+                chunk = chunks[k]
+                if chunk is None:
+                    chunk = chunks[k] = ([], [])
+                    order.append(k)
+                chunk[0].append(frame)
+                chunk[1].append(droppable)
+        tick.settle(range(len(slots)))
+        for k in order:
+            frames, droppable = chunks[k]
+            rows_all[k][1].link.send_frames(frames, droppable)
 
     @staticmethod
-    def _frames(msgid: int, rows: list[tuple[RoverAutopilot, Port]], now_us: int) -> list[bytes]:
+    def _frames(msgid: int, rows: list[tuple[RoverAutopilot, Port]], pos: np.ndarray, tick: _TickSeq,
+                now_us: int) -> list[bytes | None]:
+        """Frames of one message for `rows` (the tick's due ports at `pos`); None where a
+        builder has nothing to say this time."""
         boats = [b for b, _ in rows]
         row_builder = telemetry.ROW_BUILDERS.get(msgid)
         if row_builder is not None:
-            columns = row_builder(boats, now_us)
-            messages = None
-        else:
-            messages = [telemetry.BUILDERS[msgid](b, now_us) for b in boats]
-            if any(m is None for m in messages):  # a builder with nothing to say this time
-                keep = [k for k, m in enumerate(messages) if m is not None]
-                frames = StreamEngine._frames_of([rows[k] for k in keep], [messages[k] for k in keep], msgid)
-                out: list[bytes | None] = [None] * len(rows)
-                for k, f in zip(keep, frames):
-                    out[k] = f
-                return out
-            return StreamEngine._frames_of(rows, messages, msgid)
-        return StreamEngine._encode(msgid, rows, columns, None)
+            return StreamEngine._encode(msgid, pos, tick, row_builder(boats, now_us), None)
+        messages = [telemetry.BUILDERS[msgid](b, now_us) for b in boats]
+        if all(m is not None for m in messages):
+            return StreamEngine._frames_of(msgid, pos, tick, messages)
+        keep = [k for k, m in enumerate(messages) if m is not None]
+        frames = StreamEngine._frames_of(msgid, pos[keep], tick, [messages[k] for k in keep])
+        out: list[bytes | None] = [None] * len(rows)
+        for k, f in zip(keep, frames):
+            out[k] = f
+        return out
 
     @staticmethod
-    def _frames_of(rows: list[tuple[RoverAutopilot, Port]], messages: list, msgid: int) -> list[bytes]:
+    def _frames_of(msgid: int, pos: np.ndarray, tick: _TickSeq, messages: list) -> list[bytes]:
         layout = batch_layout(msgid)
         columns = None if layout is None or not messages else {
             name: np.array([getattr(m, name) for m in messages], dtype=layout.dtype[name])
             for name in layout.field_names}
-        return StreamEngine._encode(msgid, rows, columns, messages)
+        return StreamEngine._encode(msgid, pos, tick, columns, messages)
 
     @staticmethod
-    def _encode(msgid: int, rows: list[tuple[RoverAutopilot, Port]], columns: dict | None,
+    def _encode(msgid: int, pos: np.ndarray, tick: _TickSeq, columns: dict | None,
                 messages: list | None) -> list[bytes]:
-        """Frames of one message for `rows`: unsigned ports in one batch, signed ones each
-        through its encoder."""
-        frames: list[bytes | None] = [None] * len(rows)
-        plain = [k for k, (_, p) in enumerate(rows) if p.encoder.signing is None] if columns is not None else []
-        if plain:
-            encs = [rows[k][1].encoder for k in plain]
-            sel = np.array(plain)
-            batch_cols = {n: (v[sel] if isinstance(v, np.ndarray) and v.ndim else v) for n, v in columns.items()}
-            seq = np.fromiter((e.seq for e in encs), dtype=np.int64, count=len(encs))
-            sysid = np.fromiter((e.sysid for e in encs), dtype=np.int64, count=len(encs))
-            compid = np.fromiter((e.compid for e in encs), dtype=np.int64, count=len(encs))
-            for k, frame, e in zip(plain, encode_rows(msgid, batch_cols, seq, sysid, compid), encs):
-                frames[k] = frame
-                e.seq = (e.seq + 1) & 0xFF
-        for k, (_, port) in enumerate(rows):
-            if frames[k] is None:
+        """Frames of one message for the due ports at `pos`, each with its next sequence
+        number: unsigned ports in one batch, signed ones (and messages with no batched
+        layout) each through its encoder."""
+        frames: list[bytes | None] = [None] * len(pos)
+        seq = tick.seq(pos)
+        if columns is not None:
+            plain = np.flatnonzero(~tick.signed[pos])
+            if plain.size:
+                at = pos[plain]
+                batch_cols = {n: (v[plain] if isinstance(v, np.ndarray) and v.ndim else v) for n, v in columns.items()}
+                for k, frame in zip(plain.tolist(), encode_rows(msgid, batch_cols, seq[plain], tick.sysid[at],
+                                                                tick.compid[at])):
+                    frames[k] = frame
+        for k, frame in enumerate(frames):
+            if frame is None:
+                enc = tick.encoders[int(pos[k])]
+                enc.seq = int(seq[k])
                 msg = messages[k] if messages is not None else telemetry.message_of_row(msgid, columns, k)
-                frames[k] = port.encoder.encode(msg)
+                frames[k] = enc.encode(msg)
+        tick.sent[pos] += 1
         return frames  # type: ignore[return-value]
+
+
+class _TickSeq:
+    """The encoders of one tick's due ports: the sequence number each had at the tick's
+    start and how many frames it has sent since (its next is their sum, mod 256), with
+    their ids and signing, read once a tick instead of once a message. `settle` writes the
+    sequence numbers back (at the tick's end, or before a stopped boat sends its report);
+    `resume` reads them again after."""
+
+    def __init__(self, ports: list[Port]) -> None:
+        encs = [p.encoder for p in ports]
+        n = len(encs)
+        self.encoders = encs
+        self.seq0 = np.fromiter((e.seq for e in encs), dtype=np.int64, count=n)
+        self.sent = np.zeros(n, dtype=np.int64)
+        self.sysid = np.fromiter((e.sysid for e in encs), dtype=np.int64, count=n)
+        self.compid = np.fromiter((e.compid for e in encs), dtype=np.int64, count=n)
+        self.signed = np.fromiter((e.signing is not None for e in encs), dtype=bool, count=n)
+
+    def seq(self, pos: np.ndarray) -> np.ndarray:
+        return (self.seq0[pos] + self.sent[pos]) & 0xFF
+
+    def settle(self, positions) -> None:
+        nxt = ((self.seq0 + self.sent) & 0xFF).tolist()
+        for k in positions:
+            self.encoders[k].seq = nxt[k]
+
+    def resume(self, positions) -> None:
+        for k in positions:
+            self.seq0[k] = self.encoders[k].seq - self.sent[k]

@@ -30,21 +30,31 @@ event = st.one_of(
 
 
 class Rig:
-    """Three boats; the first on two links (channels 0 and 1): four ports."""
+    """Three boats, the third signing its frames; the first on two links (channels 0 and
+    1): four ports."""
 
     def __init__(self) -> None:
-        self.host = SitlHost(FleetConfig(boats=(BoatConfig(), BoatConfig(), BoatConfig())), seed=3,
-                             clock=LockstepClock(), base_port=None)
+        boats = (BoatConfig(), BoatConfig(), BoatConfig(signing_key_hex="42" * 32))
+        self.host = SitlHost(FleetConfig(boats=boats), seed=3, clock=LockstepClock(), base_port=None)
         self.clients = []
         for index, channel in ((0, 0), (1, 0), (2, 0), (0, 1)):
             boat_end, client_end = InProcessTransport.pair()
             self.host.attach(index, boat_end, channel)
             self.clients.append((client_end, FrameParser(), index + 1))
         self.enc = MavlinkEncoder(255, 190)
+        self.last_seq: list[int | None] = [None] * len(self.clients)
 
     def heard(self, k: int) -> list[int]:
-        transport, parser, _ = self.clients[k]
-        return [f.msgid for _, data in transport.poll() for f in parser.feed(data)]
+        """The message ids link `k` brought since the last look; every frame a port sends
+        (telemetry, acks, texts) takes the next sequence number of that port."""
+        transport, parser, sysid = self.clients[k]
+        frames = [f for _, data in transport.poll() for f in parser.feed(data)]
+        for f in frames:
+            assert f.sysid == sysid and f.signed == (sysid == 3)
+            if self.last_seq[k] is not None:
+                assert f.seq == (self.last_seq[k] + 1) & 0xFF, (k, f.msgid)
+            self.last_seq[k] = f.seq
+        return [f.msgid for f in frames]
 
     def command(self, k: int, msg) -> None:
         self.clients[k][0].send(self.enc.encode(msg))
