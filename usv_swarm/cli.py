@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import signal
 import sys
 from pathlib import Path
@@ -215,7 +216,12 @@ def _run(args: argparse.Namespace) -> int:
     from usv_swarm.results import EXIT_CODES
 
     if args.deploy == "processes":
-        from usv_swarm.processes import run_processes as run_mission  # noqa: F811
+        from usv_swarm.processes import run_processes
+
+        run_mission = functools.partial(run_processes, planner_processes=args.planner_processes)  # noqa: F811
+    elif args.planner_processes is not None:
+        print("usv-swarm run: --planner-processes needs --deploy processes", file=sys.stderr)
+        return 2
     try:
         cfg = _load_mission(args.scenario, args.seed, args)
     except (ConfigError, ValueError) as exc:
@@ -436,6 +442,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--deploy", choices=["inprocess", "processes"], default="inprocess",
                      help="inprocess: one process, lock-step (default); processes: SITL host here, "
                           "planner process(es) apart, MAVLink over TCP, data plane over Zenoh, same results")
+    run.add_argument("--planner-processes", type=int, default=None, metavar="N",
+                     help="with --deploy processes and per-boat planning: run the boats' planners in N "
+                          "processes, each holding consecutive boats (default: one process per boat); "
+                          "same results")
     run.add_argument("--speedup", type=float, default=None,
                      help="pace sim time to the wall clock at this factor (default: lock-step, as fast as it goes)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")

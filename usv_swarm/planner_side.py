@@ -19,21 +19,11 @@ from swarm_planner.per_boat import BoatPlanner
 from swarm_planner.planner import SwarmPlanner
 from swarm_planner.ports import BoatSpec, TargetSource
 from swarm_planner.tracking.measurement import SensorModel
-from swarm_planner.tracking.metrics import Gospa, TrackScorer
+from swarm_planner.tracking.metrics import TrackScorer
 from swarm_planner.tracking.picture import BoatPicture, CentralPicture, fuse_together
 from usv_swarm.faults import CENTRAL, FaultSchedule, PlannerFaults, RadioEnds
 from usv_swarm.mission_config import MissionConfig
 from usv_swarm.recorder import PlannerRecorder
-
-
-def mean_gospa(scores: list[Gospa]) -> Gospa | None:
-    """The mean of several pictures' GOSPA scores (per-boat mode), field by field."""
-    if not scores:
-        return None
-    if len(scores) == 1:
-        return scores[0]
-    mean = lambda f: float(np.mean([getattr(g, f) for g in scores]))  # noqa: E731
-    return Gospa(mean("distance"), mean("localisation"), mean("missed"), mean("false"), ())
 
 
 def tracker_sensor(sensor: SensorConfig) -> SensorModel:
@@ -220,7 +210,7 @@ class PlannerSide:
             if key not in down:
                 tracks.append(("central" if key is None else str(key), ids, x, P))
         if self.recorder is not None:
-            self.recorder.iteration(now_us / 1e6, self.inertia(), tracks, mean_gospa(scores), self.message_counts(),
+            self.recorder.iteration(now_us / 1e6, self.inertias(), tracks, scores, self.message_counts(),
                                     self._link_columns(), self.assignments())
 
     def assignments(self) -> list[tuple[int, np.ndarray]]:
@@ -233,10 +223,11 @@ class PlannerSide:
         return [(p.sysid, p.last_target_ne_m) for p in self.boat_planners
                 if p.last_plan is not None and p.sysid not in self.killed and p.sysid not in self.down]
 
-    def inertia(self) -> float:
+    def inertias(self) -> list[float]:
+        """The PSO inertia of each planner of this side (the central one, or each boat's)."""
         if self.central is not None:
-            return float(self.central.planner.inertia)
-        return float(np.mean([p.planner.inertia for p in self.boat_planners])) if self.boat_planners else math.nan
+            return [float(self.central.planner.inertia)]
+        return [float(p.planner.inertia) for p in self.boat_planners]
 
     def message_counts(self) -> tuple[int, int, int]:
         """Data-plane samples published, received and lost, summed over this side's sessions;

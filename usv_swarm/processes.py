@@ -261,13 +261,45 @@ def _covers(ack: dict, k: int, now_us: int, sync: bool) -> bool:
     return ack.get("k") == k or (not sync and ack.get("quiet_until_us", 0) > now_us)
 
 
+def _planner_groups(cfg: MissionConfig, planner_processes: int | None, source: str) -> int | None:
+    """How many planner processes the boats' planners are split into (None: one a boat)."""
+    if planner_processes is None:
+        return None
+    boats = len(cfg.fleet.resolved_boats())
+    if cfg.mode != "per_boat":
+        raise ValueError(f"{source}: planner_processes applies to per-boat planning; "
+                         f"the central planner is one process (mode is {cfg.mode!r})")
+    if not 1 <= planner_processes <= boats:
+        raise ValueError(f"{source}: planner_processes must be 1..{boats} (one process per boat at most), "
+                         f"got {planner_processes}")
+    return planner_processes
+
+
+def _split(sysids: list[int], n: int) -> list[list[int]]:
+    """`sysids` in `n` runs of consecutive ones, sizes differing by one at most."""
+    size, extra = divmod(len(sysids), n)
+    groups, at = [], 0
+    for g in range(n):
+        end = at + size + (g < extra)
+        groups.append(sysids[at:end])
+        at = end
+    return groups
+
+
+def _whose(own: list[int]) -> str:
+    return f"boat {own[0]}" if len(own) == 1 else f"boats {own[0]}-{own[-1]}"
+
+
 def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, progress=None,
                   source: str = "mission", figures: bool = True, speedup: float | None = None,
-                  observer: RunObserver | None = None) -> dict:
+                  observer: RunObserver | None = None, planner_processes: int | None = None) -> dict:
     """Run `cfg` as a multi-process co-simulation; writes the same run directory as
     `run_mission` and returns the summary. `observer` hears of each iteration the boats'
     side records (the truth: tracks and the planners' rows stay in their processes until
-    the end)."""
+    the end). Per boat, the boats' planners run in `planner_processes` processes (default:
+    one a boat, as on boats of their own; fewer share a machine's cores better), each
+    holding a run of consecutive sysids; the results are the same either way."""
+    groups_n = _planner_groups(cfg, planner_processes, source)
     if cfg.external or cfg.targets_from != "tracks":
         raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
                          "(external endpoints and sensed_truth run in process)")
@@ -289,7 +321,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     host.tick_hooks.append(boats.after_step)
     urls = {str(s): url for s, url in host.endpoints}
     specs = {str(s): dataclasses.asdict(sp) for s, sp in boats.specs.items()}
-    groups = [[s] for s in boats.sysids] if cfg.mode == "per_boat" else [list(boats.sysids)]
+    groups = _split(list(boats.sysids), groups_n or len(boats.sysids)) if cfg.mode == "per_boat" \
+        else [list(boats.sysids)]
     clock = factory.open_local().pubsub
     go_key, ack_key = _keys(cfg.dataplane.fleet)
     ack_sub = clock.subscribe(f"{ack_key}/*")
@@ -302,7 +335,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         p = ctx.Process(target=_planner_main, args=(to_dict(joined), factory.router_endpoint, urls, own, specs,
                                                     str(out), n, child, os.getpid()), daemon=True)
         p.start()
-        supervisor.add(f"planner process {n} ({'boat ' + str(own[0]) if cfg.mode == 'per_boat' else 'central'})",
+        supervisor.add(f"planner process {n} ({_whose(own) if cfg.mode == 'per_boat' else 'central'})",
                        p, parent, child)
     latest: dict[int, dict] = {}
 

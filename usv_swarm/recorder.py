@@ -34,8 +34,6 @@ TRACKS_CSV = ["time_s", "picture", "track", "north_m", "east_m", "vn_mps", "ve_m
 ASSIGNMENTS_CSV = ["time_s", "boat", "target_north_m", "target_east_m"]
 
 TRUTH_COLUMNS = ("mean_speed_mps", "mean_distance_m", "coverage", "exploration_m", "exploitation")
-PLANNER_COLUMNS = ("inertia", "gospa_m", "gospa_localisation", "gospa_missed", "gospa_false",
-                   "messages_sent", "messages_received", "messages_lost")
 
 
 class TruthRecorder:
@@ -99,18 +97,19 @@ class PlannerRecorder:
         self.track_rows: list[list] = []
         self.assignment_rows: list[list] = []
 
-    def iteration(self, t_s: float, inertia: float, tracks: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
-                  score: Gospa | None, messages: tuple[int, int, int], links: dict | None = None,
+    def iteration(self, t_s: float, inertias: list[float], tracks: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
+                  scores: list[Gospa], messages: tuple[int, int, int], links: dict | None = None,
                   assignments: list[tuple[int, np.ndarray]] = ()) -> None:
-        """`tracks`: (picture, ids, x (K, >=4), P (K, >=2, >=2)) per picture; `links`: the
-        emulated links' figures of this iteration (`link_*` columns); `assignments`: (sysid,
-        north-east m of the target estimate it heads for, NaN while searching) per planned boat."""
-        g = score
-        self.rows.append({**(links or {}),
-            "inertia": inertia, "gospa_m": g.distance if g else math.nan,
-            "gospa_localisation": g.localisation if g else math.nan, "gospa_missed": g.missed if g else math.nan,
-            "gospa_false": g.false if g else math.nan, "messages_sent": messages[0], "messages_received": messages[1],
-            "messages_lost": messages[2]})
+        """`inertias`: each planner's; `tracks`: (picture, ids, x (K, >=4), P (K, >=2, >=2))
+        per picture; `scores`: the GOSPA of each picture scored; `links`: the emulated links'
+        figures of this iteration (`link_*` columns); `assignments`: (sysid, north-east m of
+        the target estimate it heads for, NaN while searching) per planned boat. The row
+        keeps the planners' own values too (`_inertias`, `_gospas`), so rows of planner
+        processes merge into exactly the row one process of them all records."""
+        self.rows.append({**(links or {}), **_planner_means(inertias, scores),
+                          "_inertias": list(inertias), "_gospas": [(g.distance, g.localisation, g.missed, g.false)
+                                                                   for g in scores],
+                          "messages_sent": messages[0], "messages_received": messages[1], "messages_lost": messages[2]})
         for label, ids, x, P in tracks:
             for k, row, cov in zip(ids.tolist(), x, P):
                 self.track_rows.append([round(t_s, 6), label, k, *map(float, row[:4]),
@@ -119,17 +118,38 @@ class PlannerRecorder:
             self.assignment_rows.append([round(t_s, 6), int(sysid), float(target[0]), float(target[1])])
 
 
+def mean_gospa(scores: list[Gospa]) -> Gospa | None:
+    """The mean of several pictures' GOSPA scores (per-boat mode), field by field."""
+    if not scores:
+        return None
+    if len(scores) == 1:
+        return scores[0]
+    mean = lambda f: float(np.mean([getattr(g, f) for g in scores]))  # noqa: E731
+    return Gospa(mean("distance"), mean("localisation"), mean("missed"), mean("false"), ())
+
+
+def _planner_means(inertias: list[float], scores: list[Gospa]) -> dict:
+    """An iteration's planner columns from every planner's inertia and every picture's GOSPA."""
+    g = mean_gospa(scores)
+    return {"inertia": float(np.mean(inertias)) if inertias else math.nan,
+            "gospa_m": g.distance if g else math.nan, "gospa_localisation": g.localisation if g else math.nan,
+            "gospa_missed": g.missed if g else math.nan, "gospa_false": g.false if g else math.nan}
+
+
 def merge_planner_rows(parts: list[list[dict]]) -> list[dict]:
-    """Rows of several planner processes (per-boat deployment) as one: inertia and GOSPA
-    averaged, messages and link counts summed, iteration by iteration."""
+    """Rows of several planner processes (per-boat deployment, processes in sysid order)
+    as one: inertia and GOSPA recomputed from every planner's own values, messages and link
+    counts summed, iteration by iteration."""
     if len(parts) == 1:
         return parts[0]
     out = []
     for rows in zip(*parts):
         merged = merge_link_columns(list(rows))
-        for k in PLANNER_COLUMNS:
-            vals = [r[k] for r in rows]
-            merged[k] = int(sum(vals)) if k.startswith("messages") else _nanmean(np.array(vals, dtype=float))
+        inertias = [v for r in rows for v in r["_inertias"]]
+        scores = [Gospa(*g, ()) for r in rows for g in r["_gospas"]]
+        merged.update(_planner_means(inertias, scores), _inertias=inertias, _gospas=[g for r in rows for g in r["_gospas"]])
+        for k in ("messages_sent", "messages_received", "messages_lost"):
+            merged[k] = int(sum(r[k] for r in rows))
         out.append(merged)
     return out
 

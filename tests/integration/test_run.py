@@ -184,15 +184,21 @@ LOSSY_RADIO = {"delay_s": 0.15, "jitter": "uniform", "jitter_s": 0.05, "loss": "
                "comm_range_m": 60, "range_loss_start_m": 20, "range_loss_at_range": 0.5}
 
 
-@pytest.mark.parametrize("mode, radio", [("central", None), ("per_boat", None), ("central", LOSSY_RADIO),
-                                         ("per_boat", LOSSY_RADIO)])
-def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio):
+@pytest.mark.parametrize("mode, radio, groups", [("central", None, None), ("per_boat", None, None),
+                                                 ("central", LOSSY_RADIO, None), ("per_boat", LOSSY_RADIO, None),
+                                                 ("per_boat", LOSSY_RADIO, 3)])
+def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups):
+    """Every output the same, with one planner process per boat or the boats' planners
+    shared unevenly between fewer processes (3 for 4 boats: the per-iteration means are
+    recomputed from each planner's own values, not averaged per process)."""
     from usv_swarm.processes import run_processes
 
     cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20, "radio": radio}, source="test")
     a = run_mission(cfg, tmp_path / "a", figures=False)
-    b = run_processes(cfg, tmp_path / "b", figures=False)
+    b = run_processes(cfg, tmp_path / "b", figures=False, planner_processes=groups)
     assert _without_wall(a) == _without_wall(b)
+    for name in ("timeseries.csv", "tracks.csv", "truth.csv", "assignments.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     if radio is None:  # the boats ran ahead to the planners' lookahead most ticks
         assert b["wall"]["ticks_waited"] < b["wall"]["ticks"] / 3, b["wall"]
     assert bool(a["links"]) == (radio is not None)
@@ -348,3 +354,25 @@ def test_the_processes_deployment_refuses_corrupting_planner_to_boat_frames(tmp_
     cfg = from_dict(MissionConfig, {**SMALL, "mavlink_link": {"up": {"corrupt_prob": 0.01}}}, source="test")
     with pytest.raises(ValueError, match="corrupting planner-to-boat MAVLink runs in process only"):
         run_processes(cfg, tmp_path / "p", figures=False)
+
+
+@pytest.mark.parametrize("mode, n, expected", [("central", 2, "per-boat planning"), ("per_boat", 0, "1..4"),
+                                               ("per_boat", 5, "1..4")])
+def test_planner_processes_is_refused_where_it_cannot_apply(tmp_path, mode, n, expected):
+    from usv_swarm.processes import run_processes
+
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode}, source="test")
+    with pytest.raises(ValueError, match=expected):
+        run_processes(cfg, tmp_path / "p", figures=False, planner_processes=n)
+    assert not (tmp_path / "p").exists()  # refused before anything starts
+
+
+@pytest.mark.parametrize("extra, message", [([], "needs --deploy processes"),
+                                            (["--deploy", "processes"], "planner_processes applies to per-boat")])
+def test_the_cli_refuses_planner_processes_where_they_cannot_apply(tmp_path, extra, message):
+    scenario = tmp_path / "central.yaml"
+    scenario.write_text(yaml.safe_dump({**SMALL, "mode": "central"}))
+    cli = Path(sys.executable).with_name("usv-swarm")
+    res = subprocess.run([str(cli), "run", str(scenario), "--out", str(tmp_path / "out"), "--quiet",
+                          "--planner-processes", "2", *extra], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr
