@@ -28,7 +28,6 @@ if TYPE_CHECKING:
     from autopilot_sim.port import Port
 
 
-
 class StreamEngine:
     """Schedules and sends the telemetry of every registered port.
 
