@@ -250,9 +250,10 @@ class GcsLink:
             self._next_heartbeat_us = now_us + HEARTBEAT_PERIOD_US
         due = self._next_heartbeat_us
         for v in self.vehicles.values():
-            if now_us >= v.due_us():
-                v.step(now_us)
             t = v.due_us()
+            if now_us >= t:
+                v.step(now_us)
+                t = v.due_us()
             if t < due:
                 due = t
         self._due_us = due

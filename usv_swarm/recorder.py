@@ -146,8 +146,8 @@ def merge_planner_rows(parts: list[list[dict]]) -> list[dict]:
     for rows in zip(*parts):
         merged = merge_link_columns(list(rows))
         inertias = [v for r in rows for v in r["_inertias"]]
-        scores = [Gospa(*g, ()) for r in rows for g in r["_gospas"]]
-        merged.update(_planner_means(inertias, scores), _inertias=inertias, _gospas=[g for r in rows for g in r["_gospas"]])
+        gospas = [g for r in rows for g in r["_gospas"]]
+        merged.update(_planner_means(inertias, [Gospa(*g, ()) for g in gospas]), _inertias=inertias, _gospas=gospas)
         for k in ("messages_sent", "messages_received", "messages_lost"):
             merged[k] = int(sum(r[k] for r in rows))
         out.append(merged)

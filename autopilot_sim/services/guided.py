@@ -114,11 +114,9 @@ class GuidedSetpoints(Service):
         if not mask & ACC_IGNORE:
             v.send_text(M.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
             return
-        speed_max = v.speed_default_mps()
         speed = heading = 0.0
         if not vel_ignore:
-            speed = min(math.hypot(vx, vy), speed_max)
-            heading = math.atan2(vy, vx) + yaw_offset_rad
+            speed, heading = _course(v, vx, vy, yaw_offset_rad)
         if not yaw_ignore:
             heading = yaw_sp + yaw_offset_rad
         if not vel_ignore and (not yaw_ignore or not rate_ignore) and vx < 0:
@@ -152,8 +150,14 @@ def plain_velocity_rows(columns: dict[str, np.ndarray]) -> np.ndarray:
             & np.isfinite(columns["vx"]) & np.isfinite(columns["vy"]))
 
 
+def _course(v: Vehicle, vx_mps: float, vy_mps: float, yaw_offset_rad: float) -> tuple[float, float]:
+    """(speed, heading) of a velocity setpoint: its speed held to WP_SPEED/CRUISE_SPEED, its
+    course counted from `yaw_offset_rad` (not wrapped yet)."""
+    return min(math.hypot(vx_mps, vy_mps), v.speed_default_mps()), math.atan2(vy_mps, vx_mps) + yaw_offset_rad
+
+
 def guide_velocity(v: Vehicle, vx_mps: float, vy_mps: float) -> None:
-    """A plain velocity setpoint (`plain_velocity_rows`) as `_guide` takes it, step for step:
-    its course and its speed held to WP_SPEED/CRUISE_SPEED."""
-    speed = min(math.hypot(vx_mps, vy_mps), v.speed_default_mps())
-    v.guide_heading_and_speed(float(wrap_pi(math.atan2(vy_mps, vx_mps) + 0.0)), speed)
+    """A plain velocity setpoint (`plain_velocity_rows`) as `_guide` takes it: its course
+    and speed (`_course`, in an unturned frame), as a heading-and-speed target."""
+    speed, heading = _course(v, vx_mps, vy_mps, 0.0)
+    v.guide_heading_and_speed(float(wrap_pi(heading)), speed)
