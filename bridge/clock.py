@@ -89,21 +89,21 @@ class Stopwatch:
         return time.monotonic() - self._start
 
 
-SPIN_POLLS = 20  # a wait polls this many times at once before it sleeps ...
-IDLE_SLEEP_S = 0.0005  # ... this long between polls (a sleep costs ~0.4 ms here: not at every poll)
+#: A wait not met at once polls again after sleeps of this long. On a 2-core machine shared by
+#: a coordinator and planner processes, polling takes CPU from the process waited for: 20
+#: quick polls then 0.5 ms sleeps cost a per-boat processes run 10-15 % more CPU than this,
+#: and lost wall time.
+IDLE_SLEEP_S = 0.001
 
 
 def poll_until(cond: Callable[[], bool], timeout_s: float, between: Callable[[], None] = lambda: None) -> bool:
-    """Poll `cond()` until it holds (True) or `timeout_s` of wall time has passed (False): a
-    few times at once (what a lock-step wait waits for is usually almost there), then with
-    short sleeps, so a waiting process leaves the CPU to the one it waits for. `between()`
-    runs after each failed poll (it may raise)."""
+    """Poll `cond()` until it holds (True) or `timeout_s` of wall time has passed (False),
+    sleeping `IDLE_SLEEP_S` between polls, so a waiting process leaves the CPU to the one it
+    waits for. `between()` runs after each failed poll (it may raise)."""
     watch = Stopwatch()
-    polls = 0
     while not cond():
         between()
         if watch.elapsed_s > timeout_s:
             return False
-        polls += 1
-        time.sleep(0.0 if polls < SPIN_POLLS else IDLE_SLEEP_S)
+        time.sleep(IDLE_SLEEP_S)
     return True

@@ -212,13 +212,18 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         if "positions" in go:
             positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
 
-        def ready(frames=frames, published=published):
+        # what each link and subscription must have brought, fixed for the tick (not
+        # recounted at every poll of the wait)
+        due = [(lk, t, frames[str(s)]) for lk, t, s in zip(links, transports, mine)]
+        expected = [(sub, _expected(sub, published)) for sub in subs]
+
+        def ready(due=due, expected=expected):
             for link in links:
                 link.link.prefetch()
             for sub in subs:
                 sub.prefetch()
-            return (all(_frames_arrived(lk, t) >= frames[str(s)] for lk, t, s in zip(links, transports, mine))
-                    and all(_received(sub) >= _expected(sub, published) for sub in subs))
+            return (all(_frames_arrived(lk, t) >= n for lk, t, n in due)
+                    and all(_received(sub) >= n for sub, n in expected))
 
         # a stop while waiting (another participant was lost): report what we have
         _wait(lambda: ready() or (clock.poll() and clock.stopped), f"tick {go['k']} data", SILENT_COORDINATOR_S)
