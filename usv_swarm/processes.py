@@ -107,11 +107,16 @@ def _frames_sent(link, transport) -> int:
     return link.link.counters.frames_out
 
 
-def _expected(sub, published: dict[str, int]) -> int:
-    prefix = f"{sub.stream}/"
-    if sub.source == "*":
-        return sum(n for k, n in published.items() if k.startswith(prefix))
-    return published.get(f"{sub.stream}/{sub.source}", 0)
+def _expected(subs, published: dict[str, int]) -> list[int]:
+    """What each of `subs` must have received by a tick whose `go` says `published` (samples
+    put so far per `stream/source` key): its source's count, or for a subscription to every
+    source (`*`) its stream's total, summed once for all of them."""
+    per_stream: dict[str, int] = {}
+    for key, n in published.items():
+        stream = key.rpartition("/")[0]
+        per_stream[stream] = per_stream.get(stream, 0) + n
+    return [per_stream.get(sub.stream, 0) if sub.source == "*" else published.get(f"{sub.stream}/{sub.source}", 0)
+            for sub in subs]
 
 
 class _Clock:
@@ -215,7 +220,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         # what each link and subscription must have brought, fixed for the tick (not
         # recounted at every poll of the wait)
         due = [(lk, t, frames[str(s)]) for lk, t, s in zip(links, transports, mine)]
-        expected = [(sub, _expected(sub, published)) for sub in subs]
+        expected = list(zip(subs, _expected(subs, published)))
 
         def ready(due=due, expected=expected):
             for link in links:
