@@ -349,6 +349,7 @@ class RoverAutopilot:
             return False, "PreArm: AHRS: waiting for home"
         self.armed = True
         self.fleet.armed[self.index] = True
+        self.fleet.updates.wake(self.index)  # armed before the estimate is ready: the EKF check counts
         return True, ""
 
     def disarm(self) -> None:
@@ -371,11 +372,13 @@ class RoverAutopilot:
         self._set_target(TargetKind.HEADING_SPEED, heading_rad=heading_rad, speed_mps=speed_mps)
         self.guided_attitude_target = True
         self.guided_last_us = self.now_us
+        self.fleet.updates.guided(self.index, self.now_us)
 
     def guide_turn_rate_and_speed(self, turn_rate_rps: float, speed_mps: float) -> None:
         self._set_target(TargetKind.TURN_RATE_SPEED, turn_rate_rps=turn_rate_rps, speed_mps=speed_mps)
         self.guided_attitude_target = True
         self.guided_last_us = self.now_us
+        self.fleet.updates.guided(self.index, self.now_us)
 
     # ---------------------------------------------------------------- AUTO
 
@@ -417,8 +420,10 @@ class RoverAutopilot:
     # ---------------------------------------------------------------- receiving
 
     def receive(self, port: Port, peer: PeerId, frame: Frame, msg, now_us: int) -> None:
-        """Handle one decoded message that arrived on `port` from `peer`."""
+        """Handle one decoded message that arrived on `port` from `peer`. Whatever it changes,
+        the 10 Hz loop looks at the boat again at its next tick."""
         self.now_us = now_us
+        self.fleet.updates.wake(self.index)
         signing = self.signing
         if signing.verifier is not None and not signing.accepts(port, frame):
             return
@@ -477,6 +482,20 @@ class RoverAutopilot:
         self.ekf_failsafe.check(now_us)
         self.battery_failsafe.check(now_us)
         self.mission_protocol.check_upload(now_us)
+        guided_timeout_us = int(self.params.get("GUID_TIMEOUT") * 1e6)
+        self.fleet.updates.plan(i, self.quiet_until_us(now_us, guided_timeout_us), guided_timeout_us,
+                                self.battery_failsafe.watch())
+
+    def quiet_until_us(self, now_us: int, guided_timeout_us: int) -> int:
+        """The earliest sim time at which `update` may act on its own if no message comes and
+        no fleet watch fires (`UpdateSchedule.due`): a GUIDED attitude target going stale, or
+        what the failsafes and the mission upload say (`now_us` while one is under way). Never
+        late: early only makes the loop look once more."""
+        until = min(self.gcs_failsafe.quiet_until_us(now_us), self.ekf_failsafe.quiet_until_us(now_us),
+                    self.battery_failsafe.quiet_until_us(now_us), self.mission_protocol.quiet_until_us())
+        if self.mode == RoverMode.GUIDED and self.guided_attitude_target:
+            until = min(until, self.guided_last_us + guided_timeout_us)
+        return until
 
 
 SETPOINT_MSGID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED

@@ -96,6 +96,11 @@ class BatteryMonitor:
         self.level = new
         return new
 
+    @property
+    def timing(self) -> bool:
+        """Whether a voltage is being timed below its threshold (`check` acts on it later)."""
+        return bool(self._below_since_us)
+
     def _below(self, voltage_v: float, threshold_v: float, now_us: int, timer_us: float,
                which: str) -> bool:
         """True once `voltage_v` has stayed below a positive `threshold_v` for `timer_us`."""

@@ -19,6 +19,7 @@ from autopilot_sim.control import FleetController
 from autopilot_sim.dynamics import FleetDynamics
 from autopilot_sim.hull import HullParams
 from autopilot_sim.scenario import EnvironmentConfig, GpsConfig
+from autopilot_sim.update_schedule import UpdateSchedule
 from bridge.rng import RngStreams
 
 #: GPS noise is drawn for this many fixes of a boat at once (32 normals, 256 bytes a boat).
@@ -50,6 +51,8 @@ class Fleet:
         #: Whether each boat's GPS has a fix; without one its estimate holds (fault injection).
         self.gps_ok = np.ones(n, dtype=bool)
         self.battery = FleetBattery(n)
+        #: When each boat's 10 Hz loop has something to do (`SitlHost` runs only those).
+        self.updates = UpdateSchedule(n)
         self.gps_sigma_m = np.full(n, gps.noise_sigma_m)
         self.gps_vel_sigma_mps = np.full(n, gps.velocity_sigma_mps)
         self.gps_period_us = np.full(n, int(1e6 / gps.rate_hz), dtype=np.int64)

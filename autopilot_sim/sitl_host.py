@@ -195,8 +195,12 @@ class SitlHost(TickLoop):
                     except Exception as exc:  # contained to this boat, reported
                         self._contain(boat, f"handling {msg.get_type()}", exc)
         if now >= self._next_update_us:
+            due = self._updates_due(now)
             for boat in list(self._live):
                 if not boat.powered:
+                    continue
+                if not due[boat.index]:
+                    boat.now_us = now  # as its loop would have set it
                     continue
                 try:
                     boat.update(now)
@@ -216,6 +220,10 @@ class SitlHost(TickLoop):
                     self._contain(boat, "sending parameters", exc)
         for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it
             hook(self.now_us)
+
+    def _updates_due(self, now_us: int) -> list[bool]:
+        """By boat index, whose 10 Hz loop has anything to do (`UpdateSchedule.due`)."""
+        return self.fleet.updates.due(now_us, self.fleet).tolist()
 
     @staticmethod
     def _take_setpoints(heard: list, now_us: int) -> list:

@@ -8,6 +8,7 @@ modes. docs/autopilot.md lists what is matched.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -16,6 +17,7 @@ from autopilot_sim.battery import BatteryFailsafe, BatteryMonitor, FleetBattery
 from autopilot_sim.modes import POSITION_MODES, RoverMode
 from autopilot_sim.port import Port
 from autopilot_sim.services.vehicle import Service, Vehicle
+from autopilot_sim.update_schedule import NEVER_US
 from bridge.transport import PeerId
 
 FAILSAFE_GCS = 1 << 2
@@ -91,6 +93,16 @@ class GcsFailsafe(Service):
             elif action in (2, 4):
                 v.set_mode(RoverMode.HOLD)
 
+    def quiet_until_us(self, now_us: int) -> int:
+        """When `check` may next act (`RoverAutopilot.quiet_until_us`): at once while the
+        GCS is lost or its failsafe taken, else when the GCS goes stale, if it is watched."""
+        if self.bits or self.triggered:
+            return now_us
+        p = self._vehicle.params
+        if int(p.get("FS_GCS_ENABLE")) == 0 or self.last_seen_us is None:
+            return NEVER_US
+        return self.last_seen_us + int(p.get("FS_GCS_TIMEOUT") * 1e6)
+
     HANDLERS = {M.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat}
 
 
@@ -131,6 +143,17 @@ class EkfFailsafe(Service):
             if self.fail_count == 0:
                 self._clear()
 
+    def quiet_until_us(self, now_us: int) -> int:
+        """When `check` may next act: at once while bad checks are counted (or the failsafe
+        is on), or while armed and watched without a usable estimate; else never on its own
+        (a fix lost while armed is the fleet's watch, `UpdateSchedule.due`)."""
+        v = self._vehicle
+        if self.fail_count or self.active:
+            return now_us
+        if v.armed and v.params.get("FS_EKF_THRESH") > 0 and not v.position_ready(now_us):
+            return now_us
+        return NEVER_US
+
     def _trigger(self) -> None:
         if self.active:
             return
@@ -165,6 +188,22 @@ class BatteryFailsafeHandler(Service):
         self.monitor = BatteryMonitor()
         #: Rank (in `_BATTERY_PRIORITIES`) of the last battery action taken.
         self.priority = len(_BATTERY_PRIORITIES)
+
+    def quiet_until_us(self, now_us: int) -> int:
+        """When `check` may next act: at once while a voltage is timed below its threshold,
+        else never on its own (reaching a threshold is the fleet's watch, `watch`)."""
+        return now_us if self.monitor.timing and self._vehicle.params.get("BATT_MONITOR") != 0 else NEVER_US
+
+    def watch(self) -> tuple[float, float, bool]:
+        """What the fleet watches for `check` (`UpdateSchedule.due`): the voltage (V) and the
+        remaining capacity (mAh) at or below which it may act (-inf: none, or no monitor),
+        and whether that voltage is the resting one (BATT_FS_VOLTSRC 1) or the sagged one."""
+        p = self._vehicle.params
+        if p.get("BATT_MONITOR") == 0:
+            return -math.inf, -math.inf, False
+        volts = [t for t in (p.get("BATT_LOW_VOLT"), p.get("BATT_CRT_VOLT")) if t > 0]
+        mah = [t for t in (p.get("BATT_LOW_MAH"), p.get("BATT_CRT_MAH")) if t > 0]
+        return max(volts, default=-math.inf), max(mah, default=-math.inf), p.get("BATT_FS_VOLTSRC") != 0
 
     def check(self, now_us: int) -> None:
         v = self._vehicle

@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim.mission import MissionItem
 from autopilot_sim.port import Port
 from autopilot_sim.services.vehicle import Service, Vehicle
+from autopilot_sim.update_schedule import NEVER_US
 from bridge.transport import PeerId
 
 REQUEST_RETRY_US = 1_500_000
@@ -64,6 +65,10 @@ class MissionProtocol(Service):
     def restart(self) -> None:
         """A boot: the upload in progress is lost (the stored mission is kept)."""
         self.upload = None
+
+    def quiet_until_us(self) -> int:
+        """When `check_upload` may next act: the upload's retry time (never without one)."""
+        return NEVER_US if self.upload is None else self.upload.deadline_us
 
     def check_upload(self, now_us: int) -> None:
         """Ask again for an item not received within `REQUEST_RETRY_US`; after
