@@ -92,9 +92,15 @@ class InProcessTransport:
         inbox = self._inbox
         if not inbox:
             return []
+        counters = self.counters
+        if len(inbox) == 1:  # the usual tick: one chunk (a boat's telemetry, a planner's setpoint)
+            chunk = inbox.popleft()
+            counters.chunks_in += 1
+            counters.bytes_in += len(chunk)
+            return [(self.PEER, chunk)]
         out = [(self.PEER, chunk) for chunk in inbox]
-        self.counters.chunks_in += len(out)
-        self.counters.bytes_in += sum(len(c) for c in inbox)
+        counters.chunks_in += len(out)
+        counters.bytes_in += sum(len(c) for c in inbox)
         inbox.clear()
         return out
 

@@ -7,6 +7,8 @@ import socket
 import tty
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bridge.endpoint import parse_endpoint
 from bridge.net import SerialTransport, TcpClientTransport, TcpServerTransport, UdpTransport
@@ -99,6 +101,30 @@ def test_order_is_kept_over_many_chunks(pair):
     for c in chunks:
         client.send(c)
     assert _collect(server, 4000) == b"".join(chunks)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.one_of(st.binary(min_size=1, max_size=40), st.none()), max_size=30))
+def test_an_in_process_link_hands_over_each_chunk_once_in_order_and_counts_it(script):
+    """Sends (chunks) and polls (None) in any order: each poll gives the chunks sent since the
+    last one, in order, as they were sent; the counters count every chunk and byte both ways."""
+    a, b = InProcessTransport.pair()
+    pending, got = [], []
+    for step in script + [None]:
+        if step is None:
+            polled = b.poll()
+            assert [c for _, c in polled] == pending and all(p == InProcessTransport.PEER for p, _ in polled)
+            assert b.idle()
+            got += pending
+            pending = []
+        else:
+            a.send(step)
+            pending.append(step)
+            assert not b.idle()
+    sent = [s for s in script if s is not None]
+    assert got == sent
+    assert (a.counters.chunks_out, a.counters.bytes_out) == (len(sent), sum(map(len, sent)))
+    assert (b.counters.chunks_in, b.counters.bytes_in) == (len(sent), sum(map(len, sent)))
 
 
 def test_tcp_server_serves_several_clients_and_notices_one_leaving():
