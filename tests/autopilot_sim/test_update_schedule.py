@@ -1,7 +1,7 @@
 """The fleet's update schedule runs a boat's 10 Hz loop only when it has something to do, and
 leaves every boat exactly as running every loop at every tick does: modes, failsafes, timers,
 counters and every byte sent, whatever mix of setpoints, mode changes, arming, parameter sets,
-GCS heartbeats, silences, lost fixes and drained batteries comes."""
+GCS heartbeats, silences, lost fixes, reboots, stalled uploads and drained batteries comes."""
 
 from __future__ import annotations
 
@@ -56,15 +56,15 @@ def _rig(host_cls):
 
 _param = st.sampled_from(sorted(PARAMS)).flatmap(lambda name: st.tuples(st.just("param"), st.just(name),
                                                                          st.sampled_from(PARAMS[name])))
+_setpoint = st.tuples(st.just("sp"), st.floats(-3, 3), st.floats(-3, 3))
 _event = st.one_of(
-    st.tuples(st.just("sp"), st.floats(-3, 3), st.floats(-3, 3)),
-    st.tuples(st.just("sp"), st.floats(-3, 3), st.floats(-3, 3)),
+    _setpoint, _setpoint, _setpoint,  # what planners send most
     st.tuples(st.just("to"), st.floats(-8, 8), st.floats(-8, 8)),  # a point a few metres off: arrival
     st.tuples(st.sampled_from(sorted(MODES))),
     st.tuples(st.sampled_from(["arm", "disarm", "heartbeat", "heartbeat", "gps_off", "gps_on", "drain"])),
     st.tuples(st.just("direct"), st.sampled_from(sorted(MODES) + ["arm", "arm_force", "disarm"])),  # a script's calls
-    st.tuples(st.just("reboot")),
-    st.tuples(st.just("upload")),  # a mission upload that stalls: the boat asks again, then gives up  # power off and on, as fault injection does: the estimate not ready for a while
+    st.tuples(st.just("reboot")),  # power off and on, as fault injection does: the estimate not ready for a while
+    st.tuples(st.just("upload")),  # a mission upload that stalls: the boat asks again, then gives up
     _param, _param,
 )
 #: each boat's failsafe and timeout parameters at the start
