@@ -26,11 +26,10 @@ import numpy as np
 from bridge.config import bounds
 from swarm_planner.tracking.gating import (
     DENSE_PAIRS,
-    candidate_pairs,
-    gate_radius,
     gate_threshold,
     max_eigenvalue_2x2,
     pair_mahalanobis_sq,
+    pairs_within_one_set,
 )
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -87,9 +86,7 @@ class MissesOrSigmaDeleter(Deleter):
             i, j = i[upper], j[upper]
             close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold
         else:
-            i, j = candidate_pairs(pos, pos, gate_radius(self.threshold, cov, cov))
-            upper = i < j
-            i, j = i[upper], j[upper]
+            i, j = pairs_within_one_set(pos, cov, self.threshold)
             close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold
         if self.dims == 4 and close.any():
             i, j = i[close], j[close]

@@ -3,10 +3,15 @@
 d^2 = y^T S^-1 y with y = z - Hx and S = H P H^T + R (track and detection covariances), kept
 when below the chi-square quantile of 2 degrees of freedom at the gate probability
 (0.999: 13.8). Small problems compute d^2 for every pair at once; large ones first keep the
-pairs within a Euclidean bound (cKDTree), which no gated pair can exceed.
+pairs within a Euclidean bound (cKDTree), which no gated pair can exceed. That bound is each
+track's own: one wide track (a target that left every sensor, sigma tens of metres) must not
+widen every other track's search to its radius, which made a cluttered scan's candidates
+nearly every pair.
 """
 
 from __future__ import annotations
+
+from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -48,12 +53,25 @@ def max_eigenvalue_2x2(c: np.ndarray) -> np.ndarray:
     return half_trace + np.sqrt(np.maximum(half_trace ** 2 - det, 0.0))
 
 
+#: Euclidean bounds are widened by this factor against the rounding of the closed-form
+#: eigenvalues and of the tree's distances, so that a pair on a gate's edge is never lost.
+RADIUS_MARGIN = 1.0 + 1e-9
+
+
 def gate_radius(threshold: float, ca: np.ndarray, cb: np.ndarray) -> float:
     """A Euclidean radius no gated pair can exceed: sqrt(threshold * largest eigenvalue of
     any S), bounded by the largest eigenvalues of either side. Used to pre-select pairs
     before computing Mahalanobis distances."""
     lam = lambda c: float(max_eigenvalue_2x2(c).max()) if len(c) else 0.0  # noqa: E731
-    return float(np.sqrt(threshold * (lam(ca) + lam(cb))))
+    return float(np.sqrt(threshold * (lam(ca) + lam(cb)))) * RADIUS_MARGIN
+
+
+def gate_radii(threshold: float, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """Per row of a, a Euclidean radius no gated pair of it can exceed: sqrt(threshold *
+    (largest eigenvalue of its covariance + the largest of any of b's)), since |y|^2 <=
+    d^2 lambda_max(S) and lambda_max(S) <= lambda_max(ca_i) + lambda_max(cb_j)."""
+    lam_b = float(max_eigenvalue_2x2(cb).max()) if len(cb) else 0.0
+    return np.sqrt(threshold * (max_eigenvalue_2x2(ca) + lam_b)) * RADIUS_MARGIN
 
 
 DENSE_PAIRS = 4096
@@ -72,17 +90,43 @@ def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.n
     return m["i"][order].astype(int), m["j"][order].astype(int)
 
 
+def ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows of a, rows of b) with |a_i - b_j| <= radius_a[i], row-major: one ball query of
+    b's cKDTree per row of a, each with its own radius, its list sorted."""
+    if len(pa) == 0 or len(pb) == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    found = cKDTree(pb).query_ball_point(pa, radius_a, return_sorted=True)
+    counts = np.fromiter(map(len, found), dtype=np.intp, count=len(found))
+    i = np.repeat(np.arange(len(pa)), counts)
+    return i, np.fromiter(chain.from_iterable(found), dtype=np.intp, count=len(i))
+
+
+def pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs i < j (row-major) of one set (tracks) that may gate on each other,
+    d^2 < threshold with S = cov_i + cov_j: |y|^2 < threshold lambda_max(S) <= 2 threshold
+    max(lambda_i, lambda_j), so each such pair is in the ball of its wider member, radius
+    sqrt(2 threshold lambda)."""
+    radius = np.sqrt(2.0 * threshold * max_eigenvalue_2x2(cov)) * RADIUS_MARGIN
+    a, b = ball_pairs(pos, pos, radius)
+    n = len(pos)
+    key = np.unique(np.minimum(a, b) * n + np.maximum(a, b))  # each pair once, in order
+    lo, hi = np.divmod(key, n)
+    upper = lo < hi
+    return lo[upper], hi[upper]
+
+
 def gated_pairs(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarray,
                 threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(track rows, detection rows, d^2) of the pairs inside the gate, in track-major order
-    (every pair's d^2 at once for small problems, cKDTree candidates for large ones)."""
+    (every pair's d^2 at once for small problems, for large ones the cKDTree candidates
+    within each track's own radius, `gate_radii`)."""
     if len(pos) == 0 or len(z) == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
     if len(pos) * len(z) <= DENSE_PAIRS:
         d2 = mahalanobis_sq(pos, pos_cov, z, R)
         ti, di = np.nonzero(d2 < threshold)
         return ti, di, d2[ti, di]
-    ti, di = candidate_pairs(pos, z, gate_radius(threshold, pos_cov, R))
+    ti, di = ball_pairs(pos, z, gate_radii(threshold, pos_cov, R))
     d2 = pair_mahalanobis_sq(pos[ti], pos_cov[ti], z[di], R[di])
     inside = d2 < threshold
     return ti[inside], di[inside], d2[inside]

@@ -15,7 +15,13 @@ from scipy import stats
 from bridge.payload import DetectionBatch, MeasurementModel
 from swarm_planner.tracking.deleter import MissesOrSigmaConfig
 from swarm_planner.tracking.fusion import covariance_intersection, fuse_pictures
-from swarm_planner.tracking.gating import gate_threshold
+from swarm_planner.tracking.gating import (
+    ball_pairs,
+    gate_radii,
+    gate_threshold,
+    mahalanobis_sq,
+    pairs_within_one_set,
+)
 from swarm_planner.tracking.kalman import inverse, predict, update_many, update_one
 from swarm_planner.tracking.measurement import position_measurements
 from swarm_planner.tracking.metrics import TrackScorer, gospa, ospa
@@ -135,6 +141,47 @@ def test_stack_inverse_is_linalg_inv_bit_for_bit_repeated_or_not(seed, k, dim, r
 @pytest.mark.parametrize("dof", [1, 2, 3, 4])
 def test_gate_threshold_is_the_chi_square_quantile(p, dof):
     assert gate_threshold(p, dof) == stats.chi2.ppf(p, dof)
+
+
+def _covariances(rng, k: int) -> np.ndarray:
+    """k 2x2 covariances from sub-metre to tens of metres, some long and thin, any axis."""
+    sigma = np.exp(rng.uniform(np.log(0.3), np.log(30.0), (k, 2)))
+    a = rng.uniform(0, np.pi, k)
+    rot = np.stack([np.stack([np.cos(a), -np.sin(a)], -1), np.stack([np.sin(a), np.cos(a)], -1)], -2)
+    return rot @ (sigma[:, :, None] ** 2 * np.eye(2)) @ np.swapaxes(rot, 1, 2)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 60), st.integers(0, 120), st.floats(1.0, 300.0))
+def test_ball_pairs_are_the_pairs_within_each_rows_radius_row_major(seed, n_a, n_b, side_m):
+    rng = np.random.default_rng(seed)
+    pa, pb = rng.uniform(0, side_m, (n_a, 2)), rng.uniform(0, side_m, (n_b, 2))
+    if n_a and n_b and rng.random() < 0.5:  # points exactly on a ball's edge
+        pb[0] = pa[0] + [3.0, 4.0]
+    radius = rng.choice([0.0, 5.0, 20.0, side_m], n_a)
+    i, j = ball_pairs(pa, pb, radius)
+    d2 = ((pa[:, None, :] - pb[None, :, :]) ** 2).sum(-1)
+    want_i, want_j = np.nonzero(d2 <= radius[:, None] ** 2) if n_a and n_b else (np.zeros(0), np.zeros(0))
+    assert np.array_equal(i, want_i) and np.array_equal(j, want_j)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 30), st.integers(1, 30))
+def test_every_gated_pair_lies_within_its_tracks_radius_and_every_duplicate_candidate_is_found(seed, n_t, n_d):
+    """The per-track bounds the large-problem paths search within: every pair that gates
+    (detections against tracks, and tracks against each other for the duplicate test) is
+    inside the bound, whatever the mix of narrow and wide, round and thin covariances."""
+    rng = np.random.default_rng(seed)
+    threshold = gate_threshold(0.999)
+    pos, P = rng.uniform(0, 150, (n_t, 2)), _covariances(rng, n_t)
+    z, R = rng.uniform(0, 150, (n_d, 2)), _covariances(rng, n_d)
+    ti, di = np.nonzero(mahalanobis_sq(pos, P, z, R) < threshold)
+    dist = np.hypot(*(z[di] - pos[ti]).T)
+    assert np.all(dist <= gate_radii(threshold, P, R)[ti])
+    a, b = np.nonzero(np.triu(mahalanobis_sq(pos, P, pos, P) < threshold, 1))
+    i, j = pairs_within_one_set(pos, P, threshold)
+    assert np.all(i < j) and np.all(np.diff(i * n_t + j) > 0)  # each pair once, row-major
+    assert set(zip(a.tolist(), b.tolist())) <= set(zip(i.tolist(), j.tolist()))
 
 
 def test_gating_rejects_an_outlier():
