@@ -20,7 +20,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from swarm_planner.tracking.kalman import predict, reduce_mixture, update_many, update_pairs
+from swarm_planner.tracking.kalman import posterior_pairs, predict, reduce_mixture, update_many
 from swarm_planner.tracking.models import MotionModel
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -81,7 +81,7 @@ class KalmanFilter(Filter):
 
     def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta):
         x0, P0 = tracks.x[rows], tracks.P[rows]
-        xp, Pp, _ = update_pairs(x0[pair_of], P0[pair_of], z, R)
+        xp, Pp = posterior_pairs(x0[pair_of], P0[pair_of], z, R)
         of = np.concatenate([np.arange(len(rows)), pair_of])
         tracks.x[rows], tracks.P[rows] = reduce_mixture(
             len(rows), of, np.concatenate([beta_miss, beta]), np.concatenate([x0, xp]), np.concatenate([P0, Pp]))

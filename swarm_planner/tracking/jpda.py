@@ -39,6 +39,8 @@ sysid order, exactly as one batch at a time would.
 
 from __future__ import annotations
 
+import math
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -172,36 +174,44 @@ def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
     core = (t_degree[t] > 1) & shared
     if not core.any():
         return beta, beta_miss
-    paired, t_node = np.unique(t, return_inverse=True)  # the graph of the tracks and detections in pairs
-    _, d_node = np.unique(d, return_inverse=True)
-    _, label = components(len(paired) + int(d_node.max()) + 1, t_node, len(paired) + d_node)
+    # The graph of the tracks and detections in pairs, nodes numbered in id order (tracks,
+    # then detections), and its clusters; each cluster holding a core pair is solved.
+    t_node = (np.cumsum(t_degree > 0) - 1)[t]
+    d_node = (np.cumsum(d_degree > 0) - 1)[d]
+    n_tracks = int(np.count_nonzero(t_degree))
+    _, label = components(n_tracks + int(d_node.max()) + 1, t_node, n_tracks + d_node)
     cluster = label[t_node]
-    for c in np.unique(cluster[core]).tolist():
+    for c in sorted(set(cluster[core].tolist())):
         k = np.flatnonzero(cluster == c)
-        rows, tl = np.unique(t[k], return_inverse=True)
-        cols, dl = np.unique(d[k], return_inverse=True)
-        if np.prod(1.0 + np.bincount(tl)) <= cfg.exact_max_events:
-            beta[k], beta_miss[rows] = exact_marginals(tl, dl, w[k], len(rows))
+        tk, dk = t[k], d[k]
+        rows = np.array(sorted(set(tk.tolist())))
+        tl = np.searchsorted(rows, tk)  # the cluster's own track and detection numbers
+        if math.prod(1 + count for count in Counter(tl.tolist()).values()) <= cfg.exact_max_events:
+            beta[k], beta_miss[rows] = exact_marginals(tl, dk, w[k], len(rows))
         else:
-            beta[k], beta_miss[rows] = lbp_marginals(tl, dl, w[k], len(rows), len(cols),
+            cols = np.array(sorted(set(dk.tolist())))
+            beta[k], beta_miss[rows] = lbp_marginals(tl, np.searchsorted(cols, dk), w[k], len(rows), len(cols),
                                                      cfg.lbp_tolerance, cfg.lbp_max_iterations)
     return beta, beta_miss
 
 
+_MISSED = np.array([-1])  # an event's choice for a track it leaves missed
+_ONE = np.array([1.0])
+
+
 def exact_marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Marginals by enumerating every joint event, track by track: each event extends with
-    'missed' or one of the track's candidates not yet taken."""
-    events = np.zeros((1, 0), dtype=np.int64)
+    'missed' or one of the track's candidates not yet taken (detections: any ids)."""
+    events = np.zeros((1, 0), dtype=np.int64)  # per event, the choice of each track so far
     weight = np.ones(1)
     for i in range(n):
         mine = t == i
-        options = np.r_[-1, d[mine]]
-        option_w = np.r_[1.0, w[mine]]
+        options = np.concatenate((_MISSED, d[mine]))
+        choice = np.add.outer(np.zeros(len(events), dtype=np.int64), options).ravel()
         grown = np.repeat(events, len(options), axis=0)
-        choice = np.tile(options, len(events))
-        weight = np.repeat(weight, len(options)) * np.tile(option_w, len(events))
-        free = (choice < 0) | ~np.any(grown == choice[:, None], axis=1)
-        events = np.column_stack([grown[free], choice[free]])
+        weight = np.multiply.outer(weight, np.concatenate((_ONE, w[mine]))).ravel()
+        free = (choice < 0) | ~(grown == choice[:, None]).any(axis=1)
+        events = np.concatenate((grown[free], choice[free, None]), axis=1)
         weight = weight[free]
     total = weight.sum()
     beta = weight @ (events[:, t] == d[None, :]) / total

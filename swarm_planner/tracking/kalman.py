@@ -6,7 +6,7 @@ P+^-1 = P^-1 + sum H^T R_k^-1 H, which for simultaneous independent measurements
 filterpy's sequential `update` calls exactly (linear Gaussian). `update_one` is the standard
 gain form for one measurement per track (Joseph form for the covariance, as filterpy).
 `update_pairs` is the gain form for (track, measurement) pairs, one posterior per pair with
-the measurement's log-likelihood, and `reduce_mixture` moment-matches weighted posteriors
+the measurement's log-likelihood (`posterior_pairs` and `loglik_pairs` one or the other), and `reduce_mixture` moment-matches weighted posteriors
 to one Gaussian per track: the updaters of PDA/JPDA and of the IMM's models.
 """
 
@@ -110,18 +110,44 @@ def inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return inv, det
 
 
+def _pair_innovations(x: np.ndarray, P: np.ndarray, z: np.ndarray,
+                      R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per (prior, measurement) pair: y = z - Hx, S^-1 and det S (S = HPH^T + R)."""
+    Sinv, det = inverse_2x2(P[:, :2, :2] + R)
+    return z - x[:, :2], Sinv, det
+
+
+def _pair_posteriors(x: np.ndarray, P: np.ndarray, y: np.ndarray,
+                     Sinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    K = P[:, :, :2] @ Sinv
+    x_new = x + np.einsum("kij,kj->ki", K, y)
+    P_new = P - K @ P[:, :2, :]
+    return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
+
+
+def _pair_loglik(y: np.ndarray, Sinv: np.ndarray, det: np.ndarray) -> np.ndarray:
+    m = np.einsum("ki,kij,kj->k", y, Sinv, y)
+    return -0.5 * m - LOG_2PI - 0.5 * np.log(det)
+
+
 def update_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray,
                  R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Posterior of each (prior, measurement) pair - priors x (k, d), P (k, d, d) with their
     positions first, measurements z (k, 2), R (k, 2, 2) - and the measurement's
     log-likelihood log N(z; Hx, S), S = HPH^T + R: (x+, P+ = P - K S K^T, loglik (k,))."""
-    y = z - x[:, :2]
-    Sinv, det = inverse_2x2(P[:, :2, :2] + R)
-    K = P[:, :, :2] @ Sinv
-    x_new = x + np.einsum("kij,kj->ki", K, y)
-    P_new = P - K @ P[:, :2, :]
-    m = np.einsum("ki,kij,kj->k", y, Sinv, y)
-    return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2)), -0.5 * m - LOG_2PI - 0.5 * np.log(det)
+    y, Sinv, det = _pair_innovations(x, P, z, R)
+    return *_pair_posteriors(x, P, y, Sinv), _pair_loglik(y, Sinv, det)
+
+
+def posterior_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`update_pairs` without the log-likelihoods (x+, P+): what a mixture update needs."""
+    y, Sinv, _ = _pair_innovations(x, P, z, R)
+    return _pair_posteriors(x, P, y, Sinv)
+
+
+def loglik_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """`update_pairs`' log-likelihoods alone (k,)."""
+    return _pair_loglik(*_pair_innovations(x, P, z, R))
 
 
 def reduce_mixture(n: int, of: np.ndarray, w: np.ndarray, x: np.ndarray,
