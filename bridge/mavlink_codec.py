@@ -272,6 +272,7 @@ class FrameParser:
         buf = self._buf + data if self._buf else bytes(data)
         frames: list[Frame] = []
         new_frame = tuple.__new__  # what Frame(...) calls, without its Python-level __new__
+        header_v2, header_v1 = _HEADER_V2.unpack_from, _HEADER_V1.unpack_from  # a header in one call
         pos = 0
         n = len(buf)
         while pos < n:
@@ -279,8 +280,7 @@ class FrameParser:
             if magic == MAGIC_V2:
                 if n - pos < HEADER_LEN_V2:
                     break
-                plen = buf[pos + 1]
-                flags = buf[pos + 2]
+                _, plen, flags, _, seq, sysid, compid, msgid_lo, msgid_hi = header_v2(buf, pos)
                 if flags & ~IFLAG_SIGNED:
                     counters.bad_flags += 1
                     counters.garbage_bytes += 1
@@ -289,21 +289,18 @@ class FrameParser:
                 total = HEADER_LEN_V2 + plen + 2 + (SIGNATURE_LEN if flags else 0)
                 if n - pos < total:
                     break
-                msgid = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
+                msgid = msgid_lo | (msgid_hi << 16)
                 crc_end = pos + HEADER_LEN_V2 + plen
-                sysid, compid, seq = buf[pos + 5], buf[pos + 6], buf[pos + 4]
                 version = 2
             elif magic == MAGIC_V1:
                 if n - pos < HEADER_LEN_V1:
                     break
-                plen = buf[pos + 1]
+                _, plen, seq, sysid, compid, msgid = header_v1(buf, pos)
                 flags = 0
                 total = HEADER_LEN_V1 + plen + 2
                 if n - pos < total:
                     break
-                msgid = buf[pos + 5]
                 crc_end = pos + HEADER_LEN_V1 + plen
-                sysid, compid, seq = buf[pos + 3], buf[pos + 4], buf[pos + 2]
                 version = 1
             else:
                 nxt_v2 = buf.find(MAGIC_V2, pos)

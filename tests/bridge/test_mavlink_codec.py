@@ -67,17 +67,24 @@ def test_encoding_is_byte_identical_to_pymavlink(msg, seq, sysid, compid):
 
 
 @settings(max_examples=400, deadline=None)
-@given(messages())
-def test_decoding_matches_pymavlink(msg):
-    frame_bytes = msg.pack(mavlink.MAVLink(None, 7, 1))
-    ref = mavlink.MAVLink(None)
-    expected = ref.parse_buffer(frame_bytes)[0]
+@given(messages(), st.integers(0, 255), st.integers(1, 255), st.integers(0, 255), st.booleans())
+def test_decoding_matches_pymavlink(msg, seq, sysid, compid, mavlink1):
+    """A frame's header as the parser reads it (ids, sequence, version) and its message,
+    against pymavlink's parse of the same bytes, MAVLink 2 and 1 (ids up to 255)."""
+    mavlink1 = mavlink1 and msg.id <= 255
+    sender = mavlink.MAVLink(None, sysid, compid)
+    sender.seq = seq
+    frame_bytes = msg.pack(sender, force_mavlink1=mavlink1)
+    expected = mavlink.MAVLink(None).parse_buffer(frame_bytes)[0]
     frames = FrameParser().feed(frame_bytes)
     assert len(frames) == 1
-    got = decode(frames[0])
+    f = frames[0]
+    assert (f.msgid, f.sysid, f.compid, f.seq, f.version, f.signed) == (
+        expected.get_msgId(), expected.get_srcSystem(), expected.get_srcComponent(), expected.get_seq(),
+        1 if mavlink1 else 2, False)
+    got = decode(f)
     assert got.get_type() == expected.get_type()
     assert got.to_dict() == expected.to_dict()
-    assert got.get_srcSystem() == 7 and got.get_seq() == expected.get_seq()
 
 
 @settings(max_examples=200, deadline=None)
