@@ -71,7 +71,7 @@ def test_encoding_is_byte_identical_to_pymavlink(msg, seq, sysid, compid):
 def test_decoding_matches_pymavlink(msg, seq, sysid, compid, mavlink1):
     """A frame's header as the parser reads it (ids, sequence, version) and its message,
     against pymavlink's parse of the same bytes, MAVLink 2 and 1 (ids up to 255)."""
-    mavlink1 = mavlink1 and msg.id <= 255
+    mavlink1 = mavlink1 and type(msg).id <= 255  # (an instance's `id` may be a field of its own)
     sender = mavlink.MAVLink(None, sysid, compid)
     sender.seq = seq
     frame_bytes = msg.pack(sender, force_mavlink1=mavlink1)
