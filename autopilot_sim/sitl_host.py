@@ -72,6 +72,9 @@ class SitlHost(TickLoop):
         #: Boats stopped by a failure of their own, by index: what failed (see `_contain`).
         self.failures: dict[int, str] = {}
         self._live = list(self.boats)
+        #: Boats with a parameter list in progress (indices): a list starts only from a
+        #: message the boat handles, so the tick's sending asks these, not every boat.
+        self._listing: set[int] = set()
         self._next_update_us = 0
         self._own_links: list[tuple[MavlinkLink, Port, RoverAutopilot]] = []
         self._shared_links: list[tuple[MavlinkLink, dict[int, Port]]] = []
@@ -177,6 +180,7 @@ class SitlHost(TickLoop):
                 except Exception as exc:  # contained to this boat, reported
                     self._contain(boat, f"handling {msg.get_type()}", exc)
                     break
+            self._note_listing(boat)
         by_sysid = None  # built only on ticks where a shared link has input
         for link, ports in self._shared_links:
             for peer, frame in link.poll():
@@ -194,6 +198,7 @@ class SitlHost(TickLoop):
                         boat.receive(ports[boat.index], peer, frame, msg, now)
                     except Exception as exc:  # contained to this boat, reported
                         self._contain(boat, f"handling {msg.get_type()}", exc)
+                    self._note_listing(boat)
         if now >= self._next_update_us:
             due = self._updates_due(now)
             for boat in list(self._live):
@@ -212,14 +217,21 @@ class SitlHost(TickLoop):
         if isinstance(self.clock, LockstepClock):
             self.clock.advance_us(self.dt_us)
         self.streams.send_due(self.now_us, self._contain)
-        for boat in self._live:
-            if boat.param_protocol.listing and boat.transmitting:
+        for index in sorted(self._listing):  # in the fleet's order, as a loop over every boat
+            boat = self.boats[index]
+            if index in failures or not boat.param_protocol.listing:
+                self._listing.discard(index)
+            elif boat.transmitting:
                 try:
                     boat.param_protocol.send_lists()
                 except Exception as exc:  # contained to this boat, reported
                     self._contain(boat, "sending parameters", exc)
         for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it
             hook(self.now_us)
+
+    def _note_listing(self, boat: RoverAutopilot) -> None:
+        if boat.param_protocol.listing:
+            self._listing.add(boat.index)
 
     def _updates_due(self, now_us: int) -> list[bool]:
         """By boat index, whose 10 Hz loop has anything to do (`UpdateSchedule.due`)."""

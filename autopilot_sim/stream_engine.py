@@ -97,6 +97,7 @@ class StreamEngine:
         chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
         order: list[int] = []  # positions in the order their first frame came (the send order)
         streamed = telemetry.STREAMED
+        stopped = False  # a boat stopped this tick (a message it could not build): its frames stay home
         for j in np.flatnonzero(hit.any(axis=0)).tolist():
             msgid = streamed[j]
             pos = np.flatnonzero(hit[:, j])
@@ -113,9 +114,10 @@ class StreamEngine:
                         tick.settle(mine)  # what the boat sends while it is stopped follows on
                         on_error(row[0], f"building message {msgid}", exc)
                         tick.resume(mine)
+                        stopped = True
             droppable = msgid != telemetry.M.MAVLINK_MSG_ID_HEARTBEAT  # heartbeats always queue
             for k, (boat, _), frame in built:
-                if frame is None or not boat.transmitting:
+                if frame is None or (stopped and not boat.transmitting):
                     continue
                 chunk = chunks[k]
                 if chunk is None:

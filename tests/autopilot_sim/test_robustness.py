@@ -218,6 +218,12 @@ def test_out_link_carries_every_boat_and_routes_by_target_system():
     fly(rig, 3.0, 1.0, 0.0, sysid=2)
     assert host.fleet.dyn.surge_mps[1] > 0.5 and abs(host.fleet.dyn.surge_mps[0]) < 1e-9
     assert [p for _, p in host.endpoints] and len({p for _, p in host.endpoints}) == 3
+    gcs.clear()  # a parameter list asked of one boat over the shared link: that boat's, whole
+    gcs.send(gcs.mav.param_request_list_encode(3, 1))
+    values = lambda: gcs.of_type("PARAM_VALUE")  # noqa: E731
+    assert run_until(host, [gcs], lambda: values() and len(values()) >= values()[0].param_count, 5.0)
+    assert {m.get_srcSystem() for m in values()} == {3}
+    assert sorted(m.param_index for m in values()) == list(range(values()[0].param_count))
     gcs.close()
     host.close()
 
