@@ -185,7 +185,7 @@ def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
         k = np.flatnonzero(cluster == c)
         tk, dk = t[k], d[k]
         rows = np.array(sorted(set(tk.tolist())))
-        tl = np.searchsorted(rows, tk)  # the cluster's own track and detection numbers
+        tl = np.searchsorted(rows, tk)  # the cluster's own track numbers
         if math.prod(1 + count for count in Counter(tl.tolist()).values()) <= cfg.exact_max_events:
             beta[k], beta_miss[rows] = exact_marginals(tl, dk, w[k], len(rows))
         else:

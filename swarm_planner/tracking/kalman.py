@@ -6,8 +6,9 @@ P+^-1 = P^-1 + sum H^T R_k^-1 H, which for simultaneous independent measurements
 filterpy's sequential `update` calls exactly (linear Gaussian). `update_one` is the standard
 gain form for one measurement per track (Joseph form for the covariance, as filterpy).
 `update_pairs` is the gain form for (track, measurement) pairs, one posterior per pair with
-the measurement's log-likelihood (`posterior_pairs` and `loglik_pairs` one or the other), and `reduce_mixture` moment-matches weighted posteriors
-to one Gaussian per track: the updaters of PDA/JPDA and of the IMM's models.
+the measurement's log-likelihood (`posterior_pairs` and `loglik_pairs`: one or the other),
+and `reduce_mixture` moment-matches weighted posteriors to one Gaussian per track: the
+updaters of PDA/JPDA and of the IMM's models.
 """
 
 from __future__ import annotations
