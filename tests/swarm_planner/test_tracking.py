@@ -152,12 +152,19 @@ def _covariances(rng, k: int) -> np.ndarray:
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.integers(0, 2**31), st.integers(0, 60), st.integers(0, 120), st.floats(1.0, 300.0))
-def test_ball_pairs_are_the_pairs_within_each_rows_radius_row_major(seed, n_a, n_b, side_m):
+@given(st.integers(0, 2**31), st.integers(0, 60), st.integers(0, 120), st.floats(1.0, 300.0),
+       st.sampled_from(["spread", "north-south line", "east-west line"]))
+def test_ball_pairs_are_the_pairs_within_each_rows_radius_row_major(seed, n_a, n_b, side_m, layout):
+    """The pairs brute force finds, in row-major order, for points spread out or strung
+    along either axis, some exactly on a ball's edge."""
     rng = np.random.default_rng(seed)
     pa, pb = rng.uniform(0, side_m, (n_a, 2)), rng.uniform(0, side_m, (n_b, 2))
+    if layout != "spread":  # a line abreast: one coordinate (almost) shared
+        axis = 1 if layout == "north-south line" else 0
+        pa[:, axis], pb[:, axis] = 7.0, 7.0 + rng.uniform(0, 1e-3, n_b)
     if n_a and n_b and rng.random() < 0.5:  # points exactly on a ball's edge
         pb[0] = pa[0] + [3.0, 4.0]
+        pb[1:3] = pa[0] + np.array([[5.0, 0.0], [0.0, -5.0]])[:n_b - 1]  # 5 m along one axis
     radius = rng.choice([0.0, 5.0, 20.0, side_m], n_a)
     i, j = ball_pairs(pa, pb, radius)
     d2 = ((pa[:, None, :] - pb[None, :, :]) ** 2).sum(-1)
