@@ -136,8 +136,9 @@ class SwarmPlanner:
         targets = np.asarray(targets_ne_m, dtype=float).reshape(-1, 2)
         self._follow_targets(targets)
         pos = np.vstack([boat.pos_ne_m[:1]] + [n.pos_ne_m.reshape(1, 2) for n in neighbours])
-        theirs = [self._match(n.target_ne_m, targets) for n in neighbours]
-        current = np.array([self.memory.current(boat.ids[:1])[0]] + theirs, dtype=int)
+        announced = np.array([n.target_ne_m for n in neighbours], dtype=float).reshape(-1, 2)
+        theirs = match_announced(announced, targets, self.cfg.target_match_m)
+        current = np.concatenate([[self.memory.current(boat.ids[:1])[0]], theirs]).astype(int)
         assign = balanced_assignment(pos, targets, current, self.cfg.assignment_stickiness_m,
                                      self.cfg.max_boats_per_target)[:1]
         others = pos[1:]
@@ -148,14 +149,6 @@ class SwarmPlanner:
             fit = norm_rows(cand - targets[assign[0]])
             gbest = group_best(cand, fit, np.zeros(len(cand), dtype=int))[:1]
         return self._iterate(boat, targets, assign, t_s, others=others, gbest=gbest)
-
-    def _match(self, target_ne_m: np.ndarray, targets: np.ndarray) -> int:
-        """Index of this planner's estimate a neighbour's announced target is (-1: none)."""
-        if len(targets) == 0 or not np.all(np.isfinite(target_ne_m)):
-            return -1
-        d = norm_rows(targets - target_ne_m)
-        j = int(np.argmin(d))
-        return j if d[j] < self.cfg.target_match_m else -1
 
     def _iterate(self, boats: Boats, targets_ne_m: np.ndarray, assign: np.ndarray, t_s: float,
                  others: np.ndarray | None, gbest: np.ndarray | None) -> Plan:
@@ -204,3 +197,18 @@ class SwarmPlanner:
         self._still = self._still + 1 if np.all(moved < self.cfg.apso.epsilon_m) else 0
         if self.converged_at is None and self._still >= self.cfg.apso.convergence_window:
             self.converged_at = self.iteration
+
+
+def match_announced(announced_ne_m: np.ndarray, targets_ne_m: np.ndarray, match_m: float) -> np.ndarray:
+    """Per neighbour, which of this planner's target estimates (T, 2) the target it announced
+    (K, 2) is: the nearest, if nearer than `match_m` (-1: none, or nothing finite announced).
+    All neighbours in one distance grid."""
+    out = np.full(len(announced_ne_m), -1)
+    if len(targets_ne_m) == 0 or len(announced_ne_m) == 0:
+        return out
+    d = np.sqrt((targets_ne_m[None, :, 0] - announced_ne_m[:, None, 0]) ** 2
+                + (targets_ne_m[None, :, 1] - announced_ne_m[:, None, 1]) ** 2)
+    j = np.argmin(d, axis=1)
+    ok = np.isfinite(announced_ne_m).all(axis=1) & (d[np.arange(len(j)), j] < match_m)
+    out[ok] = j[ok]
+    return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -20,7 +22,7 @@ from swarm_planner.apso import (
     velocity_update,
 )
 from swarm_planner.assignment import balanced_assignment
-from swarm_planner.planner import Boats, Neighbour, PlannerConfig, SwarmPlanner
+from swarm_planner.planner import Boats, Neighbour, PlannerConfig, SwarmPlanner, match_announced
 
 
 def test_three_term_update_matches_the_hand_computation():
@@ -144,11 +146,33 @@ def test_per_boat_planner_agrees_with_central_on_the_same_picture():
         assert one.target_index[0] == plan.target_index[row]
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 6), st.integers(0, 6))
+def test_an_announced_target_is_the_nearest_estimate_within_the_match_distance(seed, n_targets, n_neighbours):
+    """Each neighbour's announced target, one by one: nothing finite announced, no estimates,
+    or none nearer than the match distance is -1, else the index of the nearest estimate."""
+    rng = np.random.default_rng(seed)
+    targets = rng.uniform(0, 60, (n_targets, 2))
+    announced = rng.uniform(0, 60, (n_neighbours, 2))
+    for k in range(n_neighbours):
+        r = rng.random()
+        if r < 0.15:
+            announced[k, rng.integers(2)] = rng.choice([np.nan, np.inf, -np.inf])
+        elif r < 0.6 and n_targets:  # near an estimate, some beyond the match distance
+            announced[k] = targets[rng.integers(n_targets)] + rng.normal(0, 8, 2)
+    got = match_announced(announced, targets, 15.0)
+    for k, a in enumerate(announced):
+        want = -1
+        if n_targets and np.isfinite(a).all():
+            d = [math.sqrt((t[0] - a[0]) ** 2 + (t[1] - a[1]) ** 2) for t in targets]
+            j = d.index(min(d))
+            want = j if d[j] < 15.0 else -1
+        assert got[k] == want, (k, a, targets, got)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 40), st.integers(1, 8), st.integers(0, 10_000), st.booleans())
 def test_cycle_cancelling_finds_the_linear_sum_assignment_optimum(n, m, seed, warm):
-    import math
-
     from scipy.optimize import linear_sum_assignment
 
     from swarm_planner.assignment import min_cost_assignment
