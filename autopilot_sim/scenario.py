@@ -79,14 +79,15 @@ class FleetConfig:
     origin_lon_deg: float = field(default=149.165230, metadata=bounds(ge=-180, le=180))
     origin_alt_m: float = 584.0
     count: int = field(default=1, metadata=bounds(ge=0, le=5000))
-    spacing_m: float = field(default=10.0, metadata=bounds(gt=0))
+    spacing_m: float = field(default=10.0, metadata=bounds(gt=0, le=10_000))
     boats: tuple[BoatConfig, ...] = ()
     loop_rate_hz: int = field(default=50, metadata=bounds(ge=10, le=400))
     param_spelling: Literal["4.6", "4.7"] = "4.6"
     gps: GpsConfig = GpsConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
-    #: Unix time of sim time 0 in lock-step runs (SYSTEM_TIME, signing clock).
-    epoch_unix_s: float = field(default=1798761600.0, metadata=bounds(ge=1420070400))
+    #: Unix time of sim time 0 in lock-step runs (SYSTEM_TIME, signing clock): 2015 to 2100,
+    #: within the signing clock (48 bits of 10 us from 2015) and the tlog stamps.
+    epoch_unix_s: float = field(default=1798761600.0, metadata=bounds(ge=1420070400, le=4102444800))
     #: Initial parameter values of every boat (a boat's own `params` win), bounded as theirs.
     params: dict[str, float] = field(default_factory=dict)
 

@@ -31,21 +31,24 @@ from bridge.config import ConfigError, bounds
 from bridge.payload import DetectionBatch, MeasurementModel
 from bridge.rng import RngStreams
 
+#: The largest sensing radius a scenario may give (m): batches carry it as a float32.
+MAX_RADIUS_M = 10_000.0
+
 
 @dataclass(frozen=True)
 class SensorConfig:
     """One boat's sensor (the fleet default; radii can vary per boat, see `SensingConfig`)."""
 
-    radius_m: float = field(default=50.0, metadata=bounds(gt=0))
+    radius_m: float = field(default=50.0, metadata=bounds(gt=0, le=MAX_RADIUS_M))
     pd_at_zero_range: float = field(default=0.95, metadata=bounds(ge=0, le=1))
     pd_at_radius: float = field(default=0.95, metadata=bounds(ge=0, le=1))
     measurement: Literal["position", "range_bearing"] = "position"
-    position_sigma_m: float = field(default=2.0, metadata=bounds(gt=0))
-    range_sigma_m: float = field(default=2.0, metadata=bounds(gt=0))
-    bearing_sigma_deg: float = field(default=2.0, metadata=bounds(gt=0))
-    clutter_per_scan: float = field(default=0.0, metadata=bounds(ge=0))
-    scan_rate_hz: float = field(default=2.0, metadata=bounds(gt=0, le=50))
-    latency_s: float = field(default=0.0, metadata=bounds(ge=0))
+    position_sigma_m: float = field(default=2.0, metadata=bounds(ge=0.001, le=10_000))
+    range_sigma_m: float = field(default=2.0, metadata=bounds(ge=0.001, le=10_000))
+    bearing_sigma_deg: float = field(default=2.0, metadata=bounds(ge=0.001, le=180))
+    clutter_per_scan: float = field(default=0.0, metadata=bounds(ge=0, le=1000))
+    scan_rate_hz: float = field(default=2.0, metadata=bounds(ge=0.001, le=50))
+    latency_s: float = field(default=0.0, metadata=bounds(ge=0, le=3600))
 
 
 @dataclass(frozen=True)
@@ -59,12 +62,12 @@ class SensingConfig:
     radius_range_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        if any(r <= 0 for r in self.radii_m):
-            raise ValueError(f"radii_m must all be > 0, got {list(self.radii_m)}")
+        if any(not 0 < r <= MAX_RADIUS_M for r in self.radii_m):
+            raise ValueError(f"radii_m must all be in (0, {MAX_RADIUS_M:g}] m, got {list(self.radii_m)}")
         if self.radii_m and self.radius_range_m is not None:
             raise ValueError("give radii_m or radius_range_m, not both")
-        if self.radius_range_m is not None and not 0 < self.radius_range_m[0] <= self.radius_range_m[1]:
-            raise ValueError(f"radius_range_m must be [low, high] with 0 < low <= high, got "
+        if self.radius_range_m is not None and not 0 < self.radius_range_m[0] <= self.radius_range_m[1] <= MAX_RADIUS_M:
+            raise ValueError(f"radius_range_m must be [low, high] with 0 < low <= high <= {MAX_RADIUS_M:g}, got "
                              f"{list(self.radius_range_m)}")
 
     def radii_for(self, n_boats: int, rng: RngStreams, source: str = "world",

@@ -45,7 +45,7 @@ class TargetConfig:
     motion: TargetMotion = "random_heading"
     north_m: float | None = None
     east_m: float | None = None
-    speed_mps: float = field(default=1.0, metadata=bounds(ge=0))
+    speed_mps: float = field(default=1.0, metadata=bounds(ge=0, le=100))
     heading_deg: float | None = None
     turn_every_steps: int = field(default=20, metadata=bounds(ge=1, le=MAX_TURN_EVERY_STEPS))
     waypoints: tuple[tuple[float, float], ...] = ()

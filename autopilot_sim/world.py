@@ -27,7 +27,7 @@ class WorldConfig:
 
     area: AreaConfig = AreaConfig()
     #: One planner iteration: targets move once per step, K in `turn_every_steps` counts these.
-    step_s: float = field(default=1.0, metadata=bounds(gt=0))
+    step_s: float = field(default=1.0, metadata=bounds(ge=0.001, le=3600))
     targets: tuple[TargetConfig, ...] = ()
     target_count: int = field(default=0, metadata=bounds(ge=0, le=10000))
     target_defaults: TargetConfig = TargetConfig()

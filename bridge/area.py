@@ -3,19 +3,25 @@ sweep it): a rectangle in the fleet's north-east frame."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from bridge.config import bounds
+
+#: How far the area may reach from the fleet's origin (m): the local tangent plane's reach.
+MAX_EXTENT_M = 200_000.0
+_EXTENT = bounds(ge=-MAX_EXTENT_M, le=MAX_EXTENT_M)
 
 
 @dataclass(frozen=True)
 class AreaConfig:
     """The operating area, metres in the fleet's north-east frame."""
 
-    north_min_m: float = -250.0
-    north_max_m: float = 250.0
-    east_min_m: float = -250.0
-    east_max_m: float = 250.0
+    north_min_m: float = field(default=-250.0, metadata=_EXTENT)
+    north_max_m: float = field(default=250.0, metadata=_EXTENT)
+    east_min_m: float = field(default=-250.0, metadata=_EXTENT)
+    east_max_m: float = field(default=250.0, metadata=_EXTENT)
 
     def __post_init__(self) -> None:
         if not (self.north_min_m < self.north_max_m and self.east_min_m < self.east_max_m):

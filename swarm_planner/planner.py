@@ -44,7 +44,7 @@ class BlendConfig:
 class PlannerConfig:
     """The `planner:` section of a scenario."""
 
-    iteration_s: float = field(default=1.0, metadata=bounds(gt=0))
+    iteration_s: float = field(default=1.0, metadata=bounds(ge=0.001, le=3600))
     apso: ApsoConfig = ApsoConfig()
     pattern: PatternConfig = PatternConfig()
     blend: BlendConfig = BlendConfig()

@@ -58,7 +58,9 @@ class FaultEvent:
         """[start, stop) in sim µs; stop is past the run's end when the fault lasts to it."""
         length = self.duration_s if self.duration_s is not None else (BOOT_S if self.kind == "boat_reboot" else None)
         start = int(round(self.at_s * 1e6))
-        return start, (end_us + 1 if length is None else start + int(round(length * 1e6)))
+        if length is None or length * 1e6 > end_us - start:  # to the end (a length of 1e308 s too)
+            return start, end_us + 1
+        return start, start + int(round(length * 1e6))
 
 
 def check_faults(events: tuple[FaultEvent, ...], mode: str, sysids: list[int], duration_s: float,

@@ -19,10 +19,15 @@ import numpy as np
 
 from bridge.area import AreaConfig
 
+#: Cells a coverage grid holds at most: a larger area gets larger cells than asked.
+MAX_COVERAGE_CELLS = 4_000_000
+
 
 class CoverageGrid:
     def __init__(self, area: AreaConfig, cell_m: float) -> None:
         self.area = area
+        area_m2 = (area.north_max_m - area.north_min_m) * (area.east_max_m - area.east_min_m)
+        cell_m = max(cell_m, math.sqrt(area_m2 / MAX_COVERAGE_CELLS))
         self.cell_m = cell_m
         n_n = max(1, math.ceil((area.north_max_m - area.north_min_m) / cell_m))
         n_e = max(1, math.ceil((area.east_max_m - area.east_min_m) / cell_m))

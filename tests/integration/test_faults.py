@@ -11,6 +11,7 @@ import pytest
 
 from autopilot_sim.modes import RoverMode
 from bridge.config import ConfigError, from_dict
+from usv_swarm.faults import FaultEvent
 from usv_swarm.inprocess import Mission, run_mission
 from usv_swarm.mission_config import MissionConfig
 
@@ -47,6 +48,14 @@ def test_the_faults_section_is_checked_naming_the_event(faults, message):
     with pytest.raises((ConfigError, ValueError), match=message.replace("[", r"\[").replace("]", r"\]")
                        .replace("(", r"\(").replace(")", r"\)")):
         _cfg(faults=faults)
+
+
+@pytest.mark.parametrize("duration_s, stop_us", [(2.0, 3_000_000), (9.0, 10_000_000), (10.0, 10_000_001), (1e308, 10_000_001),
+                                               (None, 10_000_001)])
+def test_a_fault_lasting_past_the_run_ends_with_it(duration_s, stop_us):
+    """A fault's window in sim us, [start, stop): one lasting to or past the run's end (10 s
+    here), however long (1e308 s once overflowed), stops just past the end."""
+    assert FaultEvent("gps_loss", at_s=1.0, duration_s=duration_s, boats=(1,)).window_us(10_000_000) == (1_000_000, stop_us)
 
 
 def test_a_per_boat_planner_crash_stops_its_boat_as_rover_does_and_a_restart_brings_it_back(tmp_path):

@@ -92,6 +92,33 @@ def test_any_scenario_tree_validates_or_fails_clearly(tree):
         assert _clear_error(exc), f"{type(exc).__name__}: {str(exc)[:300]}"
 
 
+@pytest.mark.parametrize("path, value", [
+    (("world", "step_s"), 1.797693134862316e302),  # once an OverflowError: an infinite step in us
+    (("world", "step_s"), 1e-300),                 # a zero step: the world's loop would never end
+    (("planner", "iteration_s"), 1e-300),          # likewise the planners'
+    (("planner", "iteration_s"), 1e308),
+    (("world", "sensing", "sensor", "position_sigma_m"), 1e308),  # its square overflows
+    (("world", "sensing", "sensor", "position_sigma_m"), 1e-300),  # a singular covariance
+    (("world", "sensing", "sensor", "latency_s"), 1e308),
+    (("world", "sensing", "sensor", "scan_rate_hz"), 1e-300),
+    (("world", "sensing", "sensor", "radius_m"), 1e308),     # batches carry it as a float32
+    (("world", "sensing", "radius_range_m"), [25.0, 1e308]),
+    (("world", "area", "north_max_m"), 1e9),  # a coverage grid of 20 GiB
+    (("fleet", "epoch_unix_s"), 1e308),
+    (("fleet", "spacing_m"), 1e9),
+    (("world", "target_defaults", "speed_mps"), 1e308),
+])
+def test_values_that_once_crashed_or_hung_a_run_are_refused_naming_the_field(path, value):
+    data = load_yaml_mapping(MISSIONS[0])
+    node = data
+    for key in path[:-1]:  # the sections the value goes in, made if the scenario has none
+        node = node.setdefault(key, {})
+    node[path[-1]] = value
+    with pytest.raises((ConfigError, ValueError)) as err:
+        _validate(data)
+    assert _clear_error(err.value) and path[-1] in str(err.value), str(err.value)
+
+
 @pytest.mark.parametrize("body, message", [
     ("name: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
         f"k{i}: &a{i} [{', '.join(['*a' if i == 0 else f'*a{i - 1}'] * 9)}]\n" for i in range(9)) + "seed: *a8\n",

@@ -99,3 +99,18 @@ def test_mixed_assigns_four_groups_of_five_to_the_four_patterns():
     v = mixed.velocities(np.array(ids), np.zeros((20, 2)) + [[50.0, 50.0]], np.full(20, 10.0), np.full(20, 2.0), 0.0)
     assert np.all(np.linalg.norm(v, axis=1) <= 2.0 + 1e-9)
     assert np.allclose(v[15:], v[15])  # the cluster group heads for one centre together
+
+
+def test_a_coverage_grid_of_a_huge_area_keeps_its_cells_bounded_and_still_counts_coverage():
+    """A 400 km square at 1 m cells would be 1.6e11 cells: the grid takes larger cells, at
+    most MAX_COVERAGE_CELLS, and a sensed disc still covers its share of the area."""
+    from usv_swarm.mission_metrics import MAX_COVERAGE_CELLS, CoverageGrid
+
+    area = AreaConfig(-200_000.0, 200_000.0, -200_000.0, 200_000.0)
+    grid = CoverageGrid(area, 1.0)
+    assert grid.seen.size <= MAX_COVERAGE_CELLS and grid.cell_m >= 200.0
+    grid.mark(np.array([[0.0, 0.0]]), np.array([20_000.0]))
+    share = grid.seen.mean()
+    assert share == pytest.approx(math.pi * 20_000.0 ** 2 / 400_000.0 ** 2, rel=0.05)
+    small = CoverageGrid(AreaConfig(), 2.0)  # the shipped scenarios' areas: cells as asked
+    assert small.cell_m == 2.0 and small.seen.shape == (250, 250)
