@@ -206,8 +206,7 @@ def match_announced(announced_ne_m: np.ndarray, targets_ne_m: np.ndarray, match_
     out = np.full(len(announced_ne_m), -1)
     if len(targets_ne_m) == 0 or len(announced_ne_m) == 0:
         return out
-    d = np.sqrt((targets_ne_m[None, :, 0] - announced_ne_m[:, None, 0]) ** 2
-                + (targets_ne_m[None, :, 1] - announced_ne_m[:, None, 1]) ** 2)
+    d = norm_rows((targets_ne_m[None] - announced_ne_m[:, None]).reshape(-1, 2)).reshape(len(announced_ne_m), -1)
     j = np.argmin(d, axis=1)
     ok = np.isfinite(announced_ne_m).all(axis=1) & (d[np.arange(len(j)), j] < match_m)
     out[ok] = j[ok]

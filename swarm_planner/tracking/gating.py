@@ -58,20 +58,23 @@ def max_eigenvalue_2x2(c: np.ndarray) -> np.ndarray:
 RADIUS_MARGIN = 1.0 + 1e-9
 
 
+def _largest_eigenvalue(c: np.ndarray) -> float:
+    """The largest eigenvalue of any of the 2x2 matrices c (K, 2, 2); 0 for none."""
+    return float(max_eigenvalue_2x2(c).max()) if len(c) else 0.0
+
+
 def gate_radius(threshold: float, ca: np.ndarray, cb: np.ndarray) -> float:
     """A Euclidean radius no gated pair can exceed: sqrt(threshold * largest eigenvalue of
     any S), bounded by the largest eigenvalues of either side. Used to pre-select pairs
     before computing Mahalanobis distances."""
-    lam = lambda c: float(max_eigenvalue_2x2(c).max()) if len(c) else 0.0  # noqa: E731
-    return float(np.sqrt(threshold * (lam(ca) + lam(cb)))) * RADIUS_MARGIN
+    return float(np.sqrt(threshold * (_largest_eigenvalue(ca) + _largest_eigenvalue(cb)))) * RADIUS_MARGIN
 
 
 def gate_radii(threshold: float, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     """Per row of a, a Euclidean radius no gated pair of it can exceed: sqrt(threshold *
     (largest eigenvalue of its covariance + the largest of any of b's)), since |y|^2 <=
     d^2 lambda_max(S) and lambda_max(S) <= lambda_max(ca_i) + lambda_max(cb_j)."""
-    lam_b = float(max_eigenvalue_2x2(cb).max()) if len(cb) else 0.0
-    return np.sqrt(threshold * (max_eigenvalue_2x2(ca) + lam_b)) * RADIUS_MARGIN
+    return np.sqrt(threshold * (max_eigenvalue_2x2(ca) + _largest_eigenvalue(cb))) * RADIUS_MARGIN
 
 
 DENSE_PAIRS = 4096
