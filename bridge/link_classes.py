@@ -59,6 +59,13 @@ def _classes(section, names: tuple[str, ...]) -> list[str]:
     return [n for n in names if getattr(section, n) is not None or any(o.link == n for o in section.overrides)]
 
 
+def _ranged(section, names: tuple[str, ...]) -> bool:
+    """Whether some model of `section` (a class's, or a boat's override) has a range: only
+    then does any link need the distance between its ends."""
+    models = [getattr(section, n) for n in names] + [o.model for o in section.overrides]
+    return any(m is not None and m.comm_range_m > 0 for m in models)
+
+
 @dataclass(frozen=True)
 class MavlinkLinkConfig:
     """The `mavlink_link:` section: every boat's planner-boat MAVLink link, each direction on
@@ -79,6 +86,10 @@ class MavlinkLinkConfig:
     def classes(self) -> list[str]:
         """The accounting classes (`mavlink_up`, `mavlink_down`) that some boat emulates."""
         return [f"mavlink_{d}" for d in _classes(self, MAVLINK_CLASSES)]
+
+    def ranged(self) -> bool:
+        """Whether some boat's link has a range model (needs the boat-station distance)."""
+        return _ranged(self, MAVLINK_CLASSES)
 
 
 @dataclass(frozen=True)
@@ -107,6 +118,10 @@ class DataplaneLinkConfig:
     def classes(self) -> list[str]:
         """The streams that some link emulates."""
         return _classes(self, STREAM_CLASSES)
+
+    def ranged(self) -> bool:
+        """Whether some link has a range model (needs the distances between boats)."""
+        return _ranged(self, STREAM_CLASSES)
 
 
 def with_radio(radio: LinkModel | None, central: bool, mavlink: MavlinkLinkConfig,

@@ -269,8 +269,13 @@ class EmulatedTransport:
             self.released_out += 1
             return
         now = self._now_us()
-        self.outbound.submit(data, now, self._distance_m(), tag=peer)
+        self.outbound.submit(data, now, self._distance_for(self.outbound), tag=peer)
         self._flush(now)
+
+    def _distance_for(self, em: LinkEmulator) -> float | None:
+        """The distance between the ends, asked only for a range model (any other ignores
+        it, and asking costs a position look-up per packet)."""
+        return self._distance_m() if em.model.comm_range_m > 0 else None
 
     def _flush(self, now: int) -> None:
         if self.outbound is not None:
@@ -285,6 +290,7 @@ class EmulatedTransport:
         if self.inbound is None:
             return got
         out = []
+        distance_m = self._distance_for(self.inbound) if got else None  # one position, all of this poll's packets
         for peer, data in got:
             if not data:  # a peer leaving is not a packet
                 forget = getattr(self._split, "forget", None)
@@ -294,7 +300,7 @@ class EmulatedTransport:
                 continue
             for packet in self._split(peer, data):
                 self.offered_in += 1
-                self.inbound.submit(packet, now, self._distance_m(), tag=peer)
+                self.inbound.submit(packet, now, distance_m, tag=peer)
         out.extend(self.inbound.due(now))
         return out
 

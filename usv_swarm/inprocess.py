@@ -60,6 +60,7 @@ class Mission:
         self.mavlink_cfg, dataplane_link = cfg.link_sections()
         self.positions = RadioPositions(dataplane_link.station_ne_m)
         self.emulated_classes = cfg.emulated_classes()
+        self._ranged = cfg.ranged_links()
         self.mavlink_emulators: list[LinkEntry] = []
         self.stream_links: list[StreamLinks] = []
         self.links = [self._link(i) for i in range(len(self.sysids))]
@@ -133,7 +134,7 @@ class Mission:
         return self.boats.snapshot().true_ne_m
 
     def _tick(self, now_us: int) -> None:
-        if self.emulated_classes:  # only range models need where the boats are
+        if self._ranged:  # only range models need where the boats are
             self.positions.record(now_us, self.sysids, self.true_positions())
         self.boats.after_step(now_us)
         if self._oracle:

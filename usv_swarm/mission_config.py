@@ -83,6 +83,12 @@ class MissionConfig:
         mavlink, dataplane = self.link_sections()
         return mavlink.classes() + dataplane.classes()
 
+    def ranged_links(self) -> bool:
+        """Whether some emulated link has a range model: only then are the boats' positions
+        recorded for the links (every other model ignores the distance)."""
+        mavlink, dataplane = self.link_sections()
+        return mavlink.ranged() or dataplane.ranged()
+
     def sysids(self) -> list[int]:
         """The boats' MAVLink system ids: external boats' own, else the simulated fleet's."""
         if self.external:

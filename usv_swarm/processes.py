@@ -314,6 +314,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
                          "(external endpoints and sensed_truth run in process)")
     emulated = bool(cfg.emulated_classes())
+    ranged = cfg.ranged_links()
     mavlink_cfg = cfg.link_sections()[0]
     if any((m := mavlink_cfg.model("up", s)) is not None and m.corrupt_prob > 0
            for s in range(1, len(cfg.fleet.resolved_boats()) + 1)):
@@ -399,7 +400,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             was_settled = settled
             go = {"k": k, "now_us": host.now_us, "published": published, "sync": sync,
                   "frames": {str(s): host.own_link(i).counters.frames_out for i, s in enumerate(boats.sysids)}}
-            if emulated:  # range models in the planner processes need where the boats are
+            if ranged:  # range models in the planner processes need where the boats are
                 go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
             go_pub.put(json.dumps(go).encode())
             collect()

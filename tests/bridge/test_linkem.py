@@ -108,6 +108,47 @@ def test_outages_and_range_cut_the_link():
     assert 1 - len(g2) / 20000 == pytest.approx(0.4, abs=0.02)  # linear: halfway to the range
 
 
+@pytest.mark.parametrize("direction", ["out", "in"])
+def test_an_emulated_transport_asks_the_distance_only_for_a_range_model(direction):
+    """Both directions: a range model gets the distance (beyond the range nothing passes,
+    well inside everything does); any other model never asks (a position look-up per packet
+    that would change nothing)."""
+    def run(model: LinkModel, distance_m: float) -> tuple[int, int]:
+        a, b = InProcessTransport.pair()
+        asked = []
+        em = LinkEmulator(model, RngStreams(1).stream("x"))
+        tx = EmulatedTransport(a, em if direction == "out" else None, em if direction == "in" else None,
+                               lambda: 0, lambda: asked.append(1) or distance_m)
+        for k in range(20):
+            if direction == "out":
+                tx.send(bytes([k + 1]))
+            else:
+                b.send(bytes([k + 1]))
+        got = b.poll() if direction == "out" else tx.poll()
+        return len(got), len(asked)
+
+    assert run(LinkModel(comm_range_m=100.0), 150.0)[0] == 0
+    delivered, asked = run(LinkModel(comm_range_m=100.0), 50.0)
+    assert delivered == 20 and asked > 0
+    assert run(LinkModel(delay_s=0.0, loss="bernoulli", loss_prob=0.0), 150.0) == (20, 0)
+
+
+def test_only_a_range_model_makes_the_links_need_the_boats_positions():
+    from bridge.config import from_dict
+    from usv_swarm.mission_config import MissionConfig
+
+    def ranged(extra: dict) -> bool:
+        return from_dict(MissionConfig, {"fleet": {"count": 2}, **extra}, source="test").ranged_links()
+
+    assert not ranged({})
+    assert not ranged({"radio": {"loss": "bernoulli", "loss_prob": 0.3, "delay_s": 1.0}})
+    assert ranged({"radio": {"comm_range_m": 300.0}})
+    assert ranged({"mode": "per_boat", "dataplane_link": {"overrides": [
+        {"sysid": 2, "link": "tracks", "model": {"comm_range_m": 50.0}}]}})
+    assert ranged({"mavlink_link": {"overrides": [{"sysid": 1, "link": "down", "model": {"comm_range_m": 50.0}}]}})
+    assert not ranged({"mavlink_link": {"up": {"delay_s": 0.5}}, "dataplane_link": {"state": {"loss_prob": 0.5}}})
+
+
 def test_same_seed_same_deliveries_and_another_seed_differs():
     model = LinkModel(delay_s=0.02, jitter="uniform", jitter_s=0.01, loss="bernoulli", loss_prob=0.1,
                       duplicate_prob=0.05, reorder_prob=0.05)
