@@ -14,6 +14,9 @@ import numpy as np
 
 #: Metres per 1e-7 degree of latitude, as in ArduPilot's AP_Math/location.
 LATLON_TO_M = 0.011131884502145034
+#: The poles and the antimeridian, in 1e-7 degrees.
+MAX_LAT_E7 = 900_000_000
+MAX_LON_E7 = 1_800_000_000
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,22 @@ class LocalTangentPlane:
         lat_e7 = self.origin_lat_deg * 1e7 + np.asarray(north_m) / LATLON_TO_M
         lon_e7 = self.origin_lon_deg * 1e7 + np.asarray(east_m) / (LATLON_TO_M * self.lon_scale)
         return lat_e7, lon_e7
+
+    def on_globe(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """The point as ArduPilot's `Location` would hold it after `Location::offset`: a
+        latitude past a pole reflected back over it (`limit_lattitude`, then held to the
+        pole), a longitude past the antimeridian wrapped (`wrap_longitude`, modulo 360
+        degrees here), so any offset a GCS sends has a latitude and longitude that fit the
+        wire's int32 fields. A point already on the globe comes back unchanged."""
+        lat, lon = (float(v) for v in self.ned_to_latlon_e7(north_m, east_m))
+        if abs(lat) <= MAX_LAT_E7 and abs(lon) <= MAX_LON_E7:
+            return north_m, east_m
+        if abs(lat) > MAX_LAT_E7:  # reflected over the pole, held to it if still past
+            lat = math.copysign(max(-MAX_LAT_E7, min(MAX_LAT_E7, 2 * MAX_LAT_E7 - abs(lat))), lat)
+        if abs(lon) > MAX_LON_E7:
+            lon = math.remainder(lon, 2 * MAX_LON_E7)
+        n, e = self.latlon_e7_to_ned(lat, lon)
+        return float(n), float(e)
 
     def latlon_e7_to_ned(self, lat_e7, lon_e7):
         """North and east metres of a position in 1e-7 degrees."""

@@ -73,6 +73,7 @@ class GuidedSetpoints(Service):
                 point = (n + x, e + y)
             else:
                 point = (v.origin_n_m + x, v.origin_e_m + y)
+            point = v.plane.on_globe(*point)  # as a Location holds it: any offset has a lat/lon
         self._guide(mask, point, msg.vx, msg.vy, msg.yaw, msg.yaw_rate, yaw, "SET_POSITION_TARGET_LOCAL_NED")
 
     def _on_global_int(self, port: Port, peer: PeerId, msg: Any) -> None:

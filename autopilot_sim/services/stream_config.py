@@ -21,6 +21,8 @@ from bridge.transport import PeerId
 
 #: The shortest interval anything streams at (50 Hz).
 MIN_INTERVAL_US = 20_000
+#: The longest interval SET_MESSAGE_INTERVAL sets: longer asks get this (GCS_MAVLINK's cap).
+MAX_INTERVAL_US = 60_000_000
 
 
 class StreamConfig(Service):
@@ -61,7 +63,8 @@ class StreamConfig(Service):
             or msgid == M.MAVLINK_MSG_ID_HEARTBEAT
 
     def _set_message_interval(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """param1 the message id, param2 the interval (us; 0 the default rate, -1 off)."""
+        """param1 the message id, param2 the interval (us; 0 the default rate, -1 off,
+        longer than a minute a minute)."""
         msgid, interval_us = int(msg.param1), msg.param2
         if not self._schedulable(msgid):
             return M.MAV_RESULT_DENIED
@@ -70,7 +73,7 @@ class StreamConfig(Service):
         elif interval_us < 0:
             port.overrides_us[msgid] = -1
         else:
-            port.overrides_us[msgid] = int(interval_us)
+            port.overrides_us[msgid] = int(min(interval_us, MAX_INTERVAL_US))
             port.set_due_us(msgid, self._vehicle.now_us)
         self.reschedule(port)
         return M.MAV_RESULT_ACCEPTED
