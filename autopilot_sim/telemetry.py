@@ -349,10 +349,12 @@ def global_position_int_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
 
 
 def local_position_ned_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
+    """From the EKF origin (`send_local_position`: `get_relative_position_NED_origin`), which
+    stays where the boat booted when a GCS moves home."""
     f, i = boats[0].fleet, _boat_index(boats)
-    home_n = np.fromiter((b.home_n_m for b in boats), dtype=float, count=len(boats))
-    home_e = np.fromiter((b.home_e_m for b in boats), dtype=float, count=len(boats))
-    return {"time_boot_ms": now_us // 1000, "x": f.est_n_m[i] - home_n, "y": f.est_e_m[i] - home_e, "z": 0.0,
+    origin_n = np.fromiter((b.origin_n_m for b in boats), dtype=float, count=len(boats))
+    origin_e = np.fromiter((b.origin_e_m for b in boats), dtype=float, count=len(boats))
+    return {"time_boot_ms": now_us // 1000, "x": f.est_n_m[i] - origin_n, "y": f.est_e_m[i] - origin_e, "z": 0.0,
             "vx": f.est_vn_mps[i], "vy": f.est_ve_mps[i], "vz": 0.0}
 
 

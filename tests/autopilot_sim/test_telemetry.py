@@ -320,9 +320,13 @@ def test_home_position_on_request_streamed_by_interval_and_after_set_home(tcp_ri
     guided_armed(rig)
     fly(rig, 5.0, 0.0, 3.0)
     command(rig, M.MAV_CMD_DO_SET_HOME, 1)
-    rig.host.run_for(0.6)
-    home, lp = last(rig, "HOME_POSITION"), last(rig, "LOCAL_POSITION_NED")
-    assert home.y > 10 and abs(home.y - lp.y) < 2 and abs(home.x - lp.x) < 1
+    rig.client.poll()
+    sent = len(rig.client.of_type("LOCAL_POSITION_NED"))
+    rig.host.run_for(1.1)
+    home, lp = last(rig, "HOME_POSITION"), rig.client.of_type("LOCAL_POSITION_NED")[sent]
+    # both from the EKF origin (where the boat booted), which a new home does not move: the
+    # boat, going on east at 3 m/s, is less than a second's way past its new home
+    assert home.y > 10 and 0 <= lp.y - home.y < 3.5 and abs(home.x - lp.x) < 1
 
 
 def test_mission_current_follows_the_mission(tcp_rig):
