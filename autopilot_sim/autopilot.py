@@ -34,6 +34,7 @@ from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
+from autopilot_sim.services.timesync import TimeSync
 from autopilot_sim.services.vehicle import BoatCounters, Service
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import decode_rows
@@ -47,7 +48,8 @@ AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
 _ROUTED: tuple[tuple[str, type[Service]], ...] = (
     ("signing", Signing), ("stream_config", StreamConfig), ("param_protocol", ParamProtocol),
     ("mission_protocol", MissionProtocol), ("commands", CommandService),
-    ("setpoints", GuidedSetpoints), ("file_transfer", FileTransfer), ("gcs_failsafe", GcsFailsafe))
+    ("setpoints", GuidedSetpoints), ("file_transfer", FileTransfer), ("gcs_failsafe", GcsFailsafe),
+    ("timesync", TimeSync))
 
 
 def _routes(tables: Iterable[tuple[str, dict[int, Callable]]]) -> dict[int, tuple[str, Callable]]:
@@ -112,6 +114,7 @@ class RoverAutopilot:
         self.setpoints = GuidedSetpoints(self)
         self.file_transfer = FileTransfer(self, self.param_protocol.ftp_rows, self.mission_protocol.ftp_mission)
         self.gcs_failsafe = GcsFailsafe(self)
+        self.timesync = TimeSync(self)
         self.ekf_failsafe = EkfFailsafe(self)
         self.battery_failsafe = BatteryFailsafeHandler(self, fleet.battery, index)
         if boat.signing_key_hex:

@@ -1,7 +1,8 @@
 """The command protocol of one boat: COMMAND_LONG and COMMAND_INT, each answered by one
 COMMAND_ACK, and SET_MODE, as ArduPilot's `GCS_MAVLINK::handle_command_*`.
 
-A command with a non-finite param1..4 is DENIED and one nobody runs UNSUPPORTED. This service
+A command with a non-finite param1..4 is DENIED (but for DO_REPOSITION, whose NaNs mean "as
+it is") and one nobody runs UNSUPPORTED. This service
 runs the vehicle's own commands (mode, arming, RTL, mission start, speed, home, messages sent
 once on request); other services serve theirs (message intervals, the current mission item),
 each command id routed by the vehicle to the service that serves it. docs/autopilot.md lists
@@ -18,11 +19,25 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim import telemetry
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
+from autopilot_sim.services.guided import GLOBAL_FRAMES  # a command's location, as a setpoint's
 from autopilot_sim.services.vehicle import Service
 from bridge.transport import PeerId
 
 #: COMPONENT_ARM_DISARM param2 that skips the pre-arm checks.
 FORCE_ARM_MAGIC = 21196
+#: Commands whose NaN parameters have a meaning of their own (DO_REPOSITION: "unchanged").
+NAN_MEANS_UNCHANGED = frozenset({M.MAV_CMD_DO_REPOSITION})
+RELATIVE_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+TERRAIN_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+#: The highest and lowest altitude a command's location may have (m; `Location` limit).
+MAX_ALT_M = 83_000.0
+
+
+def _location(lat_e7: float, lon_e7: float, alt_m: float) -> bool:
+    """Whether a command's location is one (`location_from_command_t`): a latitude and
+    longitude on the globe, a finite altitude within `MAX_ALT_M`."""
+    return all(math.isfinite(x) for x in (lat_e7, lon_e7, alt_m)) and abs(lat_e7) <= 9e8 \
+        and abs(lon_e7) <= 1.8e9 and abs(alt_m) <= MAX_ALT_M
 
 
 def _result(ok: bool) -> int:
@@ -40,17 +55,19 @@ class CommandService(Service):
     def _on_command(self, port: Port, peer: PeerId, msg: Any) -> None:
         v = self._vehicle
         v.counters.commands += 1
-        if all(math.isfinite(p) for p in (msg.param1, msg.param2, msg.param3, msg.param4)):
+        if msg.command in NAN_MEANS_UNCHANGED or all(math.isfinite(p) for p in (msg.param1, msg.param2,
+                                                                                 msg.param3, msg.param4)):
             result = v.run_command(port, peer, msg)
         else:
             result = M.MAV_RESULT_DENIED
         v.ack(port, peer, msg, msg.command, result)
 
     def _set_mode(self, base_mode: float, custom_mode: float) -> int:
-        """A mode change asked with the custom-mode flag in `base_mode`; UNSUPPORTED without."""
+        """A mode change asked with the custom-mode flag in `base_mode`; DENIED without
+        (`_set_mode_common`)."""
         if int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return _result(self._vehicle.set_mode(int(custom_mode)))
-        return M.MAV_RESULT_UNSUPPORTED
+        return M.MAV_RESULT_DENIED
 
     def _do_set_mode(self, port: Port, peer: PeerId, msg: Any) -> int:
         return self._set_mode(msg.param1, msg.param2)
@@ -87,20 +104,61 @@ class CommandService(Service):
         return M.MAV_RESULT_ACCEPTED
 
     def _set_home(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """param1 1: home where the boat is; else at latitude/longitude (COMMAND_LONG
-        param5/6 in degrees, COMMAND_INT x/y in degrees * 1e7). HOME_POSITION on every link."""
+        """As `handle_command_do_set_home`: param1 1, or latitude and longitude both 0, put
+        home where the boat is (FAILED without a position); param1 0 at the location given
+        (COMMAND_LONG param5/6 in degrees and param7 AMSL, COMMAND_INT x/y in degrees * 1e7
+        and z in its frame: AMSL, or above home; DENIED outside the GLOBAL frames or off the
+        globe, FAILED above terrain, which a boat has no data of); any other param1 FAILED.
+        HOME_POSITION follows on every link."""
         v = self._vehicle
-        if msg.param1 == 1.0:
+        is_int = msg.get_type() == "COMMAND_INT"
+        lat_e7 = msg.x if is_int else msg.param5 * 1e7
+        lon_e7 = msg.y if is_int else msg.param6 * 1e7
+        if msg.param1 == 1.0 or (lat_e7 == 0 and lon_e7 == 0):
+            if not v.position_ready():
+                return M.MAV_RESULT_FAILED
             v.home_n_m, v.home_e_m = v.estimate_ne()
+            v.home_alt_mm = int(round(v.plane.origin_alt_m * 1000))  # the boat is on the water
+        elif msg.param1 != 0.0:
+            return M.MAV_RESULT_FAILED
         else:
-            is_int = msg.get_type() == "COMMAND_INT"
-            lat_e7 = msg.x if is_int else msg.param5 * 1e7
-            lon_e7 = msg.y if is_int else msg.param6 * 1e7
-            if not (math.isfinite(lat_e7) and math.isfinite(lon_e7)) or abs(lat_e7) > 9e8 or abs(lon_e7) > 1.8e9:
+            frame = msg.frame if is_int else M.MAV_FRAME_GLOBAL
+            alt_m = msg.z if is_int else msg.param7
+            if frame not in GLOBAL_FRAMES or not _location(lat_e7, lon_e7, alt_m):
                 return M.MAV_RESULT_DENIED
+            if frame in TERRAIN_FRAMES:
+                return M.MAV_RESULT_FAILED
             n, e = v.plane.latlon_e7_to_ned(lat_e7, lon_e7)
             v.home_n_m, v.home_e_m = float(n), float(e)
+            v.home_alt_mm = int(round(alt_m * 1000)) + (v.home_alt_mm if frame in RELATIVE_FRAMES else 0)
         v.broadcast(v.message(M.MAVLINK_MSG_ID_HOME_POSITION))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _reposition(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """`handle_command_int_do_reposition` (QGroundControl's "go to location"): drive to
+        x/y (degrees * 1e7) in GUIDED, switching to it when param2 has
+        MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (DENIED outside GUIDED without), at ground speed
+        param1 when positive (FAILED where GUIDED has no speed to set: a heading, turn-rate
+        or stop target); yaw (param4) is not Rover's to hold. COMMAND_LONG carries no frame:
+        COMMAND_INT_ONLY."""
+        if msg.get_type() != "COMMAND_INT":
+            return M.MAV_RESULT_COMMAND_INT_ONLY
+        v = self._vehicle
+        change_mode = math.isfinite(msg.param2) and int(msg.param2) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+        guided = v.mode == RoverMode.GUIDED
+        if not guided and not change_mode:
+            return M.MAV_RESULT_DENIED
+        if (msg.x == 0 and msg.y == 0) or msg.frame not in GLOBAL_FRAMES or not _location(msg.x, msg.y, msg.z):
+            return M.MAV_RESULT_DENIED
+        if not guided and not v.set_mode(RoverMode.GUIDED):
+            return M.MAV_RESULT_FAILED
+        if math.isfinite(msg.param1) and msg.param1 > 0:
+            if v.desired_location_ne() is None:  # ModeGuided::set_desired_speed: only to a point
+                return M.MAV_RESULT_FAILED
+            v.set_nav_speed(min(msg.param1, v.max_speed_mps))
+        if not v.position_ready():
+            return M.MAV_RESULT_FAILED
+        v.guide_to_location(*v.plane.latlon_e7_to_ned(msg.x, msg.y))
         return M.MAV_RESULT_ACCEPTED
 
     def _request_message(self, port: Port, peer: PeerId, msg: Any) -> int:
@@ -108,14 +166,18 @@ class CommandService(Service):
         return self._send_once(port, peer, int(msg.param1))
 
     def _request_autopilot_capabilities(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """AUTOPILOT_VERSION when param1 is 1 (the "request"); anything else FAILED."""
+        if msg.param1 != 1.0:
+            return M.MAV_RESULT_FAILED
         return self._send_once(port, peer, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
 
     def _get_home_position(self, port: Port, peer: PeerId, msg: Any) -> int:
         return self._send_once(port, peer, M.MAVLINK_MSG_ID_HOME_POSITION)
 
     def _send_once(self, port: Port, peer: PeerId, msgid: int) -> int:
+        """`msgid` once to the sender; FAILED for a message this boat does not know."""
         if msgid not in telemetry.BUILDERS:
-            return M.MAV_RESULT_DENIED
+            return M.MAV_RESULT_FAILED
         v = self._vehicle
         msg = v.message(msgid)
         if msg is not None:
@@ -133,4 +195,5 @@ class CommandService(Service):
                 M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,
                 M.MAV_CMD_MISSION_START: _mission_start,
                 M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
-                M.MAV_CMD_DO_SET_HOME: _set_home}
+                M.MAV_CMD_DO_SET_HOME: _set_home,
+                M.MAV_CMD_DO_REPOSITION: _reposition}

@@ -84,6 +84,9 @@ class Vehicle(Protocol):
     def estimate_ne(self) -> tuple[float, float]:
         """The position estimate."""
 
+    def desired_location_ne(self) -> tuple[float, float] | None:
+        """Where the mode drives to (a waypoint or loiter point); None without one."""
+
     @property
     def yaw_rad(self) -> float:
         """Heading, rad from north, clockwise."""

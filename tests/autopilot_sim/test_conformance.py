@@ -67,7 +67,7 @@ def test_mode_and_arm_acks_and_heartbeat_flags(rig):
     assert last(rig, "HEARTBEAT").system_status == M.MAV_STATE_STANDBY  # HOLD
     assert set_mode(rig, 99).result == M.MAV_RESULT_FAILED
     assert "No such mode 99" in texts(rig)
-    assert command(rig, M.MAV_CMD_DO_SET_MODE, 0, 15).result == M.MAV_RESULT_UNSUPPORTED
+    assert command(rig, M.MAV_CMD_DO_SET_MODE, 0, 15).result == M.MAV_RESULT_DENIED  # no custom-mode flag
     assert command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
     assert command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 7).result == M.MAV_RESULT_UNSUPPORTED
     assert command(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == M.MAV_RESULT_UNSUPPORTED

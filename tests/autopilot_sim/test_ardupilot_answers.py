@@ -1,0 +1,127 @@
+"""What a ground station hears back from a boat, as ArduPilot Rover answers it: TIMESYNC
+(`GCS_MAVLINK::handle_timesync`), QGroundControl's "go to location" (DO_REPOSITION,
+`handle_command_int_do_reposition`), DO_SET_HOME (`handle_command_do_set_home`) and the
+results of requests for messages, over real sockets."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from tests.autopilot_sim.helpers import arm, command, last, set_mode, velocity
+from tests.mavclient import run_until
+
+GLOBAL_INT = M.MAV_FRAME_GLOBAL_INT
+CHANGE_MODE = M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+
+
+def command_int(rig, cmd: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0, frame=GLOBAL_INT):
+    """Send COMMAND_INT and return its COMMAND_ACK (or None)."""
+    c = rig.client
+    before = len(c.of_type("COMMAND_ACK"))
+    c.send(c.mav.command_int_encode(1, 1, frame, cmd, 0, 0, p1, p2, p3, p4, x, y, z))
+    run_until(rig.host, [c], lambda: len(c.of_type("COMMAND_ACK")) > before, 2.0)
+    acks = c.of_type("COMMAND_ACK")[before:]
+    return acks[0] if acks else None
+
+
+def here(rig):
+    rig.host.run_for(0.3)
+    return last(rig, "GLOBAL_POSITION_INT")
+
+
+def test_timesync_is_echoed_with_the_boats_time_in_nanoseconds(rig):
+    c = rig.client
+    rig.host.run_for(2.0)
+    c.send(c.mav.timesync_encode(0, 123456789))
+    c.send(c.mav.timesync_encode(55, 987654321))  # a reply to a request the boat never sent
+    run_until(rig.host, [c], lambda: c.of_type("TIMESYNC"), 1.0)
+    rig.host.run_for(0.2)
+    c.poll()
+    replies = c.of_type("TIMESYNC")
+    assert [r.ts1 for r in replies] == [123456789]
+    assert abs(replies[0].tc1 - 2_000_000_000) <= 50_000_000  # ~2 s since boot, in ns
+
+
+def test_reposition_is_qgcs_go_to_location(rig):
+    """QGroundControl sends DO_REPOSITION as COMMAND_INT, speed -1 and yaw NaN; Rover denies it
+    outside GUIDED unless asked to change mode, then drives to the point."""
+    pos = here(rig)
+    lat, lon = pos.lat + 2000, pos.lon  # about 22 m north
+    ack = command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, 0.0)
+    assert ack.result == M.MAV_RESULT_DENIED and last(rig, "HEARTBEAT").custom_mode == 0
+    assert command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, CHANGE_MODE, 0, math.nan, 0, 0).result == M.MAV_RESULT_DENIED
+    assert command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, CHANGE_MODE, 0, math.nan, lat, lon,
+                       frame=M.MAV_FRAME_LOCAL_NED).result == M.MAV_RESULT_DENIED
+    assert command(rig, M.MAV_CMD_DO_REPOSITION, -1, CHANGE_MODE, 0, 0, lat / 1e7, lon / 1e7).result \
+        == M.MAV_RESULT_COMMAND_INT_ONLY
+    ack = command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, CHANGE_MODE, 0, math.nan, lat, lon, 0.0)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(1.1)
+    assert last(rig, "HEARTBEAT").custom_mode == 15
+    target = last(rig, "POSITION_TARGET_GLOBAL_INT")
+    assert abs(target.lat_int - lat) <= 1 and abs(target.lon_int - lon) <= 1
+    assert arm(rig).result == M.MAV_RESULT_ACCEPTED
+    c = rig.client
+    assert run_until(rig.host, [c], lambda: abs(last(rig, "GLOBAL_POSITION_INT").lat - lat) < 300, 30.0)
+
+
+def test_reposition_speed_needs_a_point_to_drive_to(rig):
+    """`ModeGuided::set_desired_speed` has no speed to set under a velocity target: FAILED."""
+    pos = here(rig)
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    velocity(rig, 1.0, 0.0)
+    rig.host.run_for(0.2)
+    ack = command_int(rig, M.MAV_CMD_DO_REPOSITION, 1.5, 0, 0, math.nan, pos.lat + 2000, pos.lon)
+    assert ack.result == M.MAV_RESULT_FAILED
+    assert command_int(rig, M.MAV_CMD_DO_REPOSITION, math.nan, 0, 0, math.nan, pos.lat + 2000,
+                       pos.lon).result == M.MAV_RESULT_ACCEPTED  # no speed asked: to the point
+    assert command_int(rig, M.MAV_CMD_DO_REPOSITION, 1.5, 0, 0, math.nan, pos.lat + 4000,
+                       pos.lon).result == M.MAV_RESULT_ACCEPTED  # now it has one
+
+
+def _home(rig):
+    assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(0.1)
+    return last(rig, "HOME_POSITION")
+
+
+def test_set_home_as_rover_takes_it(rig):
+    pos = here(rig)
+    home0 = _home(rig)
+    lat, lon = pos.lat + 10_000, pos.lon - 10_000
+    # COMMAND_LONG: degrees, altitude AMSL
+    assert command(rig, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, lat / 1e7, lon / 1e7, 612.5).result == M.MAV_RESULT_ACCEPTED
+    home = _home(rig)  # within a float32's precision of the degrees sent (4e-6 degrees)
+    assert (abs(home.latitude - lat) <= 80, abs(home.longitude - lon) <= 80, home.altitude) == (True, True, 612_500)
+    # COMMAND_INT, relative altitude: above the home there is
+    assert command_int(rig, M.MAV_CMD_DO_SET_HOME, 0, x=lat, y=lon, z=-2.5,
+                       frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT).result == M.MAV_RESULT_ACCEPTED
+    assert _home(rig).altitude == 610_000
+    # latitude and longitude 0 (Null Island) mean "where the boat is", whatever param1 says
+    assert command(rig, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0.0, 0.0, 0.0).result == M.MAV_RESULT_ACCEPTED
+    home = _home(rig)
+    assert (abs(home.latitude - pos.lat) < 50, abs(home.longitude - pos.lon) < 50) == (True, True)
+    assert home.altitude == home0.altitude
+    refused = [command(rig, M.MAV_CMD_DO_SET_HOME, 2, 0, 0, 0, lat / 1e7, lon / 1e7, 0.0).result,
+               command_int(rig, M.MAV_CMD_DO_SET_HOME, 0, x=lat, y=lon, frame=M.MAV_FRAME_LOCAL_NED).result,
+               command(rig, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, lat / 1e7, lon / 1e7, math.nan).result,
+               command(rig, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 95.0, lon / 1e7, 0.0).result]
+    assert refused == [M.MAV_RESULT_FAILED, M.MAV_RESULT_DENIED, M.MAV_RESULT_DENIED, M.MAV_RESULT_DENIED]
+    assert abs(_home(rig).latitude - pos.lat) < 50  # none of them moved it
+
+
+@pytest.mark.parametrize("request_id, param1, result", [
+    (M.MAV_CMD_REQUEST_MESSAGE, 9999, M.MAV_RESULT_FAILED),  # a message the boat does not know
+    (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, M.MAV_RESULT_FAILED),
+    (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, M.MAV_RESULT_ACCEPTED)])
+def test_requests_for_messages_answer_as_gcs_mavlink(rig, request_id, param1, result):
+    c = rig.client
+    before = len(c.of_type("AUTOPILOT_VERSION"))
+    assert command(rig, request_id, param1).result == result
+    rig.host.run_for(0.1)
+    c.poll()
+    sent = len(c.of_type("AUTOPILOT_VERSION")) - before
+    assert sent == (1 if request_id == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and result == M.MAV_RESULT_ACCEPTED else 0)
