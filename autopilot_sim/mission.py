@@ -47,7 +47,9 @@ class Mission:
             return M.MISSION_STATE_NO_MISSION
         if self.current_seq >= len(self.items):
             return M.MISSION_STATE_COMPLETE
-        return M.MISSION_STATE_ACTIVE if mode == RoverMode.AUTO else M.MISSION_STATE_PAUSED
+        # AUTO runs the mission; leaving AUTO stops it (ModeAuto::_exit): NOT_STARTED, as
+        # GCS_MAVLINK::mission_state reports a stopped mission (it never reports PAUSED)
+        return M.MISSION_STATE_ACTIVE if mode == RoverMode.AUTO else M.MISSION_STATE_NOT_STARTED
 
 
 NAV_COMMANDS = frozenset({M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_RETURN_TO_LAUNCH,

@@ -8,6 +8,15 @@ then the upload is cancelled (MISSION_ACK OPERATION_CANCELLED). Download: MISSIO
 Only `MAV_MISSION_TYPE_MISSION` is stored; fence and rally lists are reported empty and
 uploads of them refused with MAV_MISSION_UNSUPPORTED. Legacy MISSION_ITEM / MISSION_REQUEST
 (float degrees) are served as their _INT twins.
+
+While an upload runs, another GCS's MISSION_COUNT and any download are DENIED, a
+MISSION_CLEAR_ALL is an ERROR (the upload goes on), an item out of sequence is
+INVALID_SEQUENCE (the item asked for is still awaited); an item with no upload running is an
+ERROR. A waypoint or loiter item off the globe is INVALID_PARAM5_X / PARAM6_Y. An item sent
+with `current` 2 is a guided "fly to" (MAVProxy's `guided`, QGroundControl's fallback): in
+GUIDED the boat drives there (MISSION_ACK ACCEPTED), otherwise MAV_MISSION_ERROR; `current` 3
+(change altitude) is accepted and means nothing to a boat (`handle_mission_item`,
+`GCS_MAVLINK_Rover::handle_guided_request`).
 """
 
 from __future__ import annotations
@@ -18,8 +27,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from autopilot_sim.mission import MissionItem
+from autopilot_sim.mission import NAV_COMMANDS, MissionItem
+from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
+from autopilot_sim.services.guided import GLOBAL_FRAMES
 from autopilot_sim.services.vehicle import Service, Vehicle
 from autopilot_sim.update_schedule import NEVER_US
 from bridge.transport import PeerId
@@ -115,10 +126,23 @@ class MissionProtocol(Service):
         self._vehicle.send(port, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                                result, mtype), peer)
 
+    def _uploading(self, port: Port, peer: PeerId, msg: Any, result: int) -> bool:
+        """Whether an upload runs (from anyone but `msg`'s sender, for a MISSION_COUNT); if
+        so `msg` is answered `result`."""
+        up = self.upload
+        if up is None:
+            return False
+        if msg.get_type() == "MISSION_COUNT" and (up.sysid, up.compid) == (msg.get_srcSystem(), msg.get_srcComponent()):
+            return False  # the uploader starts again
+        self._ack(port, peer, msg, result)
+        return True
+
     def _on_mission_count(self, port: Port, peer: PeerId, msg: Any) -> None:
         mtype = getattr(msg, "mission_type", 0)
         if mtype != M.MAV_MISSION_TYPE_MISSION:
             self._ack(port, peer, msg, M.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if self._uploading(port, peer, msg, M.MAV_MISSION_DENIED):
             return
         if msg.count == 0:
             self._vehicle.mission.clear()
@@ -131,26 +155,60 @@ class MissionProtocol(Service):
                              msg.count, [], self._vehicle.now_us + REQUEST_RETRY_US)
         self._request_item(self.upload)
 
+    @staticmethod
+    def _refusal(msg: Any) -> int | None:
+        """Why an item cannot be stored (`mavlink_int_to_mission_cmd`), None if it can: a
+        non-finite value, or a waypoint's or loiter point's latitude/longitude off the globe
+        (a legacy MISSION_ITEM's degrees past int32 after * 1e7 included)."""
+        if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)):
+            return M.MAV_MISSION_INVALID
+        item = item_from_message(msg)
+        if item.command in NAV_COMMANDS and item.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if abs(item.x) > 900_000_000:
+                return M.MAV_MISSION_INVALID_PARAM5_X
+            if abs(item.y) > 1_800_000_000:
+                return M.MAV_MISSION_INVALID_PARAM6_Y
+        if not -(1 << 31) <= item.x < 1 << 31:
+            return M.MAV_MISSION_INVALID_PARAM5_X
+        if not -(1 << 31) <= item.y < 1 << 31:
+            return M.MAV_MISSION_INVALID_PARAM6_Y
+        return None
+
+    def _guided_request(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """An item with `current` 2: a place to drive to now, in GUIDED only."""
+        v = self._vehicle
+        refusal = self._refusal(msg)
+        if refusal is None and msg.frame not in GLOBAL_FRAMES:
+            refusal = M.MAV_MISSION_UNSUPPORTED_FRAME
+        if refusal is None and not (v.mode == RoverMode.GUIDED and v.position_ready()):
+            refusal = M.MAV_MISSION_ERROR
+        if refusal is None:
+            item = item_from_message(msg)
+            v.guide_to_location(*(float(c) for c in v.plane.latlon_e7_to_ned(item.x, item.y)))
+        self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED if refusal is None else refusal)
+
     def _on_mission_item_int(self, port: Port, peer: PeerId, msg: Any) -> None:
+        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+            return
+        if msg.current == 2:
+            self._guided_request(port, peer, msg)
+            return
+        if msg.current == 3:  # change altitude: a boat has none to change
+            self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
+            return
         up = self.upload
-        if up is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+        if up is None:
+            self._ack(port, peer, msg, M.MAV_MISSION_ERROR)
             return
         if msg.seq != len(up.items):
-            self._request_item(up)
+            self._ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE)
             return
-        if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4,
-                                              msg.x, msg.y, msg.z)):
-            self._ack(port, peer, msg, M.MAV_MISSION_INVALID)
+        refusal = self._refusal(msg)
+        if refusal is not None:
+            self._ack(port, peer, msg, refusal)
             self.upload = None
             return
         item = item_from_message(msg)
-        if not (-(1 << 31) <= item.x < 1 << 31 and -(1 << 31) <= item.y < 1 << 31):
-            # a legacy MISSION_ITEM's degrees past int32 after * 1e7: refused, as ArduPilot
-            # refuses coordinates out of range, before it could break every download
-            self._ack(port, peer, msg, M.MAV_MISSION_INVALID_PARAM6_Y
-                      if -(1 << 31) <= item.x < 1 << 31 else M.MAV_MISSION_INVALID_PARAM5_X)
-            self.upload = None
-            return
         up.items.append(item)
         up.retries = 0
         if len(up.items) < up.count:
@@ -160,15 +218,20 @@ class MissionProtocol(Service):
         mission.items = up.items
         self.upload = None
         mission.current_seq = min(1, len(up.items) - 1) if len(up.items) > 1 else 0
+        self._vehicle.send(port, M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, b"Flight plan received"), peer)
         self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
 
     def _on_mission_request_list(self, port: Port, peer: PeerId, msg: Any) -> None:
+        if self._uploading(port, peer, msg, M.MAV_MISSION_DENIED):
+            return
         mtype = getattr(msg, "mission_type", 0)
         count = len(self._vehicle.mission.items) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
         self._vehicle.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                                  count, mtype), peer)
 
     def _on_mission_request_int(self, port: Port, peer: PeerId, msg: Any) -> None:
+        if self._uploading(port, peer, msg, M.MAV_MISSION_DENIED):
+            return
         mission = self._vehicle.mission
         items = mission.items
         if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
@@ -183,6 +246,8 @@ class MissionProtocol(Service):
     def _on_mission_clear_all(self, port: Port, peer: PeerId, msg: Any) -> None:
         mtype = getattr(msg, "mission_type", 0)
         if mtype == M.MAV_MISSION_TYPE_MISSION:
+            if self._uploading(port, peer, msg, M.MAV_MISSION_ERROR):
+                return
             self._vehicle.mission.clear()
         self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED, mtype)
 

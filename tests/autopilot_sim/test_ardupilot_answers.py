@@ -1,7 +1,8 @@
 """What a ground station hears back from a boat, as ArduPilot Rover answers it: TIMESYNC
 (`GCS_MAVLINK::handle_timesync`), QGroundControl's "go to location" (DO_REPOSITION,
-`handle_command_int_do_reposition`), DO_SET_HOME (`handle_command_do_set_home`) and the
-results of requests for messages, over real sockets."""
+`handle_command_int_do_reposition`), DO_SET_HOME (`handle_command_do_set_home`), the
+results of requests for messages, guided "fly to" items and an upload kept from other hands
+(`MissionItemProtocol`), over real sockets."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from tests.autopilot_sim.helpers import arm, command, last, set_mode, velocity
+from tests.autopilot_sim.helpers import arm, command, last, set_mode, texts, velocity
 from tests.mavclient import run_until
 
 GLOBAL_INT = M.MAV_FRAME_GLOBAL_INT
@@ -125,3 +126,65 @@ def test_requests_for_messages_answer_as_gcs_mavlink(rig, request_id, param1, re
     c.poll()
     sent = len(c.of_type("AUTOPILOT_VERSION")) - before
     assert sent == (1 if request_id == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and result == M.MAV_RESULT_ACCEPTED else 0)
+
+
+def _item(c, seq: int, lat: int, lon: int, current: int = 0, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+          command=M.MAV_CMD_NAV_WAYPOINT):
+    return c.mav.mission_item_int_encode(1, 1, seq, frame, command, current, 1, 0, 0, 0, 0, lat, lon, 0, 0)
+
+
+def _acks(rig, before: int) -> list[int]:
+    rig.host.run_for(0.2)
+    rig.client.poll()
+    return [a.type for a in rig.client.of_type("MISSION_ACK")[before:]]
+
+
+def test_a_guided_fly_to_item_drives_there_in_guided_only(rig):
+    """MAVProxy's `guided` and QGroundControl's fallback: MISSION_ITEM_INT with current 2."""
+    c = rig.client
+    pos = here(rig)
+    lat, lon = pos.lat + 3000, pos.lon
+    c.send(_item(c, 0, lat, lon, current=2))
+    assert _acks(rig, 0) == [M.MAV_MISSION_ERROR]  # MANUAL: not in GUIDED
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED
+    for bad in (_item(c, 0, lat, lon, current=2, frame=M.MAV_FRAME_LOCAL_NED), _item(c, 0, 950_000_000, lon, current=2)):
+        c.send(bad)
+    c.send(_item(c, 0, lat, lon, current=3))  # change altitude: nothing to change on a boat
+    c.send(_item(c, 0, lat, lon, current=2))
+    assert _acks(rig, 1) == [M.MAV_MISSION_UNSUPPORTED_FRAME, M.MAV_MISSION_INVALID_PARAM5_X,
+                             M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_ACCEPTED]
+    rig.host.run_for(1.1)
+    target = last(rig, "POSITION_TARGET_GLOBAL_INT")
+    assert abs(target.lat_int - lat) <= 1 and abs(target.lon_int - lon) <= 1
+    c.send(c.mav.mission_request_list_encode(1, 1, 0))
+    run_until(rig.host, [c], lambda: c.of_type("MISSION_COUNT"), 1.0)
+    assert c.of_type("MISSION_COUNT")[-1].count == 0  # the stored mission is not touched
+
+
+def test_an_upload_in_progress_is_kept_from_other_hands(rig):
+    """MissionItemProtocol: another GCS's count and any download DENIED, a clear-all an
+    ERROR, an item out of sequence INVALID_SEQUENCE; the upload goes on and completes."""
+    c = rig.client
+    pos = here(rig)
+    c.send(c.mav.mission_item_int_encode(1, 1, 0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                                         pos.lat, pos.lon, 0, 0))
+    assert _acks(rig, 0) == [M.MAV_MISSION_ERROR]  # no upload running
+    c.send(c.mav.mission_count_encode(1, 1, 2, 0))
+    rig.host.run_for(0.1)
+    other = c.mav.srcSystem
+    c.mav.srcSystem = 250  # a second ground station on the same link
+    c.send(c.mav.mission_count_encode(1, 1, 5, 0))
+    c.mav.srcSystem = other
+    c.send(c.mav.mission_request_list_encode(1, 1, 0))
+    c.send(c.mav.mission_clear_all_encode(1, 1, 0))
+    c.send(_item(c, 1, pos.lat, pos.lon))
+    c.send(_item(c, 0, 2_140_000_000, pos.lon))  # latitude 214 degrees
+    assert _acks(rig, 1) == [M.MAV_MISSION_DENIED, M.MAV_MISSION_DENIED, M.MAV_MISSION_ERROR,
+                             M.MAV_MISSION_INVALID_SEQUENCE, M.MAV_MISSION_INVALID_PARAM5_X]
+    c.send(c.mav.mission_count_encode(1, 1, 2, 0))  # the refused item ended it: start again
+    rig.host.run_for(0.1)
+    c.send(_item(c, 0, pos.lat, pos.lon))
+    rig.host.run_for(0.1)
+    c.send(_item(c, 1, pos.lat + 1000, pos.lon))
+    assert _acks(rig, 6) == [M.MAV_MISSION_ACCEPTED]
+    assert "Flight plan received" in texts(rig)

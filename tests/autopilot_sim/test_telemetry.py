@@ -334,7 +334,7 @@ def test_mission_current_follows_the_mission(tcp_rig):
     assert upload_mission(rig, [(15, 0), (15, 15)]) == M.MAV_MISSION_ACCEPTED
     rig.host.run_for(1.1)
     mc = last(rig, "MISSION_CURRENT")
-    assert (mc.seq, mc.total, mc.mission_state, mc.mission_mode) == (1, 2, M.MISSION_STATE_PAUSED, 0)
+    assert (mc.seq, mc.total, mc.mission_state, mc.mission_mode) == (1, 2, M.MISSION_STATE_NOT_STARTED, 0)
     assert arm(rig).result == M.MAV_RESULT_ACCEPTED and set_mode(rig, 10).result == M.MAV_RESULT_ACCEPTED
     rig.host.run_for(1.1)
     mc = last(rig, "MISSION_CURRENT")
