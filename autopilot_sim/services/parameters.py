@@ -23,6 +23,8 @@ from bridge.transport import PeerId
 #: PARAM_VALUEs of requested lists sent per link per loop tick (500/s at 50 Hz: one client's
 #: 75-value list in 0.16 s).
 PARAM_LIST_PER_TICK = 10
+#: PARAM_VALUE's param_index in replies to a set or to a read by name (-1 as uint16).
+NO_INDEX = 0xFFFF
 
 
 class ParamProtocol(Service):
@@ -98,12 +100,14 @@ class ParamProtocol(Service):
         return [ParamRow(p.listed_name(s), s.mav_type, p.get(s.name), p.default(s.name))
                 for s in p.specs()]
 
-    def _value(self, spec: ParamSpec, asked_name: str | None = None) -> Any:
-        """PARAM_VALUE of `spec`, named as asked (either spelling) or as listed."""
+    def _value(self, spec: ParamSpec, asked_name: str | None = None, index: int | None = None) -> Any:
+        """PARAM_VALUE of `spec`, named as asked (either spelling) or as listed, with `index`
+        (None: its place in the list; `NO_INDEX` for a reply to a set or to a read by name,
+        as GCS_Param.cpp sends them)."""
         p = self._vehicle.params
         name = asked_name or p.listed_name(spec)
         return M.MAVLink_param_value_message(name.encode(), p.get(spec.name), spec.mav_type,
-                                             len(p), p.index_of(spec))
+                                             len(p), p.index_of(spec) if index is None else index)
 
     def _on_param_request_list(self, port: Port, peer: PeerId, msg: Any) -> None:
         """Start streaming the list to `peer`, or restart it, as ArduPilot's
@@ -111,15 +115,17 @@ class ParamProtocol(Service):
         self._lists.setdefault(port, {})[peer] = 0
 
     def _on_param_request_read(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """By index (param_index >= 0), or by name (-1); any other index names nothing."""
         p = self._vehicle.params
         if msg.param_index >= 0:
-            spec = p.at(msg.param_index)
-            asked = None
-        else:
+            spec, asked, index = p.at(msg.param_index), None, None
+        elif msg.param_index == -1:
             asked = _param_id(msg)
-            spec = p.spec(asked)
+            spec, index = p.spec(asked), NO_INDEX
+        else:
+            return
         if spec is not None:
-            self._vehicle.send(port, self._value(spec, asked), peer)
+            self._vehicle.send(port, self._value(spec, asked, index), peer)
 
     def _on_param_set(self, port: Port, peer: PeerId, msg: Any) -> None:
         v = self._vehicle
@@ -133,14 +139,14 @@ class ParamProtocol(Service):
             # ArduPilot's reply to a set it denies (GCS_Param.cpp): a warning and the
             # unchanged value to the sender, so its ground station shows nothing changed.
             v.send_text(M.MAV_SEVERITY_WARNING, f"Param write denied ({name}): {why}")
-            v.send(port, self._value(spec, name), peer)
+            v.send(port, self._value(spec, name, NO_INDEX), peer)
             return
         self.store(name, msg.param_value)
         v.apply_params()
         if self.on_saved is not None:
             self.on_saved(spec.name, v.params.get(spec.name))
         # ArduPilot announces a changed value on every link.
-        v.broadcast(self._value(spec, name))
+        v.broadcast(self._value(spec, name, NO_INDEX))
 
 
     HANDLERS = {M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,

@@ -63,34 +63,36 @@ class StreamConfig(Service):
             or msgid == M.MAVLINK_MSG_ID_HEARTBEAT
 
     def _set_message_interval(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """param1 the message id, param2 the interval (us; 0 the default rate, -1 off,
-        longer than a minute a minute)."""
+        """As `GCS_MAVLINK::set_message_interval`: param1 the message id, param2 the interval
+        (us; 0 the default rate, -1 off, other negatives DENIED; whole milliseconds, at
+        least 1 ms and at most a minute), param3 (a response target) must be 0."""
         msgid, interval_us = int(msg.param1), msg.param2
-        if not self._schedulable(msgid):
+        if msg.param3 != 0 or not self._schedulable(msgid) or (interval_us < 0 and interval_us != -1):
             return M.MAV_RESULT_DENIED
         if interval_us == 0:
             port.overrides_us.pop(msgid, None)
-        elif interval_us < 0:
+        elif interval_us == -1:
             port.overrides_us[msgid] = -1
         else:
-            port.overrides_us[msgid] = int(min(interval_us, MAX_INTERVAL_US))
+            port.overrides_us[msgid] = max(1_000, int(min(interval_us, MAX_INTERVAL_US)) // 1_000 * 1_000)
             port.set_due_us(msgid, self._vehicle.now_us)
         self.reschedule(port)
         return M.MAV_RESULT_ACCEPTED
 
     def _get_message_interval(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """MESSAGE_INTERVAL of the message id in param1 back to the sender."""
+        """MESSAGE_INTERVAL of the message id in param1 back to the sender (-1: not
+        streamed); for a message the boat does not know, interval 0 and FAILED."""
         msgid = int(msg.param1)
-        if not self._schedulable(msgid):
-            return M.MAV_RESULT_DENIED
-        self._vehicle.send(port, M.MAVLink_message_interval_message(msgid, self.interval_us(port, msgid)), peer)
-        return M.MAV_RESULT_ACCEPTED
+        known = self._schedulable(msgid)
+        interval = self.interval_us(port, msgid) if known else 0
+        self._vehicle.send(port, M.MAVLink_message_interval_message(msgid, interval), peer)
+        return M.MAV_RESULT_ACCEPTED if known else M.MAV_RESULT_FAILED
 
     def _on_request_data_stream(self, port: Port, peer: PeerId, msg: Any) -> None:
         """Sets the group's `SRn_*` rates (held to `STREAM_RATE_MAX_HZ`; stop: 0) and drops
         the per-message overrides of its messages."""
         groups = telemetry.DATA_STREAM_GROUPS.get(msg.req_stream_id)
-        if groups is None:
+        if groups is None or msg.start_stop not in (0, 1):
             return
         rate = min(msg.req_message_rate, STREAM_RATE_MAX_HZ) if msg.start_stop else 0
         params = self._vehicle.params

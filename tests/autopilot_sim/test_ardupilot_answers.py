@@ -188,3 +188,64 @@ def test_an_upload_in_progress_is_kept_from_other_hands(rig):
     c.send(_item(c, 1, pos.lat + 1000, pos.lon))
     assert _acks(rig, 6) == [M.MAV_MISSION_ACCEPTED]
     assert "Flight plan received" in texts(rig)
+
+
+def test_param_values_carry_the_index_as_gcs_param_sends_it(rig):
+    """A reply to a set or to a read by name has param_index -1 (65535); a read by index has
+    that index; any other negative index names nothing."""
+    c = rig.client
+
+    def values(send) -> list:
+        c.poll()
+        before = len(c.of_type("PARAM_VALUE"))
+        send()
+        rig.host.run_for(0.2)
+        c.poll()
+        return [(m.param_id, m.param_index) for m in c.of_type("PARAM_VALUE")[before:]]
+
+    assert values(lambda: c.send(c.mav.param_set_encode(1, 1, b"WP_SPEED", 3.5, M.MAV_PARAM_TYPE_REAL32))) \
+        == [("WP_SPEED", 65535)]
+    assert values(lambda: c.send(c.mav.param_request_read_encode(1, 1, b"WP_SPEED", -1))) == [("WP_SPEED", 65535)]
+    assert values(lambda: c.send(c.mav.param_request_read_encode(1, 1, b"WP_SPEED", -2))) == []
+    (name, index), = values(lambda: c.send(c.mav.param_request_read_encode(1, 1, b"", 3)))
+    assert index == 3 and name
+
+
+def test_message_intervals_as_set_message_interval_takes_them(rig):
+    c = rig.client
+    vfr = M.MAVLINK_MSG_ID_VFR_HUD
+
+    def interval(msgid: int = vfr) -> tuple[int, int]:
+        result = command(rig, M.MAV_CMD_GET_MESSAGE_INTERVAL, msgid).result
+        return [m.interval_us for m in c.of_type("MESSAGE_INTERVAL") if m.message_id == msgid][-1], result
+
+    assert command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, 123_456).result == M.MAV_RESULT_ACCEPTED
+    assert interval() == (123_000, M.MAV_RESULT_ACCEPTED)  # whole milliseconds
+    assert command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, 0.5).result == M.MAV_RESULT_ACCEPTED
+    assert interval() == (1_000, M.MAV_RESULT_ACCEPTED)  # not squashed to 0 (off)
+    refused = [command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, -5).result,
+               command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, 200_000, 1).result,  # a response target
+               command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 200_000).result]
+    assert refused == [M.MAV_RESULT_DENIED] * 3 and interval()[0] == 1_000
+    assert command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, -1).result == M.MAV_RESULT_ACCEPTED
+    assert interval() == (-1, M.MAV_RESULT_ACCEPTED)
+    assert interval(9999) == (0, M.MAV_RESULT_FAILED)  # a message the boat does not know
+
+
+def test_request_data_stream_ignores_a_start_stop_other_than_0_or_1(rig):
+    c = rig.client
+
+    def vfr_in(seconds: float) -> int:
+        c.poll()
+        before = len(c.of_type("VFR_HUD"))
+        rig.host.run_for(seconds)
+        c.poll()
+        return len(c.of_type("VFR_HUD")) - before
+
+    c.send(c.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 0, 0))
+    rig.host.run_for(0.1)
+    assert vfr_in(2.0) == 0
+    c.send(c.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 10, 2))
+    assert vfr_in(2.0) == 0
+    c.send(c.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 10, 1))
+    assert vfr_in(2.0) > 10
