@@ -148,7 +148,7 @@ class RoverAutopilot:
     def power_off(self) -> None:
         """The autopilot loses power (the first half of a reboot): the motors stop, and it
         runs, sends and hears nothing until `boot`."""
-        self.disarm()
+        self.disarm(announce=False)
         self._set_target(TargetKind.MOTORS_OFF)
         self.powered = False
 
@@ -346,6 +346,8 @@ class RoverAutopilot:
         return True
 
     def arm(self, force: bool) -> tuple[bool, str]:
+        """Arm, announced "Throttle armed" as `AP_Arming::arm` does; (False, why) if a
+        pre-arm check fails (none when `force`d)."""
         if self.armed:
             return True, ""
         if not force and self.params.get("ARMING_CHECK") != 0 and not self.position_ready():
@@ -353,9 +355,14 @@ class RoverAutopilot:
         self.armed = True
         self.fleet.armed[self.index] = True
         self.fleet.updates.wake(self.index)  # armed before the estimate is ready: the EKF check counts
+        self.send_text(M.MAV_SEVERITY_INFO, "Throttle armed")
         return True, ""
 
-    def disarm(self) -> None:
+    def disarm(self, announce: bool = True) -> None:
+        """Disarm; "Throttle disarmed" as `AP_Arming::disarm` says, unless the boat is losing
+        power or stopping on an internal error (`announce` False)."""
+        if self.armed and announce:
+            self.send_text(M.MAV_SEVERITY_INFO, "Throttle disarmed")
         self.armed = False
         self.fleet.armed[self.index] = False
 

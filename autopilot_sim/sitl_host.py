@@ -264,7 +264,7 @@ class SitlHost(TickLoop):
         self.failures[boat.index] = f"{doing}: {type(exc).__name__}: {exc}"
         self._live = [b for b in self._live if b is not boat]
         with contextlib.suppress(Exception):  # a boat too broken to report is stopped anyway
-            boat.disarm()
+            boat.disarm(announce=False)
         with contextlib.suppress(Exception):
             boat.send_text(M.MAV_SEVERITY_CRITICAL,
                            f"Internal Error: {type(exc).__name__} {doing}; autopilot stopped")

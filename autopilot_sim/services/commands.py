@@ -23,8 +23,9 @@ from autopilot_sim.services.guided import GLOBAL_FRAMES  # a command's location,
 from autopilot_sim.services.vehicle import Service
 from bridge.transport import PeerId
 
-#: COMPONENT_ARM_DISARM param2 that skips the pre-arm checks.
-FORCE_ARM_MAGIC = 21196
+#: COMPONENT_ARM_DISARM param2 values that skip the pre-arm checks (`AP_Arming`: 21196, and
+#: 2989 which runs only the mandatory ones; a boat here has none).
+FORCE_ARM_MAGICS = frozenset({21196, 2989})
 #: Commands whose NaN parameters have a meaning of their own (DO_REPOSITION: "unchanged").
 NAN_MEANS_UNCHANGED = frozenset({M.MAV_CMD_DO_REPOSITION})
 RELATIVE_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
@@ -73,10 +74,10 @@ class CommandService(Service):
         return self._set_mode(msg.param1, msg.param2)
 
     def _arm_disarm(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """param1 1 arms (param2 `FORCE_ARM_MAGIC` skips the checks), 0 disarms."""
+        """param1 1 arms (param2 one of `FORCE_ARM_MAGICS` skips the checks), 0 disarms."""
         v = self._vehicle
         if msg.param1 == 1.0:
-            ok, why = v.arm(force=int(msg.param2) == FORCE_ARM_MAGIC)
+            ok, why = v.arm(force=int(msg.param2) in FORCE_ARM_MAGICS)
             if not ok:
                 v.send_text(M.MAV_SEVERITY_CRITICAL, why)
             return _result(ok)

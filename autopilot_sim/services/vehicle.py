@@ -103,7 +103,7 @@ class Vehicle(Protocol):
     def arm(self, force: bool) -> tuple[bool, str]:
         """Arm; (False, why) if a pre-arm check fails."""
 
-    def disarm(self) -> None: ...
+    def disarm(self, announce: bool = True) -> None: ...
 
     def apply_params(self) -> None:
         """Take the parameters' current values into the controllers, hull and schedules."""

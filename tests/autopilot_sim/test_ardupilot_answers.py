@@ -249,3 +249,38 @@ def test_request_data_stream_ignores_a_start_stop_other_than_0_or_1(rig):
     assert vfr_in(2.0) == 0
     c.send(c.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 10, 1))
     assert vfr_in(2.0) > 10
+
+
+def test_arming_and_disarming_are_announced_as_ap_arming_does(rig):
+    """"Throttle armed" / "Throttle disarmed" (INFO) on each change, none when nothing
+    changes; 2989 forces an arm like 21196."""
+    c = rig.client
+
+    def said(send) -> list[str]:
+        c.poll()
+        before = len(c.of_type("STATUSTEXT"))
+        send()
+        rig.host.run_for(0.1)
+        c.poll()
+        return [m.text for m in c.of_type("STATUSTEXT")[before:]]
+
+    assert said(lambda: arm(rig)) == ["Throttle armed"]
+    assert said(lambda: arm(rig)) == []  # already armed: ACCEPTED, nothing to say
+    assert said(lambda: command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)) == ["Throttle disarmed"]
+    assert said(lambda: command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)) == []
+
+
+@pytest.mark.parametrize("magic, result", [(0, M.MAV_RESULT_FAILED), (2989, M.MAV_RESULT_ACCEPTED),
+                                           (21196, M.MAV_RESULT_ACCEPTED)])
+def test_either_force_value_arms_before_the_position_is_ready(magic, result):
+    from autopilot_sim.scenario import BoatConfig
+    from tests.autopilot_sim.conftest import Rig, make_host
+    from tests.mavclient import MavClient
+
+    host = make_host(boats=[BoatConfig(position_ready_s=30.0)])
+    client = MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1]))
+    try:
+        assert command(Rig(host, client), M.MAV_CMD_COMPONENT_ARM_DISARM, 1, magic).result == result
+    finally:
+        client.close()
+        host.close()
