@@ -318,7 +318,8 @@ class RoverAutopilot:
         if mode not in SUPPORTED_MODES:
             self.send_text(M.MAV_SEVERITY_WARNING, f"Mode {mode.name} not supported by this boat")
             return False
-        if mode in POSITION_MODES and not self.position_ready():
+        # Mode::enter skips its position check while disarmed (arming then needs it)
+        if mode in POSITION_MODES and self.armed and not self.position_ready():
             self.send_text(M.MAV_SEVERITY_WARNING, "Flight mode change failed: requires position")
             return False
         if mode == RoverMode.AUTO and not self.mission.has_navigation():

@@ -180,7 +180,11 @@ def test_position_estimate_readiness_gates_arming_and_setpoints():
     rig = Rig(host, MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1])))
     ack = arm(rig)
     assert ack.result == M.MAV_RESULT_FAILED and "PreArm: AHRS: waiting for home" in texts(rig)
-    assert set_mode(rig, 15).result == M.MAV_RESULT_FAILED
+    # disarmed, Mode::enter skips its position check; armed (forced), it does not
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and set_mode(rig, 0).result == M.MAV_RESULT_ACCEPTED
+    assert arm(rig, force=True).result == M.MAV_RESULT_ACCEPTED
+    assert set_mode(rig, 15).result == M.MAV_RESULT_FAILED and "Flight mode change failed: requires position" in texts(rig)
+    assert command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
     assert last(rig, "GPS_RAW_INT") is None or last(rig, "GPS_RAW_INT").fix_type < 3
     run_until(host, [rig.client], lambda: False, 40.5)
     assert last(rig, "GPS_RAW_INT").fix_type == 3

@@ -100,9 +100,10 @@ def test_refusals_are_retried_with_their_reason_logged(caplog):
     assert host.now_us > 5_000_000  # not before the position estimate was ready
     v = gcs.vehicles[1]
     assert v.counters.commands_refused >= 3
-    assert "MAV_CMD_DO_SET_MODE" in caplog.text and "requires position" in caplog.text
-    modes = [m for m in tap.sent if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_DO_SET_MODE]
-    assert len(modes) >= 5 and all(m.param2 == GUIDED for m in modes)
+    # GUIDED is taken while disarmed (Mode::enter skips the position check); arming waits for it
+    assert "MAV_CMD_COMPONENT_ARM_DISARM" in caplog.text and "waiting for home" in caplog.text
+    arms = [m for m in tap.sent if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert len(arms) >= 5 and all(m.param1 == 1 for m in arms)
 
 
 def test_target_not_received_texts_are_counted():
