@@ -2,12 +2,13 @@
 ArduPilot's `MissionItemProtocol` serves them.
 
 Upload: MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1) <-> MISSION_ITEM_INT -> MISSION_ACK.
-A request not answered within `REQUEST_RETRY_US` is sent again, up to `REQUEST_RETRIES` times,
-then the upload is cancelled (MISSION_ACK OPERATION_CANCELLED). Download: MISSION_REQUEST_LIST
--> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_ITEM_INT. As in ArduPilot, item 0 is home.
-Only `MAV_MISSION_TYPE_MISSION` is stored; fence and rally lists are reported empty and
-uploads of them refused with MAV_MISSION_UNSUPPORTED. Legacy MISSION_ITEM / MISSION_REQUEST
-(float degrees) are served as their _INT twins.
+A request not answered within `REQUEST_RETRY_US` is sent again; after `UPLOAD_TIMEOUT_US`
+without an item the upload is cancelled ("Mission upload timeout", MISSION_ACK
+OPERATION_CANCELLED). Download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT ->
+MISSION_ITEM_INT. As in ArduPilot, item 0 is home. Only `MAV_MISSION_TYPE_MISSION` is stored;
+fence and rally lists are reported empty and uploads of them refused with
+MAV_MISSION_UNSUPPORTED. Legacy MISSION_ITEM (float degrees) is taken as its _INT twin, and a
+legacy MISSION_REQUEST is answered with a MISSION_ITEM.
 
 While an upload runs, another GCS's MISSION_COUNT and any download are DENIED, a
 MISSION_CLEAR_ALL is an ERROR (the upload goes on), an item out of sequence is
@@ -35,8 +36,10 @@ from autopilot_sim.services.vehicle import Service, Vehicle
 from autopilot_sim.update_schedule import NEVER_US
 from bridge.transport import PeerId
 
-REQUEST_RETRY_US = 1_500_000
-REQUEST_RETRIES = 5
+#: An item asked for and not received is asked for again after this (`MissionItemProtocol`: 1 s).
+REQUEST_RETRY_US = 1_000_000
+#: An upload with no item for this long is cancelled (`MissionItemProtocol`: 8 s).
+UPLOAD_TIMEOUT_US = 8_000_000
 #: Items a mission may hold (MISSION_COUNT above it: MAV_MISSION_NO_SPACE).
 MAX_ITEMS = 700
 
@@ -52,7 +55,7 @@ class Upload:
     count: int
     items: list[MissionItem]
     deadline_us: int
-    retries: int = 0
+    last_item_us: int
 
 
 def item_from_message(msg: Any) -> MissionItem:
@@ -82,14 +85,15 @@ class MissionProtocol(Service):
         return NEVER_US if self.upload is None else self.upload.deadline_us
 
     def check_upload(self, now_us: int) -> None:
-        """Ask again for an item not received within `REQUEST_RETRY_US`; after
-        `REQUEST_RETRIES` times, cancel the upload."""
+        """Ask again for an item not received within `REQUEST_RETRY_US`; with none for
+        `UPLOAD_TIMEOUT_US`, cancel the upload."""
         up = self.upload
         if up is not None and now_us >= up.deadline_us:
-            up.retries += 1
-            if up.retries > REQUEST_RETRIES:
-                self._vehicle.send(up.port, M.MAVLink_mission_ack_message(
-                    up.sysid, up.compid, M.MAV_MISSION_OPERATION_CANCELLED, 0), up.peer)
+            if now_us - up.last_item_us >= UPLOAD_TIMEOUT_US:
+                v = self._vehicle
+                v.send_text(M.MAV_SEVERITY_WARNING, "Mission upload timeout")
+                v.send(up.port, M.MAVLink_mission_ack_message(up.sysid, up.compid, M.MAV_MISSION_OPERATION_CANCELLED,
+                                                              0), up.peer)
                 self.upload = None
             else:
                 self._request_item(up)
@@ -98,7 +102,7 @@ class MissionProtocol(Service):
         """Make item `seq` current (home, 0, means the first item): MAV_RESULT."""
         v = self._vehicle
         if not 0 <= seq < len(v.mission.items):
-            return M.MAV_RESULT_DENIED
+            return M.MAV_RESULT_FAILED
         v.mission.current_seq = max(seq, 1)
         v.restart_mission_item()
         v.broadcast(v.message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
@@ -120,7 +124,7 @@ class MissionProtocol(Service):
         v = self._vehicle
         v.send(up.port, M.MAVLink_mission_request_int_message(up.sysid, up.compid, len(up.items),
                                                               M.MAV_MISSION_TYPE_MISSION), up.peer)
-        up.deadline_us = v.now_us + REQUEST_RETRY_US
+        up.deadline_us = min(v.now_us + REQUEST_RETRY_US, up.last_item_us + UPLOAD_TIMEOUT_US)
 
     def _ack(self, port: Port, peer: PeerId, msg: Any, result: int, mtype: int = 0) -> None:
         self._vehicle.send(port, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
@@ -151,8 +155,9 @@ class MissionProtocol(Service):
         if msg.count > MAX_ITEMS:
             self._ack(port, peer, msg, M.MAV_MISSION_NO_SPACE)
             return
-        self.upload = Upload(port, peer, msg.get_srcSystem(), msg.get_srcComponent(),
-                             msg.count, [], self._vehicle.now_us + REQUEST_RETRY_US)
+        now = self._vehicle.now_us
+        self.upload = Upload(port, peer, msg.get_srcSystem(), msg.get_srcComponent(), msg.count, [],
+                             now + REQUEST_RETRY_US, now)
         self._request_item(self.upload)
 
     @staticmethod
@@ -210,7 +215,7 @@ class MissionProtocol(Service):
             return
         item = item_from_message(msg)
         up.items.append(item)
-        up.retries = 0
+        up.last_item_us = self._vehicle.now_us
         if len(up.items) < up.count:
             self._request_item(up)
             return
@@ -238,10 +243,13 @@ class MissionProtocol(Service):
             self._ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE, getattr(msg, "mission_type", 0))
             return
         it = self._home_item() if msg.seq == 0 else items[msg.seq]
-        self._vehicle.send(port, M.MAVLink_mission_item_int_message(
+        legacy = msg.get_type() == "MISSION_REQUEST"  # answered in kind, degrees as floats
+        make = M.MAVLink_mission_item_message if legacy else M.MAVLink_mission_item_int_message
+        x, y = (it.x / 1e7, it.y / 1e7) if legacy else (it.x, it.y)
+        self._vehicle.send(port, make(
             msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command,
             int(it.seq == mission.current_seq), it.autocontinue, it.param1, it.param2,
-            it.param3, it.param4, it.x, it.y, it.z, M.MAV_MISSION_TYPE_MISSION), peer)
+            it.param3, it.param4, x, y, it.z, M.MAV_MISSION_TYPE_MISSION), peer)
 
     def _on_mission_clear_all(self, port: Port, peer: PeerId, msg: Any) -> None:
         mtype = getattr(msg, "mission_type", 0)

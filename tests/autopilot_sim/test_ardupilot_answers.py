@@ -284,3 +284,27 @@ def test_either_force_value_arms_before_the_position_is_ready(magic, result):
     finally:
         client.close()
         host.close()
+
+
+def test_an_upload_left_hanging_is_asked_again_each_second_and_cancelled_after_8(rig):
+    c = rig.client
+    c.send(c.mav.mission_count_encode(1, 1, 3, 0))
+    rig.host.run_for(7.5)
+    c.poll()
+    asked = [r.seq for r in c.of_type("MISSION_REQUEST_INT")]
+    assert asked == [0] * 8 and not c.of_type("MISSION_ACK")  # at 0 s, then every second
+    rig.host.run_for(1.0)
+    assert _acks(rig, 0) == [M.MAV_MISSION_OPERATION_CANCELLED] and "Mission upload timeout" in texts(rig)
+
+
+def test_a_legacy_mission_request_gets_a_legacy_item(rig):
+    from tests.autopilot_sim.helpers import upload_mission
+
+    assert upload_mission(rig, [(20, 0)]) == M.MAV_MISSION_ACCEPTED
+    c = rig.client
+    c.send(c.mav.mission_request_encode(1, 1, 1, 0))
+    run_until(rig.host, [c], lambda: c.of_type("MISSION_ITEM"), 1.0)
+    item = c.of_type("MISSION_ITEM")[-1]
+    home = last(rig, "HOME_POSITION")
+    assert item.seq == 1 and abs(item.x - home.latitude / 1e7 - 20 / 111319.5) < 1e-5
+    assert command(rig, M.MAV_CMD_DO_SET_MISSION_CURRENT, 5).result == M.MAV_RESULT_FAILED  # past the end
