@@ -129,9 +129,11 @@ class CommandService(Service):
                 return M.MAV_RESULT_DENIED
             if frame in TERRAIN_FRAMES:
                 return M.MAV_RESULT_FAILED
+            alt_mm = int(round(alt_m * 1000)) + (v.home_alt_mm if frame in RELATIVE_FRAMES else 0)
+            if abs(alt_mm) > MAX_ALT_M * 1000:  # relative sets piled up past what a Location holds
+                return M.MAV_RESULT_DENIED
             n, e = v.plane.latlon_e7_to_ned(lat_e7, lon_e7)
-            v.home_n_m, v.home_e_m = float(n), float(e)
-            v.home_alt_mm = int(round(alt_m * 1000)) + (v.home_alt_mm if frame in RELATIVE_FRAMES else 0)
+            v.home_n_m, v.home_e_m, v.home_alt_mm = float(n), float(e), alt_mm
         v.broadcast(v.message(M.MAVLINK_MSG_ID_HOME_POSITION))
         return M.MAV_RESULT_ACCEPTED
 

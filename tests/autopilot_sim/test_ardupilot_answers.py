@@ -112,6 +112,10 @@ def test_set_home_as_rover_takes_it(rig):
                command(rig, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 95.0, lon / 1e7, 0.0).result]
     assert refused == [M.MAV_RESULT_FAILED, M.MAV_RESULT_DENIED, M.MAV_RESULT_DENIED, M.MAV_RESULT_DENIED]
     assert abs(_home(rig).latitude - pos.lat) < 50  # none of them moved it
+    results = [command_int(rig, M.MAV_CMD_DO_SET_HOME, 0, x=lat, y=lon, z=80_000.0,
+                           frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT).result for _ in range(3)]
+    assert results == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_DENIED]  # 160 km up: no
+    assert _home(rig).altitude == home0.altitude + 80_000_000
 
 
 @pytest.mark.parametrize("request_id, param1, result", [
