@@ -351,13 +351,21 @@ class RoverAutopilot:
         pre-arm check fails (none when `force`d)."""
         if self.armed:
             return True, ""
-        if not force and self.params.get("ARMING_CHECK") != 0 and not self.position_ready():
-            return False, "PreArm: AHRS: waiting for home"
+        why = None if force else self.prearm_failure()
+        if why is not None:
+            return False, why
         self.armed = True
         self.fleet.armed[self.index] = True
         self.fleet.updates.wake(self.index)  # armed before the estimate is ready: the EKF check counts
         self.send_text(M.MAV_SEVERITY_INFO, "Throttle armed")
         return True, ""
+
+    def prearm_failure(self) -> str | None:
+        """The first pre-arm check that fails (its "PreArm: ..." text), None if all pass
+        (none run with `ARMING_CHECK` 0)."""
+        if self.params.get("ARMING_CHECK") != 0 and not self.position_ready():
+            return "PreArm: AHRS: waiting for home"
+        return None
 
     def disarm(self, announce: bool = True) -> None:
         """Disarm; "Throttle disarmed" as `AP_Arming::disarm` says, unless the boat is losing

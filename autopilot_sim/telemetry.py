@@ -118,7 +118,7 @@ def heartbeat(b: RoverAutopilot):
         base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
     if b.armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if b.gcs_failsafe.triggered:
+    if b.gcs_failsafe.triggered or b.ekf_failsafe.active:  # GCS_MAVLINK_Rover::vehicle_system_status
         status = M.MAV_STATE_CRITICAL
     elif mode == RoverMode.HOLD:
         status = M.MAV_STATE_STANDBY

@@ -86,6 +86,17 @@ class CommandService(Service):
             return M.MAV_RESULT_ACCEPTED
         return M.MAV_RESULT_UNSUPPORTED
 
+    def _run_prearm_checks(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """`handle_command_run_prearm_checks`: a failing check says why (CRITICAL, as a
+        refused arm does); TEMPORARILY_REJECTED while armed."""
+        v = self._vehicle
+        if v.armed:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        why = v.prearm_failure()
+        if why is not None:
+            v.send_text(M.MAV_SEVERITY_CRITICAL, why)
+        return M.MAV_RESULT_ACCEPTED
+
     def _return_to_launch(self, port: Port, peer: PeerId, msg: Any) -> int:
         return _result(self._vehicle.set_mode(RoverMode.RTL))
 
@@ -199,4 +210,5 @@ class CommandService(Service):
                 M.MAV_CMD_MISSION_START: _mission_start,
                 M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
                 M.MAV_CMD_DO_SET_HOME: _set_home,
-                M.MAV_CMD_DO_REPOSITION: _reposition}
+                M.MAV_CMD_DO_REPOSITION: _reposition,
+                M.MAV_CMD_RUN_PREARM_CHECKS: _run_prearm_checks}

@@ -103,6 +103,9 @@ class Vehicle(Protocol):
     def arm(self, force: bool) -> tuple[bool, str]:
         """Arm; (False, why) if a pre-arm check fails."""
 
+    def prearm_failure(self) -> str | None:
+        """The text of the first pre-arm check that fails; None if all pass."""
+
     def disarm(self, announce: bool = True) -> None: ...
 
     def apply_params(self) -> None:

@@ -312,3 +312,27 @@ def test_a_legacy_mission_request_gets_a_legacy_item(rig):
     home = last(rig, "HOME_POSITION")
     assert item.seq == 1 and abs(item.x - home.latitude / 1e7 - 20 / 111319.5) < 1e-5
     assert command(rig, M.MAV_CMD_DO_SET_MISSION_CURRENT, 5).result == M.MAV_RESULT_FAILED  # past the end
+
+
+def test_prearm_checks_on_request_and_an_ekf_failsafe_in_the_heartbeat():
+    """RUN_PREARM_CHECKS says what would stop an arm (TEMPORARILY_REJECTED once armed); a
+    boat forced to arm without an estimate goes into the EKF failsafe, which its HEARTBEAT
+    reports as CRITICAL (`vehicle_system_status`)."""
+    from autopilot_sim.scenario import BoatConfig
+    from tests.autopilot_sim.conftest import Rig, make_host
+    from tests.mavclient import MavClient
+
+    host = make_host(boats=[BoatConfig(position_ready_s=60.0, params={"FS_EKF_THRESH": 0.8})])
+    rig = Rig(host, MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1])))
+    try:
+        assert command(rig, M.MAV_CMD_RUN_PREARM_CHECKS).result == M.MAV_RESULT_ACCEPTED
+        assert "PreArm: AHRS: waiting for home" in texts(rig)
+        assert last(rig, "HEARTBEAT").system_status == M.MAV_STATE_ACTIVE
+        assert arm(rig, force=True).result == M.MAV_RESULT_ACCEPTED
+        assert command(rig, M.MAV_CMD_RUN_PREARM_CHECKS).result == M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert run_until(host, [rig.client], lambda: host.boats[0].ekf_failsafe.active, 20.0)
+        host.run_for(1.1)
+        assert last(rig, "HEARTBEAT").system_status == M.MAV_STATE_CRITICAL
+    finally:
+        rig.client.close()
+        host.close()
