@@ -226,21 +226,34 @@ class MissionProtocol(Service):
         self._vehicle.send(port, M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, b"Flight plan received"), peer)
         self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED)
 
+    def _count(self, mtype: int) -> int:
+        """Items a download of `mtype` lists: the mission's, or home alone (item 0, as
+        ArduPilot stores it once it has a home) when there is none; fence and rally none."""
+        if mtype != M.MAV_MISSION_TYPE_MISSION:
+            return 0
+        v = self._vehicle
+        return len(v.mission.items) or int(v.position_ready())
+
+    def _send_count(self, port: Port, peer: PeerId, msg: Any, mtype: int) -> None:
+        self._vehicle.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                                 self._count(mtype), mtype), peer)
+
     def _on_mission_request_list(self, port: Port, peer: PeerId, msg: Any) -> None:
         if self._uploading(port, peer, msg, M.MAV_MISSION_DENIED):
             return
-        mtype = getattr(msg, "mission_type", 0)
-        count = len(self._vehicle.mission.items) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
-        self._vehicle.send(port, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                                 count, mtype), peer)
+        self._send_count(port, peer, msg, getattr(msg, "mission_type", 0))
 
     def _on_mission_request_int(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """Item `seq` (0: home); past the list, its count again and MAV_MISSION_ERROR, as
+        MissionItemProtocol tells a GCS the list's real size."""
         if self._uploading(port, peer, msg, M.MAV_MISSION_DENIED):
             return
         mission = self._vehicle.mission
         items = mission.items
-        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
-            self._ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE, getattr(msg, "mission_type", 0))
+        mtype = getattr(msg, "mission_type", 0)
+        if not 0 <= msg.seq < self._count(mtype):
+            self._send_count(port, peer, msg, mtype)
+            self._ack(port, peer, msg, M.MAV_MISSION_ERROR, mtype)
             return
         it = self._home_item() if msg.seq == 0 else items[msg.seq]
         legacy = msg.get_type() == "MISSION_REQUEST"  # answered in kind, degrees as floats

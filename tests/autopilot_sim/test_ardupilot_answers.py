@@ -162,7 +162,7 @@ def test_a_guided_fly_to_item_drives_there_in_guided_only(rig):
     assert abs(target.lat_int - lat) <= 1 and abs(target.lon_int - lon) <= 1
     c.send(c.mav.mission_request_list_encode(1, 1, 0))
     run_until(rig.host, [c], lambda: c.of_type("MISSION_COUNT"), 1.0)
-    assert c.of_type("MISSION_COUNT")[-1].count == 0  # the stored mission is not touched
+    assert c.of_type("MISSION_COUNT")[-1].count == 1  # home alone: the stored mission is not touched
 
 
 def test_an_upload_in_progress_is_kept_from_other_hands(rig):
@@ -336,3 +336,19 @@ def test_prearm_checks_on_request_and_an_ekf_failsafe_in_the_heartbeat():
     finally:
         rig.client.close()
         host.close()
+
+
+def test_a_boat_without_a_mission_lists_its_home_as_item_0(rig):
+    """As ArduPilot stores home as item 0 once it has one: QGroundControl and MAVProxy read
+    a count of 1 and home; past the list, the count again and MAV_MISSION_ERROR."""
+    c = rig.client
+    home = _home(rig)
+    c.send(c.mav.mission_request_list_encode(1, 1, 0))
+    run_until(rig.host, [c], lambda: c.of_type("MISSION_COUNT"), 1.0)
+    assert c.of_type("MISSION_COUNT")[-1].count == 1
+    c.send(c.mav.mission_request_int_encode(1, 1, 0, 0))
+    run_until(rig.host, [c], lambda: c.of_type("MISSION_ITEM_INT"), 1.0)
+    item = c.of_type("MISSION_ITEM_INT")[-1]
+    assert (item.seq, item.command, item.x, item.y) == (0, M.MAV_CMD_NAV_WAYPOINT, home.latitude, home.longitude)
+    c.send(c.mav.mission_request_int_encode(1, 1, 1, 0))
+    assert _acks(rig, 0) == [M.MAV_MISSION_ERROR] and len(c.of_type("MISSION_COUNT")) == 2
