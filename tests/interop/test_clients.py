@@ -15,6 +15,7 @@ import sys
 import time
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
 
 from tests.interop.sitl_process import BIN, read_until, start_sitl, wait_for
 from tests.mavclient import MavClient
@@ -113,15 +114,21 @@ async def main(port):
         if armed:
             print("ARMED", flush=True)
             break
+    # MAVSDK's goto is DO_REPOSITION as COMMAND_INT (yaw NaN), which Rover takes in GUIDED
+    await drone.action.goto_location(pos.latitude_deg + 0.0003, pos.longitude_deg, pos.absolute_altitude_m,
+                                     float("nan"))
+    print("GOTO ACCEPTED", flush=True)
 
 asyncio.run(asyncio.wait_for(main(int(sys.argv[1])), 60))
 '''
 
 
-def test_mavsdk_reads_position_and_arms(sitl, tmp_path):
+def test_mavsdk_reads_position_arms_and_goes_to_a_location(sitl, tmp_path):
     script = tmp_path / "mavsdk_client.py"
     script.write_text(MAVSDK_SCRIPT)
     observer = MavClient.tcp(sitl[1], sysid=250)
+    observer.send(observer.mav.command_long_encode(2, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0))
+    assert wait_for(observer, lambda: observer.of_type("HEARTBEAT") and observer.of_type("HEARTBEAT")[-1].custom_mode == 15, 10)
     res = subprocess.run([sys.executable, str(script), str(sitl[1])], capture_output=True,
                          text=True, timeout=120, cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
@@ -130,7 +137,10 @@ def test_mavsdk_reads_position_and_arms(sitl, tmp_path):
     lat, lon = float(m.group(1)), float(m.group(2))
     # Boat 2 starts 10 m east of the fleet origin (-35.363261, 149.165230).
     assert abs(lat - -35.363261) < 1e-5 and abs(lon - 149.165340) < 2e-5
-    assert "ARMED" in res.stdout
+    assert "ARMED" in res.stdout and "GOTO ACCEPTED" in res.stdout
     assert wait_for(observer, lambda: observer.of_type("HEARTBEAT") and
                     observer.of_type("HEARTBEAT")[-1].base_mode & 128, 5)
+    goal = round((lat + 0.0003) * 1e7)
+    assert wait_for(observer, lambda: any(abs(t.lat_int - goal) < 20
+                                          for t in observer.of_type("POSITION_TARGET_GLOBAL_INT")), 5)
     observer.close()
