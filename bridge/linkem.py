@@ -225,6 +225,11 @@ class LinkEmulator:
             del self.latencies_us[:len(self.latencies_us) - window]
         return out
 
+    def due_by(self, now_us: int) -> bool:
+        """Whether a packet is due at `now_us` (`due` would hand it out)."""
+        heap = self._heap
+        return bool(heap) and heap[0][0] <= now_us
+
     @property
     def next_due_us(self) -> int | None:
         """When the next packet is due (None: nothing in flight)."""
@@ -239,6 +244,10 @@ class LinkEmulator:
             return {}
         a = np.asarray(self.latencies_us, dtype=float) / 1000.0
         return {f"p{q}": float(np.percentile(a, q)) for q in qs}
+
+
+def _never_idle() -> bool:
+    return False
 
 
 class EmulatedTransport:
@@ -262,6 +271,7 @@ class EmulatedTransport:
         self._split = split or (lambda peer, data: [data])
         self.offered_in = 0
         self.released_out = 0
+        self._inner_idle = getattr(inner, "idle", _never_idle)
 
     def send(self, data: bytes, peer=None) -> None:
         if self.outbound is None:
@@ -282,6 +292,16 @@ class EmulatedTransport:
             for peer, data in self.outbound.due(now):
                 self.inner.send(data, peer)
                 self.released_out += 1
+
+    def idle(self) -> bool:
+        """A poll now would do nothing: the inner transport can tell it has no input, and
+        neither emulator has a packet due (so a link may skip the poll, as over an
+        in-process transport; an inner transport that cannot tell is never idle)."""
+        if not self._inner_idle():
+            return False
+        now = self._now_us()
+        out, inb = self.outbound, self.inbound
+        return not ((out is not None and out.due_by(now)) or (inb is not None and inb.due_by(now)))
 
     def poll(self):
         now = self._now_us()

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from bridge.config import ConfigError, from_dict
 from bridge.linkem import PACKET_OVERHEAD_BYTES, EmulatedTransport, LinkEmulator, LinkModel
 from bridge.mavlink_codec import FrameParser, MavlinkEncoder
-from bridge.mavlink_link import FrameSplitter
+from bridge.mavlink_link import FrameSplitter, MavlinkLink
 from bridge.rng import RngStreams
 from bridge.transport import InProcessTransport
 
@@ -236,3 +236,37 @@ def test_a_lossy_inbound_link_over_a_stream_loses_whole_frames():
     assert rx.offered_in == 300 and len(frames) == em.counters.delivered
     assert 0.2 < 1 - len(frames) / 300 < 0.4
     assert parser.counters.crc_errors == parser.counters.garbage_bytes == 0  # nothing half-lost
+
+
+def test_a_link_over_an_emulated_transport_skips_idle_polls_and_misses_nothing():
+    """`idle` lets a MavlinkLink skip a poll only while nothing is due either way: a delayed
+    frame still leaves, and a delayed frame still arrives, at its due time."""
+    a, b = InProcessTransport.pair()
+    clock = {"us": 0}
+    em = lambda: LinkEmulator(LinkModel(delay_s=0.25), RngStreams(1).stream("x"))  # noqa: E731
+    tx = EmulatedTransport(a, em(), em(), lambda: clock["us"])
+    link = MavlinkLink(tx)
+    enc = MavlinkEncoder(1, 1)
+    frame = enc.encode(M.MAVLink_heartbeat_message(11, 3, 0, 0, 4, 3))
+    assert tx.idle()
+    link.send(frame)  # out, due at 0.25 s
+    clock["us"] = 100_000
+    b.send(frame)  # in, arrives at 0.1 s, due at 0.35 s
+    assert not tx.idle() and link.poll() == []  # taken into the inbound emulator
+    clock["us"] = 249_999
+    assert tx.idle() and link.poll() == [] and b.poll() == []
+    clock["us"] = 250_000  # the frame out is due
+    assert not tx.idle() and link.poll() == [] and [d for _, d in b.poll()] == [frame]
+    clock["us"] = 349_999
+    assert tx.idle()
+    clock["us"] = 350_000  # the frame in is due
+    assert not tx.idle() and [f.raw for _, f in link.poll()] == [frame]
+    assert tx.idle()
+
+
+def test_a_transport_that_cannot_tell_is_never_idle():
+    class Opaque:
+        def poll(self):
+            return []
+
+    assert not EmulatedTransport(Opaque(), None, None, lambda: 0).idle()
