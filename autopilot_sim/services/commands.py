@@ -21,6 +21,7 @@ from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
 from autopilot_sim.services.guided import GLOBAL_FRAMES  # a command's location, as a setpoint's
 from autopilot_sim.services.vehicle import Service
+from bridge.geodesy import MAX_LAT_E7, MAX_LON_E7
 from bridge.transport import PeerId
 
 #: COMPONENT_ARM_DISARM param2 values that skip the pre-arm checks (`AP_Arming`: 21196, and
@@ -37,8 +38,8 @@ MAX_ALT_M = 83_000.0
 def _location(lat_e7: float, lon_e7: float, alt_m: float) -> bool:
     """Whether a command's location is one (`location_from_command_t`): a latitude and
     longitude on the globe, a finite altitude within `MAX_ALT_M`."""
-    return all(math.isfinite(x) for x in (lat_e7, lon_e7, alt_m)) and abs(lat_e7) <= 9e8 \
-        and abs(lon_e7) <= 1.8e9 and abs(alt_m) <= MAX_ALT_M
+    return all(math.isfinite(x) for x in (lat_e7, lon_e7, alt_m)) and abs(lat_e7) <= MAX_LAT_E7 \
+        and abs(lon_e7) <= MAX_LON_E7 and abs(alt_m) <= MAX_ALT_M
 
 
 def _result(ok: bool) -> int:
@@ -172,7 +173,7 @@ class CommandService(Service):
             v.set_nav_speed(min(msg.param1, v.max_speed_mps))
         if not v.position_ready():
             return M.MAV_RESULT_FAILED
-        v.guide_to_location(*v.plane.latlon_e7_to_ned(msg.x, msg.y))
+        v.guide_to_location(*(float(c) for c in v.plane.latlon_e7_to_ned(msg.x, msg.y)))
         return M.MAV_RESULT_ACCEPTED
 
     def _request_message(self, port: Port, peer: PeerId, msg: Any) -> int:

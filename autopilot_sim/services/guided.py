@@ -21,6 +21,7 @@ from autopilot_sim.hull import wrap_pi
 from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
 from autopilot_sim.services.vehicle import Service, Vehicle
+from bridge.geodesy import MAX_LAT_E7, MAX_LON_E7
 from bridge.transport import PeerId
 
 POS_IGNORE = 0x007
@@ -83,7 +84,7 @@ class GuidedSetpoints(Service):
         v = self._vehicle
         point = None
         if not msg.type_mask & POS_IGNORE:
-            if abs(msg.lat_int) > 900_000_000 or abs(msg.lon_int) > 1_800_000_000:
+            if abs(msg.lat_int) > MAX_LAT_E7 or abs(msg.lon_int) > MAX_LON_E7:
                 v.counters.bad_setpoints += 1
                 return
             n, e = v.plane.latlon_e7_to_ned(msg.lat_int, msg.lon_int)

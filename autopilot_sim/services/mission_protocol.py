@@ -34,6 +34,7 @@ from autopilot_sim.port import Port
 from autopilot_sim.services.guided import GLOBAL_FRAMES
 from autopilot_sim.services.vehicle import Service, Vehicle
 from autopilot_sim.update_schedule import NEVER_US
+from bridge.geodesy import MAX_LAT_E7, MAX_LON_E7
 from bridge.transport import PeerId
 
 #: An item asked for and not received is asked for again after this (`MissionItemProtocol`: 1 s).
@@ -169,9 +170,9 @@ class MissionProtocol(Service):
             return M.MAV_MISSION_INVALID
         item = item_from_message(msg)
         if item.command in NAV_COMMANDS and item.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            if abs(item.x) > 900_000_000:
+            if abs(item.x) > MAX_LAT_E7:
                 return M.MAV_MISSION_INVALID_PARAM5_X
-            if abs(item.y) > 1_800_000_000:
+            if abs(item.y) > MAX_LON_E7:
                 return M.MAV_MISSION_INVALID_PARAM6_Y
         if not -(1 << 31) <= item.x < 1 << 31:
             return M.MAV_MISSION_INVALID_PARAM5_X
