@@ -74,7 +74,8 @@ REQUESTABLE = frozenset(STREAM_OF) | INTERVAL_ONLY | {M.MAVLINK_MSG_ID_HEARTBEAT
 #: position estimate is ready, and Rover's mode-dependent controllers
 #: (`GCS_Rover::update_vehicle_sensor_status_flags`).
 _ALWAYS_HEALTHY = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+                   | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                   | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
 _NEED_POSITION = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS
 _STABILISED = M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
 _NAVIGATING = M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
@@ -149,10 +150,12 @@ def sensor_bits(b: RoverAutopilot, now_us: int) -> tuple[int, int, int]:
     for a rover: IMU, compass and motors always; GPS and AHRS healthy once the position is
     ready; the battery when BATT_MONITOR is set, unhealthy after its failsafe; pre-arm
     checks enabled with ARMING_CHECK, healthy when they pass; heading control in every mode
-    but MANUAL/HOLD/ACRO, position control in the autopilot modes."""
+    but MANUAL/HOLD/ACRO, position control in the autopilot modes. The geofence is healthy
+    (`AC_Fence::sys_status_failed` is false with no fence): a GCS reads a missing bit as a
+    breach (MAVProxy says "fence breach")."""
     present = _ALWAYS_HEALTHY | _NEED_POSITION | _STABILISED | _NAVIGATING | M.MAV_SYS_STATUS_PREARM_CHECK
     enabled = _ALWAYS_HEALTHY | _NEED_POSITION
-    health = _ALWAYS_HEALTHY
+    health = _ALWAYS_HEALTHY | M.MAV_SYS_STATUS_GEOFENCE
     ready = b.position_ready(now_us)
     if ready:
         health |= _NEED_POSITION | M.MAV_SYS_STATUS_PREARM_CHECK

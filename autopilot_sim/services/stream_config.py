@@ -85,7 +85,8 @@ class StreamConfig(Service):
         msgid = int(msg.param1)
         known = self._schedulable(msgid)
         interval = self.interval_us(port, msgid) if known else 0
-        self._vehicle.send(port, M.MAVLink_message_interval_message(msgid, interval), peer)
+        # the reply's id is a uint16: an id past it goes truncated, as ArduPilot's C cast sends it
+        self._vehicle.send(port, M.MAVLink_message_interval_message(msgid & 0xFFFF, interval), peer)
         return M.MAV_RESULT_ACCEPTED if known else M.MAV_RESULT_FAILED
 
     def _on_request_data_stream(self, port: Port, peer: PeerId, msg: Any) -> None:

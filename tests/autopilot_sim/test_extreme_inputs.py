@@ -54,3 +54,12 @@ def test_a_message_interval_longer_than_a_minute_is_a_minute(rig, asked_us):
     reply = [m for m in c.of_type("MESSAGE_INTERVAL") if m.message_id == M.MAVLINK_MSG_ID_VFR_HUD][-1]
     assert reply.interval_us == 60_000_000
     assert len(_alive_after(rig, 2.0)) >= 1
+
+
+@pytest.mark.parametrize("msgid", [-1, 70_000, 4.2e9])
+def test_asking_the_interval_of_an_id_past_uint16_is_answered_not_a_crash(rig, msgid):
+    """MESSAGE_INTERVAL's id is a uint16: the reply carries the id truncated, and FAILED."""
+    ack = command(rig, M.MAV_CMD_GET_MESSAGE_INTERVAL, msgid)
+    assert ack is not None and ack.result == M.MAV_RESULT_FAILED
+    assert [m.interval_us for m in rig.client.of_type("MESSAGE_INTERVAL")][-1:] == [0]
+    assert len(_alive_after(rig, 2.0)) >= 1

@@ -68,9 +68,9 @@ def test_mavproxy_decodes_the_status_telemetry(sitl, tmp_path):
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         cwd=tmp_path, env={**os.environ, "MAVPROXY_NO_CONSOLE": "1"})
     try:
-        assert read_until(proc, "online system 1", 20), "MAVProxy did not see the boat"
+        seen = read_until(proc, "online system 1", 20)
+        assert seen, "MAVProxy did not see the boat"
         missing = set(STATUS_MESSAGES)
-        seen = ""
         deadline = time.monotonic() + 60
         next_ask = time.monotonic()
         while missing and time.monotonic() < deadline:
@@ -87,6 +87,8 @@ def test_mavproxy_decodes_the_status_telemetry(sitl, tmp_path):
                 seen += os.read(proc.stdout.fileno(), 65536).decode(errors="replace")
                 missing -= {name for name in missing if re.search(rf"\b{name} {{", seen)}
         assert not missing, f"MAVProxy did not decode {sorted(missing)}"
+        # its fence module reads SYS_STATUS's geofence health: a boat with no fence is no breach
+        assert "fence breach" not in seen.lower()
         proc.stdin.write("exit\n")
         proc.stdin.flush()
         proc.communicate(timeout=30)
