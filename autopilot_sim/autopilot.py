@@ -19,6 +19,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim import telemetry
+from autopilot_sim.battery import UNKNOWN_CAPACITY_MAH
 from autopilot_sim.control import TargetKind
 from autopilot_sim.fleet import Fleet
 from autopilot_sim.mission import Mission
@@ -292,7 +293,10 @@ class RoverAutopilot:
             dyn.set_param(i, name, p.get(name))
         f.set_gps(i, sigma_m=p.get("SIM_GPS_NOISE"), rate_hz=p.get("SIM_GPS_HZ"))
         bat = f.battery
-        bat.capacity_mah[i] = max(p.get("BATT_CAPACITY"), 1.0)
+        capacity = p.get("BATT_CAPACITY")
+        bat.capacity_known[i] = capacity > UNKNOWN_CAPACITY_MAH
+        if bat.capacity_known[i]:  # an unknown capacity leaves the simulated pack as it is
+            bat.capacity_mah[i] = capacity
         bat.full_voltage_v[i] = max(p.get("SIM_BATT_VOLTAGE"), 0.1)
         bat.max_current_a[i] = max(p.get("SIM_BATT_AMP_MAX"), 0.0)
         bat.resistance_ohm[i] = max(p.get("SIM_BATT_RES"), 0.0)

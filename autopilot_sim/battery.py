@@ -22,6 +22,7 @@ and is checked only while armed.
 
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 
 import numpy as np
@@ -34,6 +35,8 @@ EMPTY_RATIO = 9.9 / 12.6
 IDLE_CURRENT_A = 0.5
 MAX_CURRENT_A = 30.0
 INTERNAL_RESISTANCE_OHM = 0.02
+#: A BATT_CAPACITY at or below this means "unknown" to ArduPilot's battery monitor (mAh).
+UNKNOWN_CAPACITY_MAH = 10.0
 
 
 class FleetBattery:
@@ -41,6 +44,9 @@ class FleetBattery:
 
     def __init__(self, n: int) -> None:
         self.capacity_mah = np.full(n, 3300.0)
+        #: The monitor knows the pack's capacity (BATT_CAPACITY above `UNKNOWN_CAPACITY_MAH`):
+        #: else it reports no remaining share and no capacity failsafe applies.
+        self.capacity_known = np.ones(n, dtype=bool)
         self.full_voltage_v = np.full(n, FULL_VOLTAGE_V)
         self.max_current_a = np.full(n, MAX_CURRENT_A)
         self.resistance_ohm = np.full(n, INTERNAL_RESISTANCE_OHM)
@@ -61,8 +67,18 @@ class FleetBattery:
         self.consumed_wh += self.voltage_v * i * dt_s / 3600.0
 
     def remaining_pct(self, i: int) -> int:
-        """Remaining capacity of boat `i`, percent 0..100 (BATTERY_STATUS.battery_remaining)."""
+        """Remaining capacity of boat `i`, percent 0..100 (BATTERY_STATUS.battery_remaining);
+        -1 when its capacity is unknown (`AP_BattMonitor_Backend::capacity_remaining_pct`)."""
+        if not self.capacity_known[i]:
+            return -1
         return int(round(100.0 * max(0.0, 1.0 - self.consumed_mah[i] / self.capacity_mah[i])))
+
+    def remaining_mah(self, i: int | None = None):
+        """Capacity left, mAh, of boat `i` (a float) or of every boat ((N,) array); infinite
+        where the capacity is unknown (no mAh failsafe)."""
+        if i is not None:
+            return float(self.capacity_mah[i] - self.consumed_mah[i]) if self.capacity_known[i] else math.inf
+        return np.where(self.capacity_known, self.capacity_mah - self.consumed_mah, np.inf)
 
 
 class BatteryFailsafe(IntEnum):

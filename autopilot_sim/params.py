@@ -53,8 +53,9 @@ class ParamBounds:
     max_value: float
 
     def stored(self, value: float) -> float:
-        """The value a set stores: rounded to the nearest integer for integer types."""
-        return float(value) if self.mav_type == REAL32 else float(round(value))
+        """The value a set stores; for integer types truncated after adding 0.01 away from
+        zero, as `AP_Param::set_float` does (40.6 is 40, 40.995 is 41)."""
+        return float(value) if self.mav_type == REAL32 else float(int(value + math.copysign(0.01, value)))
 
     def refusal(self, value: float) -> str | None:
         """None if `value` may be set, else why not. The bounds are compared as float32, the

@@ -220,8 +220,10 @@ def ekf_status_report(b: RoverAutopilot, now_us: int):
 def nav_controller_output(b: RoverAutopilot, now_us: int):
     """`GCS_MAVLINK_Rover::send_nav_controller_output`, sent only in the autopilot modes:
     nav_bearing = the heading the controller steers to, target_bearing = bearing to the
-    destination (deg), wp_dist (m), aspd_error = target speed - speed (m/s), xtrack_error =
-    distance off the leg (m, + right of it), 0 without a destination."""
+    destination (deg, 0..359 as `AR_WPNav` wraps them), wp_dist (m), aspd_error = target speed
+    - speed (m/s), xtrack_error = distance off the leg (m, + right of it); without a
+    destination (`ModeGuided::nav_bearing`/`wp_bearing`) a heading target's nav_bearing is
+    its heading (-180..180), everything else 0."""
     if b.mode not in AUTOPILOT_MODES:
         return None
     f, i = b.fleet, b.index
@@ -234,13 +236,13 @@ def nav_controller_output(b: RoverAutopilot, now_us: int):
         bearing = math.degrees(math.atan2(de, dn))
         dist = math.hypot(dn, de)
         xtrack = b.crosstrack_m() if kind == TargetKind.WAYPOINT else 0.0
-        return M.MAVLink_nav_controller_output_message(0.0, 0.0, int(round(bearing)), int(round(bearing)),
+        bearing_deg = int(round(bearing)) % 360
+        return M.MAVLink_nav_controller_output_message(0.0, 0.0, bearing_deg, bearing_deg,
                                                        min(int(round(dist)), 65535), 0.0, speed_err, xtrack)
+    heading = 0
     if kind == TargetKind.HEADING_SPEED:
-        heading = int(round(math.degrees(float(ctl.heading_rad[i]))))
-    else:
-        heading = int(round(math.degrees(float(f.dyn.yaw_rad[i]))))
-    return M.MAVLink_nav_controller_output_message(0.0, 0.0, heading, heading, 0, 0.0, speed_err, 0.0)
+        heading = int(round(math.degrees(float(wrap_pi(ctl.heading_rad[i])))))
+    return M.MAVLink_nav_controller_output_message(0.0, 0.0, heading, 0, 0, 0.0, speed_err, 0.0)
 
 
 def position_target_global_int(b: RoverAutopilot, now_us: int):

@@ -66,4 +66,4 @@ class UpdateSchedule:
                 | ((ctl.kind == _WAYPOINT) & ctl.arrived)
                 | (fleet.armed & ~fleet.gps_ok)
                 | (volts <= self.battery_volts_v)
-                | (bat.capacity_mah - bat.consumed_mah < self.battery_mah))
+                | (bat.remaining_mah() < self.battery_mah))

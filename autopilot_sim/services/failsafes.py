@@ -213,7 +213,7 @@ class BatteryFailsafeHandler(Service):
         bat, i = self._battery, self._index
         sagged = p.get("BATT_FS_VOLTSRC") == 0
         voltage = float(bat.voltage_v[i] if sagged else bat.resting_voltage_v[i])
-        remaining = float(bat.capacity_mah[i] - bat.consumed_mah[i])
+        remaining = bat.remaining_mah(i)
         level = self.monitor.check(now_us, v.armed, voltage, remaining, p)
         if level is None:
             return

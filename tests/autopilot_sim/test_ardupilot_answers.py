@@ -352,3 +352,43 @@ def test_a_boat_without_a_mission_lists_its_home_as_item_0(rig):
     assert (item.seq, item.command, item.x, item.y) == (0, M.MAV_CMD_NAV_WAYPOINT, home.latitude, home.longitude)
     c.send(c.mav.mission_request_int_encode(1, 1, 1, 0))
     assert _acks(rig, 0) == [M.MAV_MISSION_ERROR] and len(c.of_type("MISSION_COUNT")) == 2
+
+
+def test_nav_controller_bearings_as_rover_reports_them(rig):
+    """To a point: 0..359 (AR_WPNav wraps them); a heading target: its heading as nav_bearing,
+    no target bearing (`ModeGuided::wp_bearing` 0)."""
+    from tests.autopilot_sim.helpers import POS_ONLY
+
+    c = rig.client
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    c.send(c.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, POS_ONLY,
+                                                      -30, -30, 0, 0, 0, 0, 0, 0, 0, 0, 0))  # south-west
+    rig.host.run_for(1.5)
+    nav = last(rig, "NAV_CONTROLLER_OUTPUT")
+    assert abs(nav.target_bearing - 225) <= 3 and 0 <= nav.nav_bearing < 360
+    velocity(rig, -1.0, -1.0)  # heading south-west again, as a velocity
+    rig.host.run_for(1.1)
+    nav = last(rig, "NAV_CONTROLLER_OUTPUT")
+    assert abs(nav.nav_bearing - -135) <= 1 and (nav.target_bearing, nav.wp_dist) == (0, 0)
+
+
+@pytest.mark.parametrize("value, stored", [(40.6, 40), (40.995, 41), (1.5, 1), (-0.5, 0)])
+def test_an_integer_parameter_is_set_as_ap_param_truncates_it(rig, value, stored):
+    """`AP_Param::set_float`: 0.01 added away from zero, then truncated."""
+    c = rig.client
+    c.send(c.mav.param_set_encode(1, 1, b"CRUISE_THROTTLE", value, M.MAV_PARAM_TYPE_INT8))
+    rig.host.run_for(0.2)
+    c.poll()
+    assert rig.host.boats[0].params.get("CRUISE_THROTTLE") == stored
+    assert [m.param_value for m in c.of_type("PARAM_VALUE") if m.param_id == "CRUISE_THROTTLE"][-1:] == [stored]
+
+
+def test_a_battery_capacity_of_10_mah_or_less_is_unknown_not_empty(rig):
+    """`capacity_remaining_pct`: the monitor reports no remaining share (-1); the simulated
+    pack is not emptied by it."""
+    c = rig.client
+    c.send(c.mav.param_set_encode(1, 1, b"BATT_CAPACITY", 0, M.MAV_PARAM_TYPE_INT32))
+    rig.host.run_for(4.0)
+    sysst, bat = last(rig, "SYS_STATUS"), last(rig, "BATTERY_STATUS")
+    assert sysst.battery_remaining == -1 and bat.battery_remaining == -1
+    assert sysst.voltage_battery > 12_000  # a full 3S pack still
