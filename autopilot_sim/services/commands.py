@@ -54,6 +54,11 @@ class CommandService(Service):
         # ArduPilot acks SET_MODE with the message id as the "command" (Mission Planner expects it).
         self._vehicle.ack(port, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
 
+    def _on_autopilot_version_request(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """The legacy AUTOPILOT_VERSION_REQUEST (ardupilotmega message 183), answered as
+        REQUEST_AUTOPILOT_CAPABILITIES is."""
+        self._send_once(port, peer, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+
     def _on_command(self, port: Port, peer: PeerId, msg: Any) -> None:
         v = self._vehicle
         v.counters.commands += 1
@@ -200,6 +205,7 @@ class CommandService(Service):
         return M.MAV_RESULT_ACCEPTED
 
     HANDLERS = {M.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
+                M.MAVLINK_MSG_ID_AUTOPILOT_VERSION_REQUEST: _on_autopilot_version_request,
                 M.MAVLINK_MSG_ID_COMMAND_LONG: _on_command,
                 M.MAVLINK_MSG_ID_COMMAND_INT: _on_command}
     COMMANDS = {M.MAV_CMD_DO_SET_MODE: _do_set_mode,

@@ -392,3 +392,9 @@ def test_a_battery_capacity_of_10_mah_or_less_is_unknown_not_empty(rig):
     sysst, bat = last(rig, "SYS_STATUS"), last(rig, "BATTERY_STATUS")
     assert sysst.battery_remaining == -1 and bat.battery_remaining == -1
     assert sysst.voltage_battery > 12_000  # a full 3S pack still
+
+
+def test_the_legacy_autopilot_version_request_is_answered(rig):
+    c = rig.client
+    c.send(c.mav.autopilot_version_request_encode(1, 1))
+    assert run_until(rig.host, [c], lambda: c.of_type("AUTOPILOT_VERSION"), 1.0)
