@@ -64,9 +64,13 @@ class Endpoint:
 class EndpointError(ValueError):
     """An endpoint string that cannot be understood."""
 
+    #: The most of an endpoint string an error quotes (a hostile one can be megabytes).
+    QUOTED_CHARS = 80
+
     def __init__(self, text: str, why: str) -> None:
+        shown = text if len(text) <= self.QUOTED_CHARS else f"{text[:self.QUOTED_CHARS]}... ({len(text)} characters)"
         super().__init__(
-            f"endpoint {text!r}: {why}; expected e.g. udpin://0.0.0.0:14550, "
+            f"endpoint {shown!r}: {why}; expected e.g. udpin://0.0.0.0:14550, "
             "udpout:127.0.0.1:14550, tcp:127.0.0.1:5760, tcpin://0.0.0.0:5760 or "
             "serial:///dev/ttyUSB0:57600")
 

@@ -40,6 +40,13 @@ def test_rejected_with_reason(text, why):
         parse_endpoint(text)
 
 
+def test_a_huge_endpoint_is_quoted_short():
+    """A hostile scenario's megabyte of endpoint text must not become a megabyte of error."""
+    with pytest.raises(EndpointError, match="no scheme") as err:
+        parse_endpoint("x" * 100_000)
+    assert len(str(err.value)) < 400 and "(100000 characters)" in str(err.value)
+
+
 @given(st.sampled_from(["udp_listen", "udp_out", "tcp_client", "tcp_server"]),
        st.sampled_from(["127.0.0.1", "10.1.2.3", "localhost", "::1"]), st.integers(1, 65535))
 def test_url_round_trips(kind, host, port):
