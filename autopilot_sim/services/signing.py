@@ -2,7 +2,7 @@
 SETUP_SIGNING, as ArduPilot's `GCS_Signing.cpp`.
 
 A boat with a key signs every frame it sends and accepts only frames signed with that key
-(RADIO_STATUS excepted, as ArduPilot), stamped no older than its stream's last and no more than
+(RADIO_STATUS and RADIO excepted, as ArduPilot), stamped no older than its stream's last and no more than
 1 h ahead of the boat's own signing clock (`SignatureVerifier`). The key is kept in storage: a
 reboot keeps it.
 """
@@ -24,8 +24,9 @@ from bridge.mavlink_codec import (
 )
 from bridge.transport import PeerId
 
-#: Unsigned messages a signing boat still accepts (as ArduPilot does for RADIO_STATUS).
-UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
+#: Unsigned messages a signing boat still accepts (ArduPilot's `accept_list`: a radio's own
+#: status reports, which the radio cannot sign).
+UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS, M.MAVLINK_MSG_ID_RADIO})
 
 
 class Signing(Service):
@@ -62,11 +63,12 @@ class Signing(Service):
         return True
 
     def set_key(self, secret: bytes, initial_timestamp: int) -> None:
-        """Install `secret` (all zeros: signing off) on every port. The outgoing stamps start
-        at `initial_timestamp`, held between the boat's signing clock and 1 h ahead of it; the
-        verifier runs on the boat's clock alone, so a far-future initial stamp cannot make
-        every client's stream look stale."""
-        if secret == bytes(32):
+        """Install `secret` on every port; an all-zero key with a zero timestamp turns
+        signing off (`load_signing_key`: a zero key with a stamp is a key like any other,
+        as in ArduPilot). The outgoing stamps start at `initial_timestamp`, held between the
+        boat's signing clock and 1 h ahead of it; the verifier runs on the boat's clock alone,
+        so a far-future initial stamp cannot make every client's stream look stale."""
+        if secret == bytes(32) and initial_timestamp == 0:
             self.key = self.verifier = None
         else:
             clock = self.clock()
@@ -83,7 +85,7 @@ class Signing(Service):
         """Once signing is on, accepted only signed with the current key (the signature check
         ran in `RoverAutopilot.receive`). While it is off the message is unauthenticated, so
         it is accepted only from a disarmed boat: a stranger cannot lock the owner out of a
-        boat under way. An all-zero key turns signing off."""
+        boat under way. An all-zero key with a zero timestamp turns signing off."""
         if self.verifier is None and self._vehicle.armed:
             self._vehicle.send_text(M.MAV_SEVERITY_WARNING, "Signing setup refused: unsigned while armed")
             return

@@ -69,7 +69,11 @@ def test_setup_signing_enables_and_all_zero_key_disables(tcp_rig):
     assert rig.host.boats[0].signing.verifier is not None
     assert command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15) is None  # unsigned now refused
     signed = _signed_client(rig.port_of(0), timestamp=NOW_TS + 5)
-    signed.send(signed.mav.setup_signing_encode(1, 1, [0] * 32, 0))
+    signed.send(signed.mav.setup_signing_encode(1, 1, [0] * 32, NOW_TS + 6))  # a zero key with a stamp: a key
+    rig.host.run_for(0.2)
+    assert rig.host.boats[0].signing.key.secret == bytes(32)
+    signed.mav.signing.secret_key = bytes(32)
+    signed.send(signed.mav.setup_signing_encode(1, 1, [0] * 32, 0))  # zero key and stamp: off (load_signing_key)
     rig.host.run_for(0.2)
     assert rig.host.boats[0].signing.verifier is None
     assert command(rig, M.MAV_CMD_DO_SET_MODE, 1, 15).result == M.MAV_RESULT_ACCEPTED
@@ -240,3 +244,22 @@ def test_lockstep_runs_are_deterministic():
         host.close()
         return out
     assert run() == run()
+
+
+def test_a_signing_boat_takes_a_radios_own_reports_unsigned():
+    """ArduPilot's accept_list: RADIO_STATUS and RADIO come from the radio, which cannot sign;
+    anything else unsigned is refused and counted."""
+    host = make_host(boats=[BoatConfig(signing_key_hex=KEY.hex())])
+    c = MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1]))
+    try:
+        boat = host.boats[0]
+        c.send(c.mav.radio_status_encode(200, 180, 90, 40, 30, 0, 0))
+        c.send(c.mav.radio_encode(200, 180, 90, 40, 30, 0, 0))
+        host.run_for(0.2)
+        assert boat.counters.unsigned_rejected == 0
+        c.send(c.mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))
+        host.run_for(0.2)
+        assert boat.counters.unsigned_rejected == 1
+    finally:
+        c.close()
+        host.close()
