@@ -63,7 +63,7 @@ def _ranged(section, names: tuple[str, ...]) -> bool:
     """Whether some model of `section` (a class's, or a boat's override) has a range: only
     then does any link need the distance between its ends."""
     models = [getattr(section, n) for n in names] + [o.model for o in section.overrides]
-    return any(m is not None and m.comm_range_m > 0 for m in models)
+    return any(m is not None and m.ranged for m in models)
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
+from bridge.transport import idle_test
 
 #: Memory one packet in flight costs besides its payload (its heap entry and objects, measured
 #: with tracemalloc: about 265 bytes), bytes.
@@ -69,6 +70,12 @@ class LinkModel:
     range_loss_at_range: float = field(default=0.0, metadata=bounds(ge=0, le=1))
     #: The most memory packets in flight may hold (payload + overhead); beyond it, dropped.
     max_in_flight_bytes: int = field(default=64 * 1024 * 1024, metadata=bounds(ge=1))
+
+    @property
+    def ranged(self) -> bool:
+        """Whether the model has a range (`comm_range_m`): only then does it read the
+        distance between the ends."""
+        return self.comm_range_m > 0
 
     def __post_init__(self) -> None:
         for a, b in self.outages_s:
@@ -127,7 +134,7 @@ class LinkEmulator:
         if m.outages_s and any(a * 1e6 <= now_us < b * 1e6 for a, b in m.outages_s):
             c.outage_drops += 1
             return
-        if distance_m is not None and m.comm_range_m > 0:
+        if distance_m is not None and m.ranged:
             if distance_m > m.comm_range_m:
                 c.out_of_range += 1
                 return
@@ -246,10 +253,6 @@ class LinkEmulator:
         return {f"p{q}": float(np.percentile(a, q)) for q in qs}
 
 
-def _never_idle() -> bool:
-    return False
-
-
 class EmulatedTransport:
     """Any `Transport` behind a link model, each direction on its own emulator (None: that
     direction passes untouched). `now_us()` is the sim clock; `distance_m()` the distance
@@ -271,7 +274,7 @@ class EmulatedTransport:
         self._split = split or (lambda peer, data: [data])
         self.offered_in = 0
         self.released_out = 0
-        self._inner_idle = getattr(inner, "idle", _never_idle)
+        self._inner_idle = idle_test(inner)
 
     def send(self, data: bytes, peer=None) -> None:
         if self.outbound is None:
@@ -285,7 +288,7 @@ class EmulatedTransport:
     def _distance_for(self, em: LinkEmulator) -> float | None:
         """The distance between the ends, asked only for a range model (any other ignores
         it, and asking costs a position look-up per packet)."""
-        return self._distance_m() if em.model.comm_range_m > 0 else None
+        return self._distance_m() if em.model.ranged else None
 
     def _flush(self, now: int) -> None:
         if self.outbound is not None:

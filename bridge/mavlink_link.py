@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from bridge.mavlink_codec import Frame, FrameParser, ParserCounters
-from bridge.transport import PeerId, Transport
+from bridge.transport import PeerId, Transport, idle_test
 
 
 @dataclass
@@ -34,10 +34,6 @@ class LinkCounters:
     peers_gone: int = 0
 
 
-def _never_idle() -> bool:
-    return False
-
-
 class MavlinkLink:
     """Frames over any `Transport`, parsed per peer, counted."""
 
@@ -50,7 +46,7 @@ class MavlinkLink:
         self._staged: list[tuple[PeerId, Frame]] = []
         #: A transport that can tell it has nothing (in-process) spares an empty poll its
         #: reads; any other is read at every poll.
-        self._idle = getattr(transport, "idle", _never_idle)
+        self._idle = idle_test(transport)
 
     def send(self, frame: bytes, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send to `peer` (None: every peer). A `droppable` frame (streamed telemetry, which

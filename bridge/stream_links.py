@@ -141,9 +141,8 @@ class StreamReceiver:
         return True
 
     def _submit(self, em: LinkEmulator, sender: int, sent_us: int, key: str, payload: bytes) -> None:
-        # Only a range model reads the distance (an emulator ignores it without comm_range_m)
-        ranged = em.model.comm_range_m > 0
-        distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if ranged else None
+        # only a range model reads the distance: the others skip the position look-up
+        distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if em.model.ranged else None
         em.submit(payload, sent_us, distance_m, tag=(key, payload))
         due_us = em.next_due_us
         if due_us is not None and due_us < self._entry_us.get(sender, NO_ENTRY_US):

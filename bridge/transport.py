@@ -50,6 +50,16 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+def _never_idle() -> bool:
+    return False
+
+
+def idle_test(transport) -> Callable[[], bool]:
+    """`transport.idle` where it has one (it can tell a poll would bring nothing, as the
+    in-process transport can), else a test that is never idle: read at every poll."""
+    return getattr(transport, "idle", _never_idle)
+
+
 class InProcessTransport:
     """One end of an in-memory, lossless, ordered link (`InProcessTransport.pair()`).
 

@@ -162,34 +162,31 @@ class MissionProtocol(Service):
         self._request_item(self.upload)
 
     @staticmethod
-    def _refusal(msg: Any) -> int | None:
-        """Why an item cannot be stored (`mavlink_int_to_mission_cmd`), None if it can: a
-        non-finite value, or a waypoint's or loiter point's latitude/longitude off the globe
-        (a legacy MISSION_ITEM's degrees past int32 after * 1e7 included)."""
+    def _refusal(msg: Any) -> tuple[MissionItem | None, int | None]:
+        """The item of `msg` and why it cannot be stored (`mavlink_int_to_mission_cmd`; None
+        if it can): a non-finite value, or a waypoint's or loiter point's latitude/longitude
+        off the globe (a legacy MISSION_ITEM's degrees past int32 after * 1e7 included)."""
         if not all(math.isfinite(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)):
-            return M.MAV_MISSION_INVALID
+            return None, M.MAV_MISSION_INVALID
         item = item_from_message(msg)
-        if item.command in NAV_COMMANDS and item.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            if abs(item.x) > MAX_LAT_E7:
-                return M.MAV_MISSION_INVALID_PARAM5_X
-            if abs(item.y) > MAX_LON_E7:
-                return M.MAV_MISSION_INVALID_PARAM6_Y
-        if not -(1 << 31) <= item.x < 1 << 31:
-            return M.MAV_MISSION_INVALID_PARAM5_X
-        if not -(1 << 31) <= item.y < 1 << 31:
-            return M.MAV_MISSION_INVALID_PARAM6_Y
-        return None
+        located = item.command in NAV_COMMANDS and item.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH
+        (x_lo, x_hi), (y_lo, y_hi) = ((-MAX_LAT_E7, MAX_LAT_E7), (-MAX_LON_E7, MAX_LON_E7)) if located else \
+            ((-(1 << 31), (1 << 31) - 1),) * 2  # a place on the globe, or anything an int32 holds
+        if not x_lo <= item.x <= x_hi:
+            return item, M.MAV_MISSION_INVALID_PARAM5_X
+        if not y_lo <= item.y <= y_hi:
+            return item, M.MAV_MISSION_INVALID_PARAM6_Y
+        return item, None
 
     def _guided_request(self, port: Port, peer: PeerId, msg: Any) -> None:
         """An item with `current` 2: a place to drive to now, in GUIDED only."""
         v = self._vehicle
-        refusal = self._refusal(msg)
+        item, refusal = self._refusal(msg)
         if refusal is None and msg.frame not in GLOBAL_FRAMES:
             refusal = M.MAV_MISSION_UNSUPPORTED_FRAME
         if refusal is None and not (v.mode == RoverMode.GUIDED and v.position_ready()):
             refusal = M.MAV_MISSION_ERROR
         if refusal is None:
-            item = item_from_message(msg)
             v.guide_to_location(*(float(c) for c in v.plane.latlon_e7_to_ned(item.x, item.y)))
         self._ack(port, peer, msg, M.MAV_MISSION_ACCEPTED if refusal is None else refusal)
 
@@ -209,12 +206,11 @@ class MissionProtocol(Service):
         if msg.seq != len(up.items):
             self._ack(port, peer, msg, M.MAV_MISSION_INVALID_SEQUENCE)
             return
-        refusal = self._refusal(msg)
+        item, refusal = self._refusal(msg)
         if refusal is not None:
             self._ack(port, peer, msg, refusal)
             self.upload = None
             return
-        item = item_from_message(msg)
         up.items.append(item)
         up.last_item_us = self._vehicle.now_us
         if len(up.items) < up.count:
