@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from bridge.config import bounds
 from swarm_planner.tracking.gating import (
@@ -77,8 +78,7 @@ class MissesOrSigmaDeleter(Deleter):
         if len(tracks) ** 2 <= DENSE_PAIRS:
             # |y|^2 / d^2 is at most the largest eigenvalue of S, below trace(P_i) + trace(P_j)
             trace = cov[:, 0, 0] + cov[:, 1, 1]
-            dy = pos[:, None, :] - pos[None, :, :]
-            near = dy[..., 0] ** 2 + dy[..., 1] ** 2 <= self.threshold * 2.0 * trace.max()
+            near = cdist(pos, pos, "sqeuclidean") <= self.threshold * 2.0 * trace.max()
             i, j = near.nonzero()
             upper = i < j
             if not upper.any():

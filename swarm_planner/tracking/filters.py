@@ -77,7 +77,7 @@ class KalmanFilter(Filter):
         return predict(self.model, tracks.x[sel], tracks.P[sel], dt)
 
     def update(self, tracks, rows, z, R):
-        tracks.x, tracks.P = update_many(self.model, tracks.x, tracks.P, rows, z, R)
+        tracks.x, tracks.P = update_many(tracks.x, tracks.P, rows, z, R)
 
     def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta):
         x0, P0 = tracks.x[rows], tracks.P[rows]

@@ -15,6 +15,7 @@ from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 from scipy.special import gammaincinv
 
 
@@ -27,14 +28,25 @@ def gate_threshold(probability: float, dof: int = 2) -> float:
 
 def mahalanobis_sq(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:
     """d^2 for every (track, detection) pair: pos (T, 2), pos_cov (T, 2, 2), z (D, 2),
-    R (D, 2, 2) -> (T, D). 2x2 inverses in closed form, entry by entry."""
-    y0 = z[None, :, 0] - pos[:, None, 0]
-    y1 = z[None, :, 1] - pos[:, None, 1]
+    R (D, 2, 2) -> (T, D). 2x2 inverses in closed form, entry by entry; when every
+    detection has the same covariance (one sensor model), S is per track, (T, 1), which
+    gives the same numbers with a third fewer (T, D) operations."""
+    if len(R) > 1 and repeated(R):
+        R = R[:1]
+    y0 = np.subtract.outer(pos[:, 0], z[:, 0])  # the sign of y does not change d^2
+    y1 = np.subtract.outer(pos[:, 1], z[:, 1])
     a = pos_cov[:, None, 0, 0] + R[None, :, 0, 0]
     b = pos_cov[:, None, 0, 1] + R[None, :, 0, 1]
     c = pos_cov[:, None, 1, 0] + R[None, :, 1, 0]
     d = pos_cov[:, None, 1, 1] + R[None, :, 1, 1]
     return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+
+
+def repeated(A: np.ndarray) -> bool:
+    """Whether every row of the stack A (k, ...) is the first, bit for bit (one bytes
+    comparison: a sensor's detections share one covariance)."""
+    raw = A.tobytes()
+    return raw == raw[:len(raw) // len(A)] * len(A) if len(A) else True
 
 
 def pair_mahalanobis_sq(pa: np.ndarray, ca: np.ndarray, pb: np.ndarray, cb: np.ndarray) -> np.ndarray:
@@ -86,8 +98,7 @@ def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.n
     if len(pa) == 0 or len(pb) == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     if len(pa) * len(pb) <= DENSE_PAIRS:
-        d = pa[:, None, :] - pb[None, :, :]
-        return np.nonzero(d[..., 0] ** 2 + d[..., 1] ** 2 <= radius * radius)
+        return np.nonzero(cdist(pa, pb, "sqeuclidean") <= radius * radius)
     m = cKDTree(pa).sparse_distance_matrix(cKDTree(pb), radius, output_type="ndarray")  # no sparse matrix set-up
     order = np.lexsort((m["j"], m["i"]))  # row-major, as brute force: the same results either way
     return m["i"][order].astype(int), m["j"][order].astype(int)

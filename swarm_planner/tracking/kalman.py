@@ -1,9 +1,9 @@
 """Kalman predictor and updaters on batches of tracks (numpy), checked against filterpy.
 
 `predict` moves every track to a time with its motion model. `update_many` folds any number
-of position measurements into each track at once in information form,
-P+^-1 = P^-1 + sum H^T R_k^-1 H, which for simultaneous independent measurements equals
-filterpy's sequential `update` calls exactly (linear Gaussian). `update_one` is the standard
+of position measurements into each track, one after another as filterpy's sequential
+`update` calls (for simultaneous independent measurements, the information form's
+P+^-1 = P^-1 + sum H^T R_k^-1 H exactly, linear Gaussian). `update_one` is the standard
 gain form for one measurement per track (Joseph form for the covariance, as filterpy).
 `update_pairs` is the gain form for (track, measurement) pairs, one posterior per pair with
 the measurement's log-likelihood (`posterior_pairs` and `loglik_pairs`: one or the other),
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_planner.tracking.gating import repeated
 from swarm_planner.tracking.models import MotionModel
 
 LOG_2PI = float(np.log(2 * np.pi))
@@ -46,35 +47,29 @@ def update_one(model: MotionModel, x: np.ndarray, P: np.ndarray, z: np.ndarray,
     return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
 
 
-def update_many(model: MotionModel, x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
+def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
                 z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Fold measurements z (k, 2), R (k, 2, 2) into the tracks `track_of` (k,) names
-    (several per track allowed), information form; tracks without one are unchanged.
-    H picks the position, so H^T R^-1 H is R^-1 in the position block and H^T R^-1 z is
-    R^-1 z in the position entries."""
+    (several per track allowed); tracks without one are unchanged. A track's measurements
+    are first fused into one, R^-1 = sum R_k^-1 and z = R sum R_k^-1 z_k (they all see the
+    position, so for a linear Gaussian model this is exactly filterpy's sequential `update`
+    calls, or the information form's P+^-1 = P^-1 + sum H^T R_k^-1 H); then every touched
+    track takes one batched gain-form update, its 2x2 innovation covariance inverted in
+    closed form (no LAPACK call: scans of a few tracks are dominated by such fixed costs)."""
     if len(z) == 0:
         return x, P
-    Rinv = inverse(R)
-    ascending = bool((track_of[1:] > track_of[:-1]).all())
-    touched = track_of if ascending else np.unique(track_of)
-    info = np.linalg.inv(P[touched])
-    vec = np.einsum("tij,tj->ti", info, x[touched])
-    if ascending:  # one measurement per track, in track order
-        info[:, :2, :2] += Rinv
-        vec[:, :2] += np.einsum("kij,kj->ki", Rinv, z)
-    elif len(touched) == len(track_of):  # one per track
+    counts = np.bincount(track_of)
+    if counts.max() > 1:  # a track with several: fuse them
+        touched = np.flatnonzero(counts)
         slot = np.searchsorted(touched, track_of)
-        info[slot, :2, :2] += Rinv
-        vec[slot, :2] += np.einsum("kij,kj->ki", Rinv, z)
-    else:
-        slot = np.searchsorted(touched, track_of)
-        np.add.at(info[:, :2, :2], slot, Rinv)
-        np.add.at(vec[:, :2], slot, np.einsum("kij,kj->ki", Rinv, z))
+        Rinv = inverse(R)
+        info, vec = np.zeros((len(touched), 2, 2)), np.zeros((len(touched), 2))
+        np.add.at(info, slot, Rinv)
+        np.add.at(vec, slot, np.einsum("kij,kj->ki", Rinv, z))
+        R = inverse_2x2(info)[0]
+        z, track_of = np.einsum("kij,kj->ki", R, vec), touched
     x, P = x.copy(), P.copy()
-    P_t = np.linalg.inv(info)
-    P_t = 0.5 * (P_t + np.swapaxes(P_t, 1, 2))
-    P[touched] = P_t
-    x[touched] = np.einsum("tij,tj->ti", P_t, vec)
+    x[track_of], P[track_of] = posterior_pairs(x[track_of], P[track_of], z, R)
     return x, P
 
 
@@ -87,12 +82,11 @@ def inverse(A: np.ndarray) -> np.ndarray:
     remembered, which gives the same numbers without a LAPACK call, a comparison and a
     repeat per matrix and scan: repetition is told by the bytes (one bytes comparison)."""
     k = len(A)
-    raw = A.tobytes()
-    one = raw[:len(raw) // k] if k else raw
-    if not k or raw != one * k:
+    if not k or not repeated(A):
         inv = np.linalg.inv(A)
         inv.flags.writeable = False
         return inv
+    one = A[0].tobytes()
     inv = _INVERSES.get((one, k))
     if inv is None:
         if len(_INVERSES) > 256:

@@ -17,6 +17,8 @@ import numpy as np
 
 from bridge.payload import DetectionBatch, MeasurementModel
 
+_F64 = np.dtype(np.float64)
+
 
 def position_measurements(batch: DetectionBatch) -> tuple[np.ndarray, np.ndarray]:
     """(z (k, 2) m, R (k, 2, 2) m^2) in the fleet's north-east frame."""
@@ -46,19 +48,19 @@ class Scan:
 
     @classmethod
     def of(cls, batches: list[DetectionBatch]) -> Scan:
-        boats = np.array([[b.boat_north_m, b.boat_east_m] for b in batches], dtype=float).reshape(-1, 2)
-        radius = np.array([b.radius_m for b in batches], dtype=float)
+        where = np.array([(b.boat_north_m, b.boat_east_m, b.radius_m) for b in batches], dtype=float).reshape(-1, 3)
+        boats, radius = where[:, :2], where[:, 2]
         if not batches:
             return cls(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int), boats, radius)
-        if all(b.model == MeasurementModel.POSITION_NE and b.z.ndim == 2 and b.cov.ndim == 3
-               and b.z.dtype == b.cov.dtype == np.float64 for b in batches):
-            meas = [(b.z, b.cov) for b in batches]  # already positions, as arrays
+        # positions as float64 arrays pass through (a builtin dtype is one object: `is` tells)
+        if all(b.model is MeasurementModel.POSITION_NE and b.z.ndim == 2 and b.cov.ndim == 3
+               and b.z.dtype is _F64 and b.cov.dtype is _F64 for b in batches):
+            meas = [(b.z, b.cov) for b in batches]
         else:
             meas = [position_measurements(b) for b in batches]
-        counts = [len(z) for z, _ in meas]
         if len(meas) == 1:
-            return cls(meas[0][0], meas[0][1], np.zeros(counts[0], dtype=int), boats, radius)
-        group = np.repeat(np.arange(len(meas)), counts)
+            return cls(meas[0][0], meas[0][1], np.zeros(len(meas[0][0]), dtype=int), boats, radius)
+        group = np.repeat(np.arange(len(meas)), [len(z) for z, _ in meas])
         return cls(np.concatenate([z for z, _ in meas]), np.concatenate([r for _, r in meas]), group, boats, radius)
 
     def __len__(self) -> int:

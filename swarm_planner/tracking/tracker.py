@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from bridge.config import bounds
 from bridge.payload import DetectionBatch
@@ -212,8 +213,7 @@ def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
         covered[:] = True
         return covered
     if len(pos) * len(scan.radius_m) <= DENSE_PAIRS:
-        d = pos[:, None, :] - scan.boat_ne_m[None, :, :]
-        return np.any(d[..., 0] ** 2 + d[..., 1] ** 2 <= scan.radius_m ** 2, axis=1)
+        return np.any(cdist(pos, scan.boat_ne_m, "sqeuclidean") <= scan.radius_m ** 2, axis=1)
     near = cKDTree(pos).sparse_distance_matrix(cKDTree(scan.boat_ne_m), float(scan.radius_m.max()),
                                                 output_type="ndarray")
     covered[near["i"][near["v"] <= scan.radius_m[near["j"]]]] = True

@@ -20,6 +20,7 @@ from swarm_planner.tracking.gating import (
     gate_radii,
     gate_threshold,
     mahalanobis_sq,
+    pair_mahalanobis_sq,
     pairs_within_one_set,
 )
 from swarm_planner.tracking.kalman import inverse, predict, update_many, update_one
@@ -68,9 +69,33 @@ def test_batch_filter_matches_filterpy(seed, dt, q, k):
     assert np.allclose(x1[0], kf1.x, atol=1e-9) and np.allclose(P1[0], kf1.P, atol=1e-9)
     for i in range(k):
         kf.update(zs[i], R=Rs[i])
-    xm, Pm = update_many(model, xp, Pp, np.zeros(k, dtype=int), zs, Rs)
+    xm, Pm = update_many(xp, Pp, np.zeros(k, dtype=int), zs, Rs)
     assert np.allclose(xm[0], kf.x, atol=1e-7 * max(1, np.abs(kf.x).max()))
     assert np.allclose(Pm[0], kf.P, atol=1e-9 * max(1, np.abs(kf.P).max()) + 1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.lists(st.integers(0, 4), min_size=1, max_size=9))
+def test_update_many_in_any_order_is_each_tracks_sequential_updates(seed, track_of):
+    """Measurements for any tracks, repeated and out of order (GNN's pairs over several
+    boats): each track ends as filterpy-style updates one measurement at a time leave it,
+    and tracks no measurement names are untouched."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0, 10, (5, 4))
+    P = np.stack([_spd(seed + t, 4, 3.0) for t in range(5)])
+    track_of = np.array(track_of)
+    z = rng.normal(0, 10, (len(track_of), 2))
+    R = np.stack([_spd(seed + 100 + i, 2, 2.0) for i in range(len(track_of))])
+    got_x, got_P = update_many(x, P, track_of, z, R)
+    for t in range(5):
+        want_x, want_P = x[t:t + 1], P[t:t + 1]
+        for k in np.flatnonzero(track_of == t):
+            want_x, want_P = update_one(CV, want_x, want_P, z[k:k + 1], R[k:k + 1])
+        scale = max(1.0, np.abs(want_x).max(), np.abs(want_P).max())
+        assert np.allclose(got_x[t], want_x[0], atol=1e-7 * scale, rtol=0)
+        assert np.allclose(got_P[t], want_P[0], atol=1e-9 * scale, rtol=0)
+        if t not in track_of:
+            assert np.array_equal(got_x[t], x[t]) and np.array_equal(got_P[t], P[t])
 
 
 def _batch(t_us, z, sigma=1.0, boat=(0.0, 0.0), radius=1e4, sysid=1):
@@ -189,6 +214,20 @@ def test_every_gated_pair_lies_within_its_tracks_radius_and_every_duplicate_cand
     i, j = pairs_within_one_set(pos, P, threshold)
     assert np.all(i < j) and np.all(np.diff(i * n_t + j) > 0)  # each pair once, row-major
     assert set(zip(a.tolist(), b.tolist())) <= set(zip(i.tolist(), j.tolist()))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 12), st.integers(1, 12), st.booleans())
+def test_dense_gating_distances_are_each_pairs_bit_for_bit_shared_covariance_or_not(seed, n_t, n_d, shared):
+    """The dense d^2 matrix (which takes S per track when every detection has the same
+    covariance) against each pair's own d^2: the same numbers, bit for bit."""
+    rng = np.random.default_rng(seed)
+    pos, P = rng.uniform(0, 150, (n_t, 2)), _covariances(rng, n_t)
+    z = rng.uniform(0, 150, (n_d, 2))
+    R = np.repeat(_covariances(rng, 1), n_d, axis=0) if shared else _covariances(rng, n_d)
+    ti, di = np.divmod(np.arange(n_t * n_d), n_d)
+    want = pair_mahalanobis_sq(pos[ti], P[ti], z[di], R[di]).reshape(n_t, n_d)
+    assert np.array_equal(mahalanobis_sq(pos, P, z, R), want)
 
 
 def test_gating_rejects_an_outlier():
@@ -491,7 +530,6 @@ def test_batched_fusion_distances_are_the_gating_distances_bit_for_bit(seed, sha
     """The grids of pairs fuse_many computes its distances on: each picture's rows of the
     table against its neighbour's tracks, row-major, the same d^2 as gating's dense matrix."""
     from swarm_planner.tracking.fusion import _grids
-    from swarm_planner.tracking.gating import mahalanobis_sq, pair_mahalanobis_sq
     rng = np.random.default_rng(seed)
     own = [_picture(rng, t) for t, _ in shapes]
     theirs = [_picture(rng, d) for _, d in shapes]
