@@ -1,5 +1,6 @@
 """GUIDED setpoints of one boat: SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT, as Rover's
-`handle_set_position_target_local_ned` / `_global_int` turn them into GUIDED targets.
+`handle_set_position_target_local_ned` / `_global_int` turn them into GUIDED targets, and
+SET_ATTITUDE_TARGET, as `handle_set_attitude_target` does (below).
 
 A setpoint is silently ignored outside GUIDED, without a position estimate, or in a frame it
 does not support (counted). Of its type_mask groups (position, velocity, acceleration, yaw,
@@ -29,6 +30,9 @@ VEL_IGNORE = 0x038
 ACC_IGNORE = 0x1C0
 YAW_IGNORE = 0x400
 YAW_RATE_IGNORE = 0x800
+#: SET_ATTITUDE_TARGET's type_mask bits Rover reads (ATTITUDE_TARGET_TYPEMASK)
+ATT_YAW_RATE_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+ATT_THRUST_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
                           M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
 BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
@@ -137,8 +141,32 @@ class GuidedSetpoints(Service):
         else:
             v.counters.setpoints_ignored += 1
 
+    def _on_attitude_target(self, port: Port, peer: PeerId, msg: Any) -> None:
+        """Rover's reading of an attitude target: thrust (-1..1, clamped) is a fraction of
+        WP_SPEED/CRUISE_SPEED, the quaternion's yaw a heading - or, unless the body yaw rate
+        is masked out, that rate a turn rate. Only in GUIDED, with thrust not masked out (else
+        ignored, counted); a heading or turn rate needs refreshing as a velocity does. No
+        position estimate is needed: nothing in it is a place. Non-finite values are refused
+        with the setpoints' warning (Rover would clamp a NaN thrust to 0 and flag an internal
+        error)."""
+        v = self._vehicle
+        mask = msg.type_mask
+        if v.mode != RoverMode.GUIDED or mask & ATT_THRUST_IGNORE:
+            v.counters.setpoints_ignored += 1
+            return
+        use_rate = not mask & ATT_YAW_RATE_IGNORE
+        if not self._finite(msg.thrust, *((msg.body_yaw_rate,) if use_rate else msg.q)):
+            return
+        speed = v.speed_default_mps() * min(max(msg.thrust, -1.0), 1.0)
+        if use_rate:
+            v.guide_turn_rate_and_speed(msg.body_yaw_rate, speed)
+        else:
+            w, x, y, z = msg.q
+            v.guide_heading_and_speed(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)), speed)
+
     HANDLERS = {M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _on_local_ned,
-                M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: _on_global_int}
+                M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: _on_global_int,
+                M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _on_attitude_target}
 
 
 def plain_velocity_rows(columns: dict[str, np.ndarray]) -> np.ndarray:

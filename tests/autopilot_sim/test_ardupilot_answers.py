@@ -398,3 +398,53 @@ def test_the_legacy_autopilot_version_request_is_answered(rig):
     c = rig.client
     c.send(c.mav.autopilot_version_request_encode(1, 1))
     assert run_until(rig.host, [c], lambda: c.of_type("AUTOPILOT_VERSION"), 1.0)
+
+
+def _attitude(rig, yaw_deg: float = 0.0, thrust: float = 0.5, yaw_rate: float = 0.0, mask: int = 0b0000_0111):
+    """SET_ATTITUDE_TARGET as a companion computer sends it: roll/pitch rates masked out, the
+    heading as a quaternion (yaw about down), thrust -1..1."""
+    c = rig.client
+    half = math.radians(yaw_deg) / 2
+    c.send(c.mav.set_attitude_target_encode(0, 1, 1, mask, [math.cos(half), 0.0, 0.0, math.sin(half)],
+                                            0.0, 0.0, yaw_rate, thrust))
+
+
+def test_an_attitude_target_is_a_heading_or_turn_rate_at_a_share_of_wp_speed(rig):
+    """`handle_set_attitude_target`: the quaternion's yaw and thrust x WP_SPEED; with the body
+    yaw rate not masked out, a turn rate. Ignored outside GUIDED and with thrust masked out."""
+    from tests.autopilot_sim.helpers import speed_heading
+
+    c = rig.client
+    rig.host.run_for(1.0)
+    assert arm(rig).result == M.MAV_RESULT_ACCEPTED  # MANUAL: the target is not taken
+    _attitude(rig, yaw_deg=90.0, thrust=1.0)
+    rig.host.run_for(1.0)
+    assert speed_heading(rig)[0] < 0.05
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED
+    for _ in range(40):  # 4 s, refreshed at 10 Hz (it times out as a velocity does)
+        _attitude(rig, yaw_deg=90.0, thrust=0.3)
+        rig.host.run_for(0.1)
+    speed, heading = speed_heading(rig)
+    wp_speed = 5.0
+    assert abs(speed - 0.3 * wp_speed) < 0.25 and abs(heading - 90.0) < 5.0
+    for _ in range(20):  # thrust masked out: ignored, the boat holds the last target's heading
+        _attitude(rig, yaw_deg=-90.0, thrust=0.3, mask=0b0100_0111)
+        rig.host.run_for(0.1)
+    assert abs(speed_heading(rig)[1] - 90.0) < 5.0
+    c.send(c.mav.param_set_encode(1, 1, b"WP_SPEED", 1.0, M.MAV_PARAM_TYPE_REAL32))
+    for _ in range(40):  # the share is of WP_SPEED as it is now
+        _attitude(rig, yaw_deg=90.0, thrust=0.5)
+        rig.host.run_for(0.1)
+    assert abs(speed_heading(rig)[0] - 0.5) < 0.15
+    headings = []
+    for _ in range(30):  # a turn rate of 0.3 rad/s, clockwise
+        _attitude(rig, thrust=0.3, yaw_rate=0.3, mask=0b0000_0011)
+        rig.host.run_for(0.1)
+        headings.append(speed_heading(rig)[1])
+    turned = (headings[-1] - headings[9] + 180.0) % 360.0 - 180.0
+    assert 0.5 * math.degrees(0.3 * 2.0) < turned < 1.5 * math.degrees(0.3 * 2.0)
+    before = len(texts(rig))
+    _attitude(rig, thrust=math.nan)
+    rig.host.run_for(0.3)
+    assert "Ignoring setpoint with NaN/inf value" in texts(rig)[before:]
+    assert c.of_type("HEARTBEAT")[-1].custom_mode == 15
