@@ -190,6 +190,10 @@ class RoverAutopilot:
         for port in self.ports:
             self.send(port, msg)
 
+    def send_banner(self, port: Port) -> None:
+        for text in telemetry.banner(self.sysid):
+            self.send(port, M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, text.encode()))
+
     def send_text(self, severity: int, text: str) -> None:
         """STATUSTEXT to every link, as ArduPilot's `GCS_SEND_TEXT`. Texts longer than 50
         bytes go as MAVLink 2 chunks (same non-zero `id`, `chunk_seq` 0, 1, ...)."""

@@ -50,7 +50,10 @@ STREAM_OF: dict[int, str] = {
 }
 #: Messages in no stream group that SET_MESSAGE_INTERVAL can still stream (off by default).
 INTERVAL_ONLY = frozenset({M.MAVLINK_MSG_ID_HOME_POSITION,
-                           M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED})
+                           M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+                           M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                           M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                           M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION})
 #: Every message a port can stream, in the order it sends what is due in one tick.
 STREAMED = (M.MAVLINK_MSG_ID_HEARTBEAT, *STREAM_OF, *sorted(INTERVAL_ONLY))
 #: MAV_DATA_STREAM ids of REQUEST_DATA_STREAM -> stream group.
@@ -103,6 +106,19 @@ _CHARGE_STATE = {BatteryFailsafe.NONE: M.MAV_BATTERY_CHARGE_STATE_OK,
                  BatteryFailsafe.CRITICAL: M.MAV_BATTERY_CHARGE_STATE_CRITICAL}
 #: ArduPilot Rover 4.6.0 official, as AUTOPILOT_VERSION encodes it.
 FLIGHT_SW_VERSION = (4 << 24) | (6 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+#: Where ArduPilot puts the first 8 characters of its git hash (AUTOPILOT_VERSION's
+#: flight_custom_version, the banner's parentheses): this simulator's name, so that a ground
+#: station shows what it is talking to.
+BUILD_HASH = "usvswarm"
+FIRMWARE_STRING = f"ArduRover V4.6.0 ({BUILD_HASH})"
+
+
+def banner(sysid: int) -> tuple[str, ...]:
+    """`GCS_MAVLINK::send_banner` on SITL: the firmware string and the system id (SITL reads
+    the host's machine id; a boat here names itself, the same on every run)."""
+    return FIRMWARE_STRING, f"usv-swarm SITL boat {sysid}"
+
+
 CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
@@ -317,9 +333,33 @@ def home_position(b: RoverAutopilot, now_us: int):
                                            0.0, 0.0, 0.0, now_us)
 
 
+def gps_global_origin(b: RoverAutopilot, now_us: int):
+    """The EKF origin (lat, lon, alt AMSL mm), once there is a position estimate (before,
+    `send_gps_global_origin` has no origin and sends nothing)."""
+    if not b.position_ready(now_us):
+        return None
+    lat, lon = b.plane.ned_to_latlon_e7(b.origin_n_m, b.origin_e_m)
+    return M.MAVLink_gps_global_origin_message(int(round(float(lat))), int(round(float(lon))),
+                                               int(round(b.plane.origin_alt_m * 1000)), now_us)
+
+
+def extended_sys_state(b: RoverAutopilot, now_us: int):
+    """Rover overrides neither `vtol_state` nor `landed_state`: both UNDEFINED."""
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, M.MAV_LANDED_STATE_UNDEFINED)
+
+
+def attitude_quaternion(b: RoverAutopilot, now_us: int):
+    """ATTITUDE as a quaternion (w, x, y, z): a level hull, turned by its yaw about down;
+    body rates as ATTITUDE's; no representation offset (all zeros, as ArduPilot sends)."""
+    i, d = b.index, b.fleet.dyn
+    half_yaw = float(d.yaw_rad[i]) / 2
+    return M.MAVLink_attitude_quaternion_message(now_us // 1000, math.cos(half_yaw), 0.0, 0.0, math.sin(half_yaw),
+                                                 0.0, 0.0, float(d.yaw_rate_rps[i]), [0.0] * 4)
+
+
 def autopilot_version(b: RoverAutopilot, now_us: int):
     return M.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
-                                               [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                               list(BUILD_HASH.encode()), [0] * 8, [0] * 8, 0, 0,
                                                b.sysid, [0] * 18)
 
 
@@ -417,5 +457,8 @@ BUILDERS = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
     M.MAVLINK_MSG_ID_HEARTBEAT: lambda b, now_us: heartbeat(b),
 }

@@ -185,6 +185,11 @@ class CommandService(Service):
         """REQUEST_MESSAGE: the message id in param1, sent once to the sender."""
         return self._send_once(port, peer, int(msg.param1))
 
+    def _send_banner(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """DO_SEND_BANNER: the banner on the asking link, ACCEPTED."""
+        self._vehicle.send_banner(port)
+        return M.MAV_RESULT_ACCEPTED
+
     def _request_autopilot_capabilities(self, port: Port, peer: PeerId, msg: Any) -> int:
         """AUTOPILOT_VERSION when param1 is 1 (the "request"); anything else FAILED."""
         if msg.param1 != 1.0:
@@ -211,6 +216,7 @@ class CommandService(Service):
     COMMANDS = {M.MAV_CMD_DO_SET_MODE: _do_set_mode,
                 M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
                 M.MAV_CMD_REQUEST_MESSAGE: _request_message,
+                M.MAV_CMD_DO_SEND_BANNER: _send_banner,
                 M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _request_autopilot_capabilities,
                 M.MAV_CMD_GET_HOME_POSITION: _get_home_position,
                 M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,

@@ -111,7 +111,9 @@ class ParamProtocol(Service):
 
     def _on_param_request_list(self, port: Port, peer: PeerId, msg: Any) -> None:
         """Start streaming the list to `peer`, or restart it, as ArduPilot's
-        `queued_param_send` does; `send_lists` paces it."""
+        `queued_param_send` does; `send_lists` paces it. The banner comes first, as
+        `handle_param_request_list` sends it ("a convenient way to get extra information")."""
+        self._vehicle.send_banner(port)
         self._lists.setdefault(port, {})[peer] = 0
 
     def _on_param_request_read(self, port: Port, peer: PeerId, msg: Any) -> None:

@@ -72,6 +72,10 @@ class Vehicle(Protocol):
 
     def send_text(self, severity: int, text: str) -> None: ...
 
+    def send_banner(self, port: Port) -> None:
+        """The firmware banner (`telemetry.banner`) as INFO texts on `port` only, as
+        `GCS_MAVLINK::send_banner` sends them on the asking channel."""
+
     def ack(self, port: Port, peer: PeerId, msg: Any, command: int, result: int) -> None:
         """COMMAND_ACK of `command` with `result` to the sender of `msg`."""
 

@@ -448,3 +448,67 @@ def test_an_attitude_target_is_a_heading_or_turn_rate_at_a_share_of_wp_speed(rig
     rig.host.run_for(0.3)
     assert "Ignoring setpoint with NaN/inf value" in texts(rig)[before:]
     assert c.of_type("HEARTBEAT")[-1].custom_mode == 15
+
+
+def test_the_origin_the_vehicle_state_and_the_attitude_quaternion_on_request():
+    """GPS_GLOBAL_ORIGIN (only once there is an origin: before, the request is ACCEPTED and
+    nothing comes, as `send_gps_global_origin` returns), EXTENDED_SYS_STATE (UNDEFINED, as
+    Rover leaves it) and ATTITUDE_QUATERNION (ATTITUDE's yaw; streamable by interval)."""
+    from autopilot_sim.scenario import BoatConfig
+    from tests.autopilot_sim.conftest import Rig, make_host
+    from tests.mavclient import MavClient
+
+    host = make_host(boats=[BoatConfig(position_ready_s=2.0, heading_deg=-120.0)])
+    c = MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1]))
+    rig = Rig(host, c)
+    try:
+        assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN).result == M.MAV_RESULT_ACCEPTED
+        host.run_for(0.2)
+        assert last(rig, "GPS_GLOBAL_ORIGIN") is None
+        host.run_for(2.0)
+        assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN).result == M.MAV_RESULT_ACCEPTED
+        host.run_for(0.2)
+        origin, home = last(rig, "GPS_GLOBAL_ORIGIN"), None
+        assert command(rig, M.MAV_CMD_GET_HOME_POSITION).result == M.MAV_RESULT_ACCEPTED
+        host.run_for(0.2)
+        home = last(rig, "HOME_POSITION")
+        assert (origin.latitude, origin.longitude, origin.altitude) == (home.latitude, home.longitude, home.altitude)
+        assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE).result == M.MAV_RESULT_ACCEPTED
+        host.run_for(0.2)
+        state = last(rig, "EXTENDED_SYS_STATE")
+        assert (state.vtol_state, state.landed_state) == (M.MAV_VTOL_STATE_UNDEFINED, M.MAV_LANDED_STATE_UNDEFINED)
+        assert command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                       100_000).result == M.MAV_RESULT_ACCEPTED
+        before = len(c.of_type("ATTITUDE_QUATERNION"))
+        host.run_for(1.0)
+        c.poll()
+        assert 9 <= len(c.of_type("ATTITUDE_QUATERNION")) - before <= 11
+        q, att = last(rig, "ATTITUDE_QUATERNION"), last(rig, "ATTITUDE")
+        yaw = math.atan2(2 * (q.q1 * q.q4 + q.q2 * q.q3), 1 - 2 * (q.q3 ** 2 + q.q4 ** 2))
+        assert abs(q.q1 ** 2 + q.q2 ** 2 + q.q3 ** 2 + q.q4 ** 2 - 1) < 1e-6
+        assert abs(yaw - att.yaw) < 0.01 and abs(yaw - math.radians(-120.0)) < 0.05
+    finally:
+        c.close()
+        host.close()
+
+
+def test_the_banner_comes_with_a_parameter_list_and_on_do_send_banner(rig):
+    """`handle_param_request_list` and DO_SEND_BANNER send `send_banner`: the firmware string
+    (version and, where ArduPilot puts its git hash, this simulator's name, as in
+    AUTOPILOT_VERSION's flight_custom_version) and the system id, before the first value."""
+    c = rig.client
+    rig.host.run_for(0.5)
+    before = len(texts(rig))
+    c.send(c.mav.param_request_list_encode(1, 1))
+    run_until(rig.host, [c], lambda: c.of_type("PARAM_VALUE"), 2.0)
+    banner = ["ArduRover V4.6.0 (usvswarm)", "usv-swarm SITL boat 1"]
+    assert texts(rig)[before:before + 2] == banner
+    first_value = next(k for k, m in enumerate(c.received) if m.get_type() == "PARAM_VALUE")
+    last_text = max(k for k, m in enumerate(c.received) if m.get_type() == "STATUSTEXT")
+    assert last_text < first_value
+    before = len(texts(rig))
+    assert command(rig, M.MAV_CMD_DO_SEND_BANNER).result == M.MAV_RESULT_ACCEPTED
+    assert texts(rig)[before:] == banner
+    assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(0.1)
+    assert bytes(last(rig, "AUTOPILOT_VERSION").flight_custom_version) == b"usvswarm"
