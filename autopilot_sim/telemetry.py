@@ -150,15 +150,23 @@ def _heading_cdeg(yaw_rad: float) -> int:
 
 
 def gps_raw_int(b: RoverAutopilot, now_us: int):
+    """As SITL's u-blox reaches `AP_GPS::send_mavlink_gps_raw`: an RTK-fixed solution (the
+    simulated PVT says carrier solution fixed) with 10 satellites once locked, 3 before;
+    HDOP 1.21 and VDOP 2.00; horizontal and vertical accuracy the position noise (SIM_GPS_NOISE,
+    which SITL's SIM_GPS_ACC default equals: 300 mm); speed accuracy 0 (SITL's, with
+    SIM_GPS_VERR 0); the ellipsoid height the altitude (no undulation); no GPS yaw."""
     f, i = b.fleet, b.index
     lat, lon = b.plane.ned_to_latlon_e7(f.est_n_m[i], f.est_e_m[i])
     vn, ve = float(f.est_vn_mps[i]), float(f.est_ve_mps[i])
     cog = _heading_cdeg(math.atan2(ve, vn)) if math.hypot(vn, ve) > 0.1 else 0
     ready = b.position_ready(now_us)
+    alt_mm = int(round(b.plane.origin_alt_m * 1000))
+    acc_mm = int(round(b.params.get("SIM_GPS_NOISE") * 1000))
     return M.MAVLink_gps_raw_int_message(
-        now_us, M.GPS_FIX_TYPE_3D_FIX if ready else M.GPS_FIX_TYPE_NO_FIX,
-        int(round(float(lat))), int(round(float(lon))), int(round(b.plane.origin_alt_m * 1000)),
-        121, 200, int(round(math.hypot(vn, ve) * 100)), cog, 10 if ready else 0)
+        now_us, M.GPS_FIX_TYPE_RTK_FIXED if ready else M.GPS_FIX_TYPE_NO_FIX,
+        int(round(float(lat))), int(round(float(lon))), alt_mm,
+        121, 200, int(round(math.hypot(vn, ve) * 100)), cog, 10 if ready else 3,
+        alt_mm, acc_mm, acc_mm, 0, 0, 0)
 
 
 def sensor_bits(b: RoverAutopilot, now_us: int) -> tuple[int, int, int]:

@@ -176,7 +176,7 @@ def test_rtl_returns_home_and_holds(rig):
 
 
 def test_position_estimate_readiness_gates_arming_and_setpoints():
-    host = make_host(boats=[BoatConfig(position_ready_s=40.0)])
+    host = make_host(boats=[BoatConfig(position_ready_s=40.0)], gps_sigma_m=0.3)
     rig = Rig(host, MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1])))
     ack = arm(rig)
     assert ack.result == M.MAV_RESULT_FAILED and "PreArm: AHRS: waiting for home" in texts(rig)
@@ -185,9 +185,12 @@ def test_position_estimate_readiness_gates_arming_and_setpoints():
     assert arm(rig, force=True).result == M.MAV_RESULT_ACCEPTED
     assert set_mode(rig, 15).result == M.MAV_RESULT_FAILED and "Flight mode change failed: requires position" in texts(rig)
     assert command(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
-    assert last(rig, "GPS_RAW_INT") is None or last(rig, "GPS_RAW_INT").fix_type < 3
+    waiting = last(rig, "GPS_RAW_INT")
+    assert waiting is None or (waiting.fix_type, waiting.satellites_visible) == (M.GPS_FIX_TYPE_NO_FIX, 3)
     run_until(host, [rig.client], lambda: False, 40.5)
-    assert last(rig, "GPS_RAW_INT").fix_type == 3
+    gps = last(rig, "GPS_RAW_INT")  # SITL's u-blox: carrier solution fixed, 10 satellites, 0.3 m
+    assert (gps.fix_type, gps.satellites_visible, gps.eph, gps.epv) == (M.GPS_FIX_TYPE_RTK_FIXED, 10, 121, 200)
+    assert (gps.h_acc, gps.v_acc, gps.vel_acc, gps.alt_ellipsoid) == (300, 300, 0, gps.alt)
     guided_armed(rig)
     rig.client.close()
     host.close()
