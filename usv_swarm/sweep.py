@@ -13,6 +13,7 @@ A sweep file::
       - {planner.pattern.kind: spiral}
     seeds: 3                         # replicates: the base seed, +1, +2 (optional)
     metrics: [coverage_final, gospa_mean_m]   # results.csv columns (optional)
+    baseline: {radio.loss_prob: 0.0}  # the reference cell of paired.csv (optional)
 
 Every run is a full scenario, checked before anything runs (an error names the sweep file,
 the run and its changes). A run's directory is named by a hash of its resolved scenario, so
@@ -22,7 +23,12 @@ ends its worker processes too. Runs execute on local processes, or on a Dask dis
 behind `concurrent.futures`: `distributed.Client.get_executor`). `results.csv` (one row per
 run: its changes, seed and metrics) is rewritten atomically as each run finishes;
 `summary.csv` holds the mean and 95 % confidence interval per combination of changes, over
-seeds; `figures/<metric>.png` plots each metric against each swept variable. On a Dask
+seeds; `figures/<metric>.png` plots each metric against each swept variable. With a
+`baseline` (values of grid keys), `paired.csv` gives each other combination's change
+against it, run by run: every run is paired with the baseline run that differs from it only
+in the baseline's keys (the same seed, so the same targets and sensor noise), and each
+metric's change is the mean and 95 % CI over the pairs. Runs of one seed share so much
+that paired changes are far tighter than differences of `summary.csv`'s means. On a Dask
 cluster the workers write the run directories, so `--out` must be a filesystem they share
 with the client (a sweep resumes from what it finds there).
 """
@@ -71,6 +77,8 @@ class Sweep:
     jobs: list[Job]
     params: list[str]
     metrics: tuple[str, ...]
+    #: grid key -> value: the reference cell of `paired.csv` (empty: no pairing)
+    baseline: dict
 
 
 def set_path(data: dict, path: str, value, where: str) -> None:
@@ -100,10 +108,10 @@ def load_sweep(path: str | Path) -> Sweep:
     path = resolve(path)
     src = str(path)
     spec = load_yaml_mapping(path)
-    unknown = set(spec) - {"name", "description", "base", "set", "grid", "runs", "seeds", "metrics"}
+    unknown = set(spec) - {"name", "description", "base", "set", "grid", "runs", "seeds", "metrics", "baseline"}
     if unknown:
         raise ConfigError(src, ", ".join(sorted(unknown)), "unknown sweep keys (expected name, description, base, "
-                          "set, grid, runs, seeds, metrics)")
+                          "set, grid, runs, seeds, metrics, baseline)")
     base = spec.get("base")
     if isinstance(base, str):  # a file beside the sweep file, else a packaged scenario's name
         beside = path.parent / base
@@ -125,6 +133,12 @@ def load_sweep(path: str | Path) -> Sweep:
     if seeds > 1 and ("seed" in grid or "seed" in common or any("seed" in r for r in runs)):
         raise ConfigError(src, "seeds", "seeds replicate the base seed: do not also sweep `seed`")
     metrics = tuple(spec.get("metrics") or DEFAULT_METRICS)
+    baseline = _changes(spec.get("baseline"), f"{src}: baseline")
+    for k, v in baseline.items():
+        if k not in grid:
+            raise ConfigError(src, f"baseline.{k}", f"is not a grid key (grid: {', '.join(grid) or 'none'})")
+        if v not in grid[k]:
+            raise ConfigError(src, f"baseline.{k}", f"{v!r} is not one of the grid's values {grid[k]!r}")
     defaults = to_dict(from_dict(MissionConfig, {**base}, source=f"{src}: base"))
     base_seed = defaults["seed"]
     params = list(dict.fromkeys([*(k for r in runs for k in r), *grid]))
@@ -149,7 +163,7 @@ def load_sweep(path: str | Path) -> Sweep:
                               f"{twin.index} {_label(twin.changes)}")
     if seeds > 1:
         params.append("seed")
-    return Sweep(str(spec.get("name") or path.stem), jobs, params, metrics)
+    return Sweep(str(spec.get("name") or path.stem), jobs, params, metrics, baseline)
 
 
 def _label(changes: dict) -> str:
@@ -248,6 +262,8 @@ def sweep(spec: Sweep, out: Path, workers: int = 1, cluster: str | None = None, 
     _write_results(out, spec, rows)
     if rows:
         _write_summary(out, spec, rows)
+        if spec.baseline:
+            _write_paired(out, spec, rows)
     return {"ran": len(rows) - skipped, "skipped": skipped, "failed": failed, "interrupted": interrupted,
             "total": len(spec.jobs)}
 
@@ -298,3 +314,28 @@ def _write_summary(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
     write_csv(out / "summary.csv", head, table)
     points = [({p: _cell(job.changes.get(p)) for p in varied}, rows[job.index]) for job in spec.jobs if job.index in rows]
     draw_sweep(points, varied, spec.metrics, out / "figures")
+
+
+def _write_paired(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
+    """paired.csv: per combination of changes other than the baseline's, the mean and 95 % CI
+    of each metric's change against its baseline run (same changes but the baseline's keys,
+    same seed), over the pairs that both finished."""
+    def key(changes: dict) -> tuple:
+        return tuple(_cell(changes.get(p)) for p in spec.params)
+
+    by_key = {key(job.changes): job for job in spec.jobs}
+    varied = [p for p in spec.params if p != "seed"]
+    deltas: dict[tuple, list[dict]] = {}
+    for job in spec.jobs:
+        ref = by_key.get(key({**job.changes, **spec.baseline}))
+        if ref is None or ref is job or job.index not in rows or ref.index not in rows:
+            continue
+        run, base = rows[job.index], rows[ref.index]
+        change = {m: (run[m] - base[m] if isinstance(run.get(m), (int, float)) and isinstance(base.get(m), (int, float))
+                      else None) for m in spec.metrics}
+        deltas.setdefault(tuple(_cell(job.changes.get(p)) for p in varied), []).append(change)
+    head = [*varied, "pairs", *(c for m in spec.metrics for c in ("d_" + m, "d_" + m + "_ci95"))]
+    table = []
+    for cell, members in deltas.items():
+        table.append([*cell, len(members), *(x for m in spec.metrics for x in mean_ci([d[m] for d in members]))])
+    write_csv(out / "paired.csv", head, table)

@@ -125,3 +125,32 @@ def test_two_runs_that_are_one_scenario_are_refused_by_name(tmp_path):
         load_sweep(_write(tmp_path, runs=[{}, {"mode": "central"}]))
     with pytest.raises(ConfigError, match="seeds"):
         load_sweep(_write(tmp_path, set={"seed": 5}, seeds=2))
+
+
+def test_paired_changes_are_each_runs_change_against_its_seeds_baseline_run(tmp_path):
+    """paired.csv pairs every run with the baseline run of its seed and its other changes:
+    the change of each metric, averaged over the pairs, is what results.csv gives run by run."""
+    path = _write(tmp_path, grid={"radio.loss_prob": [0.0, 0.6], "mode": ["central", "per_boat"]}, seeds=2,
+                  metrics=["coverage_final", "mean_distance_m"], baseline={"radio.loss_prob": 0.0})
+    out = tmp_path / "out"
+    sweep(load_sweep(path), out, workers=2, log=lambda line: None)
+    runs = _rows(out / "results.csv")
+    paired = _rows(out / "paired.csv")
+    assert [(r["radio.loss_prob"], r["mode"], r["pairs"]) for r in paired] == [("0.6", "central", "2"),
+                                                                              ("0.6", "per_boat", "2")]
+    for row in paired:
+        changes = []
+        for run in runs:
+            if (run["radio.loss_prob"], run["mode"]) != ("0.6", row["mode"]):
+                continue
+            base = next(b for b in runs if (b["radio.loss_prob"], b["mode"], b["seed"]) == ("0.0", row["mode"], run["seed"]))
+            changes.append(float(run["mean_distance_m"]) - float(base["mean_distance_m"]))
+        assert float(row["d_mean_distance_m"]) == pytest.approx(sum(changes) / len(changes), abs=1e-9)
+        assert float(row["d_mean_distance_m_ci95"]) >= 0
+
+
+def test_a_baseline_must_name_grid_keys_and_values(tmp_path):
+    with pytest.raises(ConfigError, match=r"baseline\.mode.*not a grid key"):
+        load_sweep(_write(tmp_path, grid={"radio.loss_prob": [0.0, 0.5]}, baseline={"mode": "central"}))
+    with pytest.raises(ConfigError, match=r"baseline\.radio\.loss_prob.*0\.1 is not one of"):
+        load_sweep(_write(tmp_path, grid={"radio.loss_prob": [0.0, 0.5]}, baseline={"radio.loss_prob": 0.1}))

@@ -16,5 +16,7 @@ grid:
   radio.delay_s: [0.0, 0.25, 1.0, 3.0]
   mode: [central, per_boat]
 seeds: 3
+# paired.csv: each cell's change against the ideal radio of the same seed and mode
+baseline: {radio.loss_prob: 0.0, radio.delay_s: 0.0}
 metrics: [coverage_final, mean_distance_m, mean_distance_last_quarter_m, gospa_mean_m, targets_never_tracked,
           convergence_time_s, exploitation_mean, link_delivery_ratio]
