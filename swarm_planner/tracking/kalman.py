@@ -1,9 +1,10 @@
 """Kalman predictor and updaters on batches of tracks (numpy), checked against filterpy.
 
 `predict` moves every track to a time with its motion model. `update_many` folds any number
-of position measurements into each track, one after another as filterpy's sequential
-`update` calls (for simultaneous independent measurements, the information form's
-P+^-1 = P^-1 + sum H^T R_k^-1 H exactly, linear Gaussian). `update_one` is the standard
+of position measurements into each track: a track's several measurements fused into one
+first, then one gain-form update per track, which for independent measurements of a linear
+Gaussian model equals filterpy's sequential `update` calls (and the information form's
+P+^-1 = P^-1 + sum H^T R_k^-1 H). `update_one` is the standard
 gain form for one measurement per track (Joseph form for the covariance, as filterpy).
 `update_pairs` is the gain form for (track, measurement) pairs, one posterior per pair with
 the measurement's log-likelihood (`posterior_pairs` and `loglik_pairs`: one or the other),
