@@ -284,7 +284,7 @@ class RoverAutopilot:
         """Mirror parameters into the controllers and hull at once (a set takes effect now)."""
         p, f, i = self.params, self.fleet, self.index
         ctl, dyn = f.ctl, f.dyn
-        ctl.speed_max_mps[i] = self.nav_speed_mps or self.speed_default_mps()
+        ctl.speed_max_mps[i] = self.speed_default_mps() if self.nav_speed_mps is None else self.nav_speed_mps
         ctl.accel_max_mps2[i] = max(p.get("ATC_ACCEL_MAX"), 0.05)
         ctl.heading_p[i] = p.get("ATC_STR_ANG_P")
         ctl.turn_rate_max_rps[i] = math.radians(max(p.get("ATC_STR_RAT_MAX"), 1.0))

@@ -113,11 +113,17 @@ class CommandService(Service):
         return _result(self._vehicle.set_mode(RoverMode.AUTO))
 
     def _change_speed(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """param1 the speed type (air or ground speed), param2 the speed (m/s, > 0), held to
-        the hull's top speed."""
-        if int(msg.param1) not in (M.SPEED_TYPE_AIRSPEED, M.SPEED_TYPE_GROUNDSPEED) or msg.param2 <= 0:
+        """As Rover 4.7's handler: param1 the speed type (climb, descent and the enum's end
+        DENIED; air speed is taken as ground speed, and so is any other value, which its
+        switch lets through), param2 the speed in m/s, set as `Mode::set_desired_speed`:
+        FAILED when negative, or in GUIDED under a heading, turn-rate or stop target (no
+        speed to set there: the target carries its own); 0 stops the boat. Held to the
+        hull's top speed."""
+        if int(msg.param1) in (M.SPEED_TYPE_CLIMB_SPEED, M.SPEED_TYPE_DESCENT_SPEED, M.SPEED_TYPE_ENUM_END):
             return M.MAV_RESULT_DENIED
         v = self._vehicle
+        if msg.param2 < 0 or (v.mode == RoverMode.GUIDED and v.desired_location_ne() is None):
+            return M.MAV_RESULT_FAILED
         v.set_nav_speed(min(msg.param2, v.max_speed_mps))
         return M.MAV_RESULT_ACCEPTED
 

@@ -512,3 +512,29 @@ def test_the_banner_comes_with_a_parameter_list_and_on_do_send_banner(rig):
     assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
     rig.host.run_for(0.1)
     assert bytes(last(rig, "AUTOPILOT_VERSION").flight_custom_version) == b"usvswarm"
+
+
+def test_change_speed_results_as_rover_gives_them(rig):
+    """DO_CHANGE_SPEED: climb/descent speeds DENIED, other types taken as ground speed; a
+    negative speed, or GUIDED under a velocity target, FAILED (`set_desired_speed`); to a
+    point the boat drives at the speed asked, 0 included."""
+    from tests.autopilot_sim.helpers import POS_ONLY, speed_heading
+
+    c = rig.client
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_CLIMB_SPEED, 1.0).result == M.MAV_RESULT_DENIED
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, -1.0).result == M.MAV_RESULT_FAILED
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, 7, 3.0).result == M.MAV_RESULT_ACCEPTED  # MANUAL: taken
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    velocity(rig, 1.0, 0.0)
+    rig.host.run_for(0.2)
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, 1.0).result == M.MAV_RESULT_FAILED
+    c.send(c.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, POS_ONLY,
+                                                      300, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    rig.host.run_for(0.2)
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_AIRSPEED, 1.0).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(8.0)
+    assert abs(speed_heading(rig)[0] - 1.0) < 0.15
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, 0.0).result == M.MAV_RESULT_ACCEPTED
+    c.send(c.mav.param_set_encode(1, 1, b"WP_RADIUS", 2.5, M.MAV_PARAM_TYPE_REAL32))  # a set keeps the speed
+    rig.host.run_for(6.0)
+    assert speed_heading(rig)[0] < 0.1
