@@ -133,6 +133,8 @@ class RoverAutopilot:
         self.guided_attitude_target = False
         self.guided_last_us = 0
         self.nav_speed_mps: float | None = None
+        #: Outputs DO_SET_SERVO set (output 1..16 -> PWM us); a boot clears them.
+        self.servo_pwm: dict[int, int] = {}
         self._auto_done = False
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m

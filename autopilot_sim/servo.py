@@ -5,7 +5,8 @@ A boat model provides normalised actuator values by function (`ServoFunction` ->
 this module turns them into the 16 PWM values of SERVO_OUTPUT_RAW. For the angle-like outputs
 Rover uses for steering and throttle, pwm = trim + v * (max - trim) for v >= 0 and
 trim + v * (trim - min) below, v negated when reversed. An output whose function the model
-does not provide, or function 0 (Disabled), is not driven and reads 0, as on a vehicle.
+does not provide, or function 0 (Disabled), is not driven and reads 0, as on a vehicle,
+unless DO_SET_SERVO set it (an output whose function leaves it free: `SETTABLE_FUNCTIONS`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,9 @@ from enum import IntEnum
 SERVO_OUTPUTS = 16
 #: Rover's defaults: SERVO1 steering, SERVO3 throttle.
 DEFAULT_FUNCTIONS = {1: 26, 3: 70}
+#: Functions that leave an output to DO_SET_SERVO (`AP_ServoRelayEvents::do_set_servo`):
+#: none, manual, sprayer pump and spinner, gripper, RC pass-through 1..16.
+SETTABLE_FUNCTIONS = frozenset({0, 1, 22, 23, 28, *range(51, 67)})
 
 
 class ServoFunction(IntEnum):
@@ -27,13 +31,15 @@ class ServoFunction(IntEnum):
     THROTTLE_RIGHT = 74
 
 
-def pwm_outputs(params, actuators: dict[int, float]) -> list[int]:
-    """PWM (us) of outputs 1..16 from `actuators` (function -> value in [-1, 1])."""
+def pwm_outputs(params, actuators: dict[int, float], set_pwm: dict[int, int] | None = None) -> list[int]:
+    """PWM (us) of outputs 1..16 from `actuators` (function -> value in [-1, 1]), and from
+    `set_pwm` (output -> PWM, DO_SET_SERVO's) for outputs whose function leaves them free."""
     out = []
     for n in range(1, SERVO_OUTPUTS + 1):
-        value = actuators.get(int(params.get(f"SERVO{n}_FUNCTION")))
+        function = int(params.get(f"SERVO{n}_FUNCTION"))
+        value = actuators.get(function)
         if value is None:
-            out.append(0)
+            out.append(set_pwm.get(n, 0) if set_pwm and function in SETTABLE_FUNCTIONS else 0)
             continue
         v = max(-1.0, min(1.0, float(value)))
         if params.get(f"SERVO{n}_REVERSED"):

@@ -309,8 +309,9 @@ def position_target_local_ned(b: RoverAutopilot, now_us: int):
 
 
 def servo_output_raw(b: RoverAutopilot, now_us: int):
-    """Outputs 1..16 (port 0) from the boat model's actuators through SERVOn_* (`servo`)."""
-    pwm = pwm_outputs(b.params, b.fleet.actuator_outputs(b.index))
+    """Outputs 1..16 (port 0) from the boat model's actuators through SERVOn_* (`servo`),
+    and the outputs DO_SET_SERVO set."""
+    pwm = pwm_outputs(b.params, b.fleet.actuator_outputs(b.index), b.servo_pwm)
     return M.MAVLink_servo_output_raw_message(now_us & 0xFFFFFFFF, 0, *pwm)
 
 

@@ -21,6 +21,7 @@ from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
 from autopilot_sim.services.guided import GLOBAL_FRAMES  # a command's location, as a setpoint's
 from autopilot_sim.services.vehicle import Service
+from autopilot_sim.servo import SERVO_OUTPUTS, SETTABLE_FUNCTIONS
 from bridge.geodesy import MAX_LAT_E7, MAX_LON_E7
 from bridge.transport import PeerId
 
@@ -191,6 +192,21 @@ class CommandService(Service):
         """REQUEST_MESSAGE: the message id in param1, sent once to the sender."""
         return self._send_once(port, peer, int(msg.param1))
 
+    def _set_servo(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """DO_SET_SERVO (`AP_ServoRelayEvents::do_set_servo`): output param1 to PWM param2
+        (us), if its function leaves it free (`servo.SETTABLE_FUNCTIONS`); an output in use
+        is FAILED with "ServoRelayEvent: Channel N is already in use", one the boat does not
+        have (0, or past its 16) FAILED."""
+        v = self._vehicle
+        output = int(msg.param1)
+        if not 1 <= output <= SERVO_OUTPUTS:
+            return M.MAV_RESULT_FAILED
+        if int(v.params.get(f"SERVO{output}_FUNCTION")) not in SETTABLE_FUNCTIONS:
+            v.send_text(M.MAV_SEVERITY_INFO, f"ServoRelayEvent: Channel {output} is already in use")
+            return M.MAV_RESULT_FAILED
+        v.servo_pwm[output] = int(msg.param2) & 0xFFFF  # the handler's uint16_t
+        return M.MAV_RESULT_ACCEPTED
+
     def _send_banner(self, port: Port, peer: PeerId, msg: Any) -> int:
         """DO_SEND_BANNER: the banner on the asking link, ACCEPTED."""
         self._vehicle.send_banner(port)
@@ -223,6 +239,7 @@ class CommandService(Service):
                 M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
                 M.MAV_CMD_REQUEST_MESSAGE: _request_message,
                 M.MAV_CMD_DO_SEND_BANNER: _send_banner,
+                M.MAV_CMD_DO_SET_SERVO: _set_servo,
                 M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _request_autopilot_capabilities,
                 M.MAV_CMD_GET_HOME_POSITION: _get_home_position,
                 M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,

@@ -61,6 +61,8 @@ class Vehicle(Protocol):
     home_e_m: float
     #: Home altitude AMSL (mm).
     home_alt_mm: int
+    #: Outputs DO_SET_SERVO set (output 1..16 -> PWM us).
+    servo_pwm: dict[int, int]
     #: The EKF origin: LOCAL_NED setpoints and reports are relative to it.
     origin_n_m: float
     origin_e_m: float

@@ -538,3 +538,24 @@ def test_change_speed_results_as_rover_gives_them(rig):
     c.send(c.mav.param_set_encode(1, 1, b"WP_RADIUS", 2.5, M.MAV_PARAM_TYPE_REAL32))  # a set keeps the speed
     rig.host.run_for(6.0)
     assert speed_heading(rig)[0] < 0.1
+
+
+def test_set_servo_drives_a_free_output_and_refuses_one_in_use(rig):
+    """DO_SET_SERVO (MAVProxy's `servo set`, a payload such as a water sampler): an output
+    whose function is none (or RC pass-through) takes the PWM and SERVO_OUTPUT_RAW shows it;
+    the steering output (function 26) is in use: FAILED, with ArduPilot's text; output 0 and
+    outputs the boat does not have FAILED."""
+    c = rig.client
+    assert command(rig, M.MAV_CMD_DO_SET_SERVO, 5, 1750).result == M.MAV_RESULT_ACCEPTED
+    c.send(c.mav.param_set_encode(1, 1, b"SERVO6_FUNCTION", 56, M.MAV_PARAM_TYPE_INT16))  # RC pass-through 6
+    rig.host.run_for(0.1)
+    assert command(rig, M.MAV_CMD_DO_SET_SERVO, 6, 1200).result == M.MAV_RESULT_ACCEPTED
+    before = len(texts(rig))
+    assert command(rig, M.MAV_CMD_DO_SET_SERVO, 1, 1900).result == M.MAV_RESULT_FAILED
+    assert texts(rig)[before:] == ["ServoRelayEvent: Channel 1 is already in use"]
+    assert command(rig, M.MAV_CMD_DO_SET_SERVO, 0, 1500).result == M.MAV_RESULT_FAILED
+    assert command(rig, M.MAV_CMD_DO_SET_SERVO, 17, 1500).result == M.MAV_RESULT_FAILED
+    rig.host.run_for(1.0)
+    out = last(rig, "SERVO_OUTPUT_RAW")
+    assert (out.servo5_raw, out.servo6_raw, out.servo7_raw) == (1750, 1200, 0)
+    assert out.servo1_raw != 1900 and 1100 <= out.servo1_raw <= 1900
