@@ -37,6 +37,7 @@ from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
 from autopilot_sim.services.timesync import TimeSync
 from autopilot_sim.services.vehicle import BoatCounters, Service
+from autopilot_sim.servo import SERVO_OUTPUTS, SETTABLE_FUNCTIONS
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import decode_rows
 from bridge.mavlink_codec import Frame, MavlinkEncoder
@@ -191,6 +192,15 @@ class RoverAutopilot:
     def broadcast(self, msg) -> None:
         for port in self.ports:
             self.send(port, msg)
+
+    def set_servo(self, output: int, pwm: int) -> bool:
+        if not 1 <= output <= SERVO_OUTPUTS:
+            return False
+        if int(self.params.get(f"SERVO{output}_FUNCTION")) not in SETTABLE_FUNCTIONS:
+            self.send_text(M.MAV_SEVERITY_INFO, f"ServoRelayEvent: Channel {output} is already in use")
+            return False
+        self.servo_pwm[output] = pwm & 0xFFFF  # the handler's uint16_t
+        return True
 
     def send_banner(self, port: Port) -> None:
         for text in telemetry.banner(self.sysid):
@@ -436,6 +446,8 @@ class RoverAutopilot:
                 return
             if it.command == M.MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
                 self.set_nav_speed(it.param2)
+            elif it.command == M.MAV_CMD_DO_SET_SERVO:
+                self.set_servo(int(it.param1), int(it.param2))
             self.mission.current_seq += 1
         self._mission_complete()
 

@@ -21,7 +21,6 @@ from autopilot_sim.modes import RoverMode
 from autopilot_sim.port import Port
 from autopilot_sim.services.guided import GLOBAL_FRAMES  # a command's location, as a setpoint's
 from autopilot_sim.services.vehicle import Service
-from autopilot_sim.servo import SERVO_OUTPUTS, SETTABLE_FUNCTIONS
 from bridge.geodesy import MAX_LAT_E7, MAX_LON_E7
 from bridge.transport import PeerId
 
@@ -193,19 +192,8 @@ class CommandService(Service):
         return self._send_once(port, peer, int(msg.param1))
 
     def _set_servo(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """DO_SET_SERVO (`AP_ServoRelayEvents::do_set_servo`): output param1 to PWM param2
-        (us), if its function leaves it free (`servo.SETTABLE_FUNCTIONS`); an output in use
-        is FAILED with "ServoRelayEvent: Channel N is already in use", one the boat does not
-        have (0, or past its 16) FAILED."""
-        v = self._vehicle
-        output = int(msg.param1)
-        if not 1 <= output <= SERVO_OUTPUTS:
-            return M.MAV_RESULT_FAILED
-        if int(v.params.get(f"SERVO{output}_FUNCTION")) not in SETTABLE_FUNCTIONS:
-            v.send_text(M.MAV_SEVERITY_INFO, f"ServoRelayEvent: Channel {output} is already in use")
-            return M.MAV_RESULT_FAILED
-        v.servo_pwm[output] = int(msg.param2) & 0xFFFF  # the handler's uint16_t
-        return M.MAV_RESULT_ACCEPTED
+        """DO_SET_SERVO: output param1 to PWM param2 (`Vehicle.set_servo`)."""
+        return _result(self._vehicle.set_servo(int(msg.param1), int(msg.param2)))
 
     def _send_banner(self, port: Port, peer: PeerId, msg: Any) -> int:
         """DO_SEND_BANNER: the banner on the asking link, ACCEPTED."""

@@ -74,6 +74,11 @@ class Vehicle(Protocol):
 
     def send_text(self, severity: int, text: str) -> None: ...
 
+    def set_servo(self, output: int, pwm: int) -> bool:
+        """`AP_ServoRelayEvents::do_set_servo`: output 1..16 to `pwm` (us) if its function
+        leaves it free (`servo.SETTABLE_FUNCTIONS`); False for an output in use (with
+        "ServoRelayEvent: Channel N is already in use") or one the boat does not have."""
+
     def send_banner(self, port: Port) -> None:
         """The firmware banner (`telemetry.banner`) as INFO texts on `port` only, as
         `GCS_MAVLINK::send_banner` sends them on the asking channel."""

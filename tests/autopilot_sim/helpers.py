@@ -82,15 +82,24 @@ def speed_heading(rig) -> tuple[float, float]:
 ACC_FREE_MASK = VEL_ONLY & ~0x1C0
 
 
-def upload_mission(rig, waypoints_ne: list[tuple[float, float]]) -> int:
-    """Upload home plus waypoints (metres north/east of home) over the mission protocol;
-    the MISSION_ACK type."""
+def upload_mission(rig, items_ne: list[tuple]) -> int:
+    """Upload home plus items over the mission protocol: (north, east) waypoints in metres
+    from home, or (command, param1, param2) do-items; the MISSION_ACK type."""
     c = rig.client
     hp = command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) and last(rig, "HOME_POSITION")
     lat0, lon0 = hp.latitude, hp.longitude
     scale = math.cos(math.radians(lat0 / 1e7))
-    items = [(lat0, lon0)] + [(lat0 + int(n / 0.011131884502145034), lon0 + int(e / (0.011131884502145034 * scale)))
-                              for n, e in waypoints_ne]
+
+    def encode(seq: int, item: tuple):
+        if len(item) == 3:
+            cmd, p1, p2 = item
+            return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_MISSION, cmd, 0, 1, p1, p2, 0, 0, 0, 0, 0, 0)
+        n, e = item
+        lat, lon = lat0 + int(n / 0.011131884502145034), lon0 + int(e / (0.011131884502145034 * scale))
+        return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                             M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, 0, 0)
+
+    items = [(0.0, 0.0), *items_ne]
     c.send(c.mav.mission_count_encode(1, 1, len(items), 0))
     served = set()
     while True:
@@ -101,6 +110,4 @@ def upload_mission(rig, waypoints_ne: list[tuple[float, float]]) -> int:
             return c.of_type("MISSION_ACK")[-1].type
         req = next(r for r in c.of_type("MISSION_REQUEST_INT") if r.seq not in served)
         served.add(req.seq)
-        lat, lon = items[req.seq]
-        c.send(c.mav.mission_item_int_encode(1, 1, req.seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                             M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, 0, 0))
+        c.send(encode(req.seq, items[req.seq]))

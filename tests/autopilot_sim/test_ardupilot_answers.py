@@ -559,3 +559,23 @@ def test_set_servo_drives_a_free_output_and_refuses_one_in_use(rig):
     out = last(rig, "SERVO_OUTPUT_RAW")
     assert (out.servo5_raw, out.servo6_raw, out.servo7_raw) == (1750, 1200, 0)
     assert out.servo1_raw != 1900 and 1100 <= out.servo1_raw <= 1900
+
+
+def test_a_missions_set_servo_items_run_as_auto_reaches_them(rig):
+    """DO_SET_SERVO items in a mission run when AUTO comes to them (AP_Mission's do
+    commands): output 5 reads 1600 on the way to the first waypoint, 1100 after it; an item
+    for the steering output is refused with ArduPilot's text and the mission goes on."""
+    from tests.autopilot_sim.helpers import upload_mission
+
+    c = rig.client
+    servo = M.MAV_CMD_DO_SET_SERVO
+    assert upload_mission(rig, [(servo, 5, 1600), (15, 0), (servo, 5, 1100), (servo, 1, 1900), (15, 15)]) \
+        == M.MAV_MISSION_ACCEPTED
+    assert set_mode(rig, 10).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(1.0)
+    assert last(rig, "SERVO_OUTPUT_RAW").servo5_raw == 1600
+    assert run_until(rig.host, [c], lambda: any(m.seq == 2 for m in c.of_type("MISSION_ITEM_REACHED")), 60.0)
+    rig.host.run_for(1.0)
+    assert last(rig, "SERVO_OUTPUT_RAW").servo5_raw == 1100
+    assert "ServoRelayEvent: Channel 1 is already in use" in texts(rig)
+    assert run_until(rig.host, [c], lambda: "Mission Complete" in texts(rig), 60.0)
