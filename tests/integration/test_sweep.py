@@ -147,6 +147,13 @@ def test_paired_changes_are_each_runs_change_against_its_seeds_baseline_run(tmp_
             changes.append(float(run["mean_distance_m"]) - float(base["mean_distance_m"]))
         assert float(row["d_mean_distance_m"]) == pytest.approx(sum(changes) / len(changes), abs=1e-9)
         assert float(row["d_mean_distance_m_ci95"]) >= 0
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "paired_tables.py"
+    shown = subprocess.run([sys.executable, str(script), str(out), "--keys", "radio.loss_prob"],
+                           capture_output=True, text=True, check=True).stdout
+    for row in paired:  # the docs' tables: the same changes, rounded, in bold where the CI excludes 0
+        d, half = float(row["d_mean_distance_m"]), float(row["d_mean_distance_m_ci95"])
+        text = f"{d:+.1f} ± {half:.1f}".replace("-", "−")
+        assert (f"**{text}**" if abs(d) > half else f" {text} ") in shown
 
 
 def test_a_baseline_must_name_grid_keys_and_values(tmp_path):
