@@ -76,9 +76,10 @@ class MissesOrSigmaDeleter(Deleter):
             return drop
         pos, cov = tracks.x[:, :2], tracks.P[:, :2, :2]
         if len(tracks) ** 2 <= DENSE_PAIRS:
-            # |y|^2 / d^2 is at most the largest eigenvalue of S, below trace(P_i) + trace(P_j)
+            # |y|^2 / d^2 is at most the largest eigenvalue of S, below trace(P_i) + trace(P_j):
+            # each pair's own bound (one wide tentative track must not widen every pair's)
             trace = cov[:, 0, 0] + cov[:, 1, 1]
-            near = cdist(pos, pos, "sqeuclidean") <= self.threshold * 2.0 * trace.max()
+            near = cdist(pos, pos, "sqeuclidean") <= self.threshold * np.add.outer(trace, trace)
             i, j = near.nonzero()
             upper = i < j
             if not upper.any():
