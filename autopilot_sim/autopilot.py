@@ -45,6 +45,8 @@ from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
 
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
+#: `AR_WPNAV_SPEED_MIN`: `AR_WPNav::set_speed_max` refuses slower speeds (m/s).
+WPNAV_SPEED_MIN_MPS = 0.05
 #: The services of a boat that serve messages or commands: the boat's attribute holding
 #: each, and its class.
 _ROUTED: tuple[tuple[str, type[Service]], ...] = (
@@ -82,6 +84,8 @@ class RoverAutopilot:
         self.fleet = fleet
         self.plane = plane
         self.epoch_unix_s = fleet_cfg.epoch_unix_s
+        #: The GPS velocity noise (per axis, m/s): GPS_RAW_INT's speed accuracy.
+        self.gps_velocity_sigma_mps = fleet_cfg.gps.velocity_sigma_mps
         hull = boat.hull_params()
         self.params = ParamTable(
             build_specs(sysid, {a: getattr(hull, a) for a in SIM_HULL_PARAMS.values()},
@@ -394,6 +398,13 @@ class RoverAutopilot:
             self.send_text(M.MAV_SEVERITY_INFO, "Throttle disarmed")
         self.armed = False
         self.fleet.armed[self.index] = False
+
+    def takes_speed(self, speed_mps: float) -> bool:
+        if speed_mps < WPNAV_SPEED_MIN_MPS:
+            return False
+        kind = int(self.fleet.ctl.kind[self.index])
+        return self.mode == RoverMode.RTL or (self.mode == RoverMode.AUTO and kind != TargetKind.LOITER) \
+            or (self.mode == RoverMode.GUIDED and kind == TargetKind.WAYPOINT)
 
     def set_nav_speed(self, speed_mps: float) -> None:
         """Drive at `speed_mps` until the next mode change (DO_CHANGE_SPEED)."""

@@ -104,13 +104,15 @@ _LOCAL_VEL_YAW_RATE_MASK = 0x05C7
 _CHARGE_STATE = {BatteryFailsafe.NONE: M.MAV_BATTERY_CHARGE_STATE_OK,
                  BatteryFailsafe.LOW: M.MAV_BATTERY_CHARGE_STATE_LOW,
                  BatteryFailsafe.CRITICAL: M.MAV_BATTERY_CHARGE_STATE_CRITICAL}
-#: ArduPilot Rover 4.6.0 official, as AUTOPILOT_VERSION encodes it.
-FLIGHT_SW_VERSION = (4 << 24) | (6 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+#: The Rover release a boat presents itself as (major, minor, patch), official.
+VERSION = (4, 6, 0)
+#: ... as AUTOPILOT_VERSION encodes it.
+FLIGHT_SW_VERSION = (VERSION[0] << 24) | (VERSION[1] << 16) | (VERSION[2] << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
 #: Where ArduPilot puts the first 8 characters of its git hash (AUTOPILOT_VERSION's
 #: flight_custom_version, the banner's parentheses): this simulator's name, so that a ground
 #: station shows what it is talking to.
 BUILD_HASH = "usvswarm"
-FIRMWARE_STRING = f"ArduRover V4.6.0 ({BUILD_HASH})"
+FIRMWARE_STRING = f"ArduRover V{'.'.join(map(str, VERSION))} ({BUILD_HASH})"
 
 
 def banner(sysid: int) -> tuple[str, ...]:
@@ -123,6 +125,7 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABIL
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_FTP)
 
 
@@ -153,8 +156,10 @@ def gps_raw_int(b: RoverAutopilot, now_us: int):
     """As SITL's u-blox reaches `AP_GPS::send_mavlink_gps_raw`: an RTK-fixed solution (the
     simulated PVT says carrier solution fixed) with 10 satellites once locked, 3 before;
     HDOP 1.21 and VDOP 2.00; horizontal and vertical accuracy the position noise (SIM_GPS_NOISE,
-    which SITL's SIM_GPS_ACC default equals: 300 mm); speed accuracy 0 (SITL's, with
-    SIM_GPS_VERR 0); the ellipsoid height the altitude (no undulation); no GPS yaw."""
+    which SITL's SIM_GPS_ACC default equals: 300 mm); speed accuracy the velocity noise's,
+    sigma per axis times sqrt 2 (SITL derives it from |SIM_GPS_VERR|, 0 by default, as its
+    velocity has no noise then); the ellipsoid height the altitude (no undulation); no GPS
+    yaw."""
     f, i = b.fleet, b.index
     lat, lon = b.plane.ned_to_latlon_e7(f.est_n_m[i], f.est_e_m[i])
     vn, ve = float(f.est_vn_mps[i]), float(f.est_ve_mps[i])
@@ -162,11 +167,12 @@ def gps_raw_int(b: RoverAutopilot, now_us: int):
     ready = b.position_ready(now_us)
     alt_mm = int(round(b.plane.origin_alt_m * 1000))
     acc_mm = int(round(b.params.get("SIM_GPS_NOISE") * 1000))
+    vel_acc_mmps = int(round(math.hypot(b.gps_velocity_sigma_mps, b.gps_velocity_sigma_mps) * 1000))
     return M.MAVLink_gps_raw_int_message(
         now_us, M.GPS_FIX_TYPE_RTK_FIXED if ready else M.GPS_FIX_TYPE_NO_FIX,
         int(round(float(lat))), int(round(float(lon))), alt_mm,
         121, 200, int(round(math.hypot(vn, ve) * 100)), cog, 10 if ready else 3,
-        alt_mm, acc_mm, acc_mm, 0, 0, 0)
+        alt_mm, acc_mm, acc_mm, vel_acc_mmps, 0, 0)
 
 
 def sensor_bits(b: RoverAutopilot, now_us: int) -> tuple[int, int, int]:

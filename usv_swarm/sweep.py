@@ -295,15 +295,24 @@ def _write_results(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
     write_csv(out / "results.csv", head, lines)
 
 
+def _varied(spec: Sweep) -> list[str]:
+    """The swept parameters but the seed: what a cell of summary.csv and paired.csv is."""
+    return [p for p in spec.params if p != "seed"]
+
+
+def _key(changes: dict, params: list[str]) -> tuple:
+    return tuple(_cell(changes.get(p)) for p in params)
+
+
 def _write_summary(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
     """summary.csv: mean and 95 % CI per combination of changes (over seeds), and figures."""
     from usv_swarm.figures import draw_sweep
 
-    varied = [p for p in spec.params if p != "seed"]
+    varied = _varied(spec)
     groups: dict[tuple, list[dict]] = {}
     for job in spec.jobs:
         if job.index in rows:
-            groups.setdefault(tuple(_cell(job.changes.get(p)) for p in varied), []).append(rows[job.index])
+            groups.setdefault(_key(job.changes, varied), []).append(rows[job.index])
     head = [*varied, "runs", *(c for m in spec.metrics for c in (m, m + "_ci95"))]
     table = []
     for key, members in groups.items():
@@ -319,21 +328,19 @@ def _write_summary(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
 def _write_paired(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
     """paired.csv: per combination of changes other than the baseline's, the mean and 95 % CI
     of each metric's change against its baseline run (same changes but the baseline's keys,
-    same seed), over the pairs that both finished."""
-    def key(changes: dict) -> tuple:
-        return tuple(_cell(changes.get(p)) for p in spec.params)
-
-    by_key = {key(job.changes): job for job in spec.jobs}
-    varied = [p for p in spec.params if p != "seed"]
+    same seed), over the pairs that both finished (`pairs`); a metric undefined in a run of
+    a pair (NaN: a swarm that never converged) leaves that pair out of its mean."""
+    by_key = {_key(job.changes, spec.params): job for job in spec.jobs}
+    varied = _varied(spec)
     deltas: dict[tuple, list[dict]] = {}
     for job in spec.jobs:
-        ref = by_key.get(key({**job.changes, **spec.baseline}))
+        ref = by_key.get(_key({**job.changes, **spec.baseline}, spec.params))
         if ref is None or ref is job or job.index not in rows or ref.index not in rows:
             continue
         run, base = rows[job.index], rows[ref.index]
         change = {m: (run[m] - base[m] if isinstance(run.get(m), (int, float)) and isinstance(base.get(m), (int, float))
                       else None) for m in spec.metrics}
-        deltas.setdefault(tuple(_cell(job.changes.get(p)) for p in varied), []).append(change)
+        deltas.setdefault(_key(job.changes, varied), []).append(change)
     head = [*varied, "pairs", *(c for m in spec.metrics for c in ("d_" + m, "d_" + m + "_ci95"))]
     table = []
     for cell, members in deltas.items():

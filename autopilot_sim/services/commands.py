@@ -115,14 +115,13 @@ class CommandService(Service):
     def _change_speed(self, port: Port, peer: PeerId, msg: Any) -> int:
         """As Rover 4.7's handler: param1 the speed type (climb, descent and the enum's end
         DENIED; air speed is taken as ground speed, and so is any other value, which its
-        switch lets through), param2 the speed in m/s, set as `Mode::set_desired_speed`:
-        FAILED when negative, or in GUIDED under a heading, turn-rate or stop target (no
-        speed to set there: the target carries its own); 0 stops the boat. Held to the
-        hull's top speed."""
+        switch lets through), param2 the speed in m/s, FAILED where the mode has no speed
+        to set (`Vehicle.takes_speed`: MANUAL, HOLD, LOITER, a loitering boat, a velocity
+        target, less than 0.05 m/s). Held to the hull's top speed."""
         if int(msg.param1) in (M.SPEED_TYPE_CLIMB_SPEED, M.SPEED_TYPE_DESCENT_SPEED, M.SPEED_TYPE_ENUM_END):
             return M.MAV_RESULT_DENIED
         v = self._vehicle
-        if msg.param2 < 0 or (v.mode == RoverMode.GUIDED and v.desired_location_ne() is None):
+        if not v.takes_speed(msg.param2):
             return M.MAV_RESULT_FAILED
         v.set_nav_speed(min(msg.param2, v.max_speed_mps))
         return M.MAV_RESULT_ACCEPTED
@@ -179,7 +178,7 @@ class CommandService(Service):
         if not guided and not v.set_mode(RoverMode.GUIDED):
             return M.MAV_RESULT_FAILED
         if math.isfinite(msg.param1) and msg.param1 > 0:
-            if v.desired_location_ne() is None:  # ModeGuided::set_desired_speed: only to a point
+            if not v.takes_speed(msg.param1):  # set before the point: a loitering boat has none
                 return M.MAV_RESULT_FAILED
             v.set_nav_speed(min(msg.param1, v.max_speed_mps))
         if not v.position_ready():

@@ -61,8 +61,6 @@ class Vehicle(Protocol):
     home_e_m: float
     #: Home altitude AMSL (mm).
     home_alt_mm: int
-    #: Outputs DO_SET_SERVO set (output 1..16 -> PWM us).
-    servo_pwm: dict[int, int]
     #: The EKF origin: LOCAL_NED setpoints and reports are relative to it.
     origin_n_m: float
     origin_e_m: float
@@ -73,6 +71,12 @@ class Vehicle(Protocol):
         """`msg` on every link."""
 
     def send_text(self, severity: int, text: str) -> None: ...
+
+    def takes_speed(self, speed_mps: float) -> bool:
+        """Whether the mode has a speed to set to `speed_mps` (`Mode::set_desired_speed`):
+        RTL, AUTO but while loitering, and GUIDED driving to a point, each through
+        `AR_WPNav::set_speed_max`, which refuses less than 0.05 m/s; a loitering boat, a
+        velocity or heading target, MANUAL, HOLD and LOITER have none."""
 
     def set_servo(self, output: int, pwm: int) -> bool:
         """`AP_ServoRelayEvents::do_set_servo`: output 1..16 to `pwm` (us) if its function

@@ -27,6 +27,7 @@ from scipy.spatial.distance import cdist
 from bridge.config import bounds
 from swarm_planner.tracking.gating import (
     DENSE_PAIRS,
+    RADIUS_MARGIN,
     gate_threshold,
     max_eigenvalue_2x2,
     pair_mahalanobis_sq,
@@ -79,7 +80,7 @@ class MissesOrSigmaDeleter(Deleter):
             # |y|^2 / d^2 is at most the largest eigenvalue of S, below trace(P_i) + trace(P_j):
             # each pair's own bound (one wide tentative track must not widen every pair's)
             trace = cov[:, 0, 0] + cov[:, 1, 1]
-            near = cdist(pos, pos, "sqeuclidean") <= self.threshold * np.add.outer(trace, trace)
+            near = cdist(pos, pos, "sqeuclidean") <= self.threshold * RADIUS_MARGIN * np.add.outer(trace, trace)
             i, j = near.nonzero()
             upper = i < j
             if not upper.any():

@@ -50,13 +50,16 @@ def update_one(model: MotionModel, x: np.ndarray, P: np.ndarray, z: np.ndarray,
 
 def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
                 z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fold measurements z (k, 2), R (k, 2, 2) into the tracks `track_of` (k,) names
-    (several per track allowed); tracks without one are unchanged. A track's measurements
-    are first fused into one, R^-1 = sum R_k^-1 and z = R sum R_k^-1 z_k (they all see the
-    position, so for a linear Gaussian model this is exactly filterpy's sequential `update`
-    calls, or the information form's P+^-1 = P^-1 + sum H^T R_k^-1 H); then every touched
-    track takes one batched gain-form update, its 2x2 innovation covariance inverted in
-    closed form (no LAPACK call: scans of a few tracks are dominated by such fixed costs)."""
+    """Fold position measurements z (k, 2), R (k, 2, 2) into the tracks `track_of` (k,)
+    names (several per track allowed), the states' first two entries being the position;
+    tracks without one are unchanged. A track's measurements are first fused into one,
+    R^-1 = sum R_k^-1 and z = R sum R_k^-1 z_k (they all see the position, so for a linear
+    Gaussian model this is exactly filterpy's sequential `update` calls, or the information
+    form's P+^-1 = P^-1 + sum H^T R_k^-1 H); then every touched track takes one batched
+    gain-form update, its 2x2 innovation covariance inverted in closed form (no
+    LAPACK call: scans of a few tracks are dominated by such fixed costs). When some track
+    has several, every touched track's measurements go through the fusion (one measurement
+    comes back within rounding of itself): one path, fewer array operations."""
     if len(z) == 0:
         return x, P
     counts = np.bincount(track_of)

@@ -19,9 +19,10 @@ class Rig:
         return int(self.host.endpoints[i][1].rsplit(":", 1)[1])
 
 
-def make_host(count: int = 1, boats=(), gps_sigma_m: float = 0.0, out=None, **fleet) -> SitlHost:
+def make_host(count: int = 1, boats=(), gps_sigma_m: float = 0.0, out=None, gps_velocity_sigma_mps: float = 0.0,
+              **fleet) -> SitlHost:
     cfg = FleetConfig(count=count, boats=tuple(boats), gps=GpsConfig(noise_sigma_m=gps_sigma_m,
-                                                                     velocity_sigma_mps=0.0), **fleet)
+                                                                     velocity_sigma_mps=gps_velocity_sigma_mps), **fleet)
     return SitlHost(cfg, seed=1, clock=LockstepClock(), base_port=0, out=out)
 
 

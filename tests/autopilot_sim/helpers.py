@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -82,24 +83,32 @@ def speed_heading(rig) -> tuple[float, float]:
 ACC_FREE_MASK = VEL_ONLY & ~0x1C0
 
 
-def upload_mission(rig, items_ne: list[tuple]) -> int:
-    """Upload home plus items over the mission protocol: (north, east) waypoints in metres
-    from home, or (command, param1, param2) do-items; the MISSION_ACK type."""
+class DoItem(NamedTuple):
+    """A mission item that is no waypoint (DO_SET_SERVO, DO_CHANGE_SPEED ...)."""
+
+    command: int
+    param1: float
+    param2: float
+
+
+def upload_mission(rig, items: list) -> int:
+    """Upload home plus `items` over the mission protocol: (north, east) waypoints in metres
+    from home, or `DoItem`s; the MISSION_ACK type."""
     c = rig.client
     hp = command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) and last(rig, "HOME_POSITION")
     lat0, lon0 = hp.latitude, hp.longitude
     scale = math.cos(math.radians(lat0 / 1e7))
 
-    def encode(seq: int, item: tuple):
-        if len(item) == 3:
-            cmd, p1, p2 = item
-            return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_MISSION, cmd, 0, 1, p1, p2, 0, 0, 0, 0, 0, 0)
+    def encode(seq: int, item):
+        if isinstance(item, DoItem):
+            return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_MISSION, item.command, 0, 1, item.param1,
+                                                 item.param2, 0, 0, 0, 0, 0, 0)
         n, e = item
         lat, lon = lat0 + int(n / 0.011131884502145034), lon0 + int(e / (0.011131884502145034 * scale))
         return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                              M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, 0, 0)
 
-    items = [(0.0, 0.0), *items_ne]
+    items = [(0.0, 0.0), *items]
     c.send(c.mav.mission_count_encode(1, 1, len(items), 0))
     served = set()
     while True:

@@ -415,6 +415,9 @@ def test_an_attitude_target_is_a_heading_or_turn_rate_at_a_share_of_wp_speed(rig
     from tests.autopilot_sim.helpers import speed_heading
 
     c = rig.client
+    assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(0.1)
+    assert last(rig, "AUTOPILOT_VERSION").capabilities & M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     rig.host.run_for(1.0)
     assert arm(rig).result == M.MAV_RESULT_ACCEPTED  # MANUAL: the target is not taken
     _attitude(rig, yaw_deg=90.0, thrust=1.0)
@@ -468,11 +471,19 @@ def test_the_origin_the_vehicle_state_and_the_attitude_quaternion_on_request():
         host.run_for(2.0)
         assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN).result == M.MAV_RESULT_ACCEPTED
         host.run_for(0.2)
-        origin, home = last(rig, "GPS_GLOBAL_ORIGIN"), None
+        origin = last(rig, "GPS_GLOBAL_ORIGIN")
         assert command(rig, M.MAV_CMD_GET_HOME_POSITION).result == M.MAV_RESULT_ACCEPTED
         host.run_for(0.2)
         home = last(rig, "HOME_POSITION")
         assert (origin.latitude, origin.longitude, origin.altitude) == (home.latitude, home.longitude, home.altitude)
+        moved = ((home.latitude + 5000) / 1e7, (home.longitude + 5000) / 1e7)  # home moves, the origin stays
+        assert command(rig, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, *moved, home.altitude / 1000).result \
+            == M.MAV_RESULT_ACCEPTED
+        assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN).result == M.MAV_RESULT_ACCEPTED
+        host.run_for(0.2)
+        again, home = last(rig, "GPS_GLOBAL_ORIGIN"), last(rig, "HOME_POSITION")
+        assert (again.latitude, again.longitude) == (origin.latitude, origin.longitude)
+        assert abs(home.latitude - origin.latitude - 5000) <= 50  # COMMAND_LONG degrees are float32
         assert command(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE).result == M.MAV_RESULT_ACCEPTED
         host.run_for(0.2)
         state = last(rig, "EXTENDED_SYS_STATE")
@@ -515,29 +526,28 @@ def test_the_banner_comes_with_a_parameter_list_and_on_do_send_banner(rig):
 
 
 def test_change_speed_results_as_rover_gives_them(rig):
-    """DO_CHANGE_SPEED: climb/descent speeds DENIED, other types taken as ground speed; a
-    negative speed, or GUIDED under a velocity target, FAILED (`set_desired_speed`); to a
-    point the boat drives at the speed asked, 0 included."""
+    """DO_CHANGE_SPEED: climb/descent speeds DENIED, other types taken as ground speed; FAILED
+    where `Mode::set_desired_speed` has no speed to set (MANUAL, a loitering GUIDED boat, a
+    velocity target) and below AR_WPNav's 0.05 m/s; to a point the boat drives at it."""
     from tests.autopilot_sim.helpers import POS_ONLY, speed_heading
 
     c = rig.client
     assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_CLIMB_SPEED, 1.0).result == M.MAV_RESULT_DENIED
-    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, -1.0).result == M.MAV_RESULT_FAILED
-    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, 7, 3.0).result == M.MAV_RESULT_ACCEPTED  # MANUAL: taken
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, 7, 3.0).result == M.MAV_RESULT_FAILED  # MANUAL: none to set
     assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, 1.0).result == M.MAV_RESULT_FAILED  # loiter
     velocity(rig, 1.0, 0.0)
     rig.host.run_for(0.2)
     assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, 1.0).result == M.MAV_RESULT_FAILED
     c.send(c.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, POS_ONLY,
                                                       300, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
     rig.host.run_for(0.2)
-    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_AIRSPEED, 1.0).result == M.MAV_RESULT_ACCEPTED
+    for slow in (-1.0, 0.0, 0.04):
+        assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, slow).result == M.MAV_RESULT_FAILED
+    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, 7, 1.0).result == M.MAV_RESULT_ACCEPTED  # taken as ground speed
+    c.send(c.mav.param_set_encode(1, 1, b"WP_RADIUS", 2.5, M.MAV_PARAM_TYPE_REAL32))  # a set keeps the speed
     rig.host.run_for(8.0)
     assert abs(speed_heading(rig)[0] - 1.0) < 0.15
-    assert command(rig, M.MAV_CMD_DO_CHANGE_SPEED, M.SPEED_TYPE_GROUNDSPEED, 0.0).result == M.MAV_RESULT_ACCEPTED
-    c.send(c.mav.param_set_encode(1, 1, b"WP_RADIUS", 2.5, M.MAV_PARAM_TYPE_REAL32))  # a set keeps the speed
-    rig.host.run_for(6.0)
-    assert speed_heading(rig)[0] < 0.1
 
 
 def test_set_servo_drives_a_free_output_and_refuses_one_in_use(rig):
@@ -565,12 +575,12 @@ def test_a_missions_set_servo_items_run_as_auto_reaches_them(rig):
     """DO_SET_SERVO items in a mission run when AUTO comes to them (AP_Mission's do
     commands): output 5 reads 1600 on the way to the first waypoint, 1100 after it; an item
     for the steering output is refused with ArduPilot's text and the mission goes on."""
-    from tests.autopilot_sim.helpers import upload_mission
+    from tests.autopilot_sim.helpers import DoItem, upload_mission
 
     c = rig.client
     servo = M.MAV_CMD_DO_SET_SERVO
-    assert upload_mission(rig, [(servo, 5, 1600), (15, 0), (servo, 5, 1100), (servo, 1, 1900), (15, 15)]) \
-        == M.MAV_MISSION_ACCEPTED
+    items = [DoItem(servo, 5, 1600), (15, 0), DoItem(servo, 5, 1100), DoItem(servo, 1, 1900), (15, 15)]
+    assert upload_mission(rig, items) == M.MAV_MISSION_ACCEPTED
     assert set_mode(rig, 10).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
     rig.host.run_for(1.0)
     assert last(rig, "SERVO_OUTPUT_RAW").servo5_raw == 1600

@@ -176,7 +176,7 @@ def test_rtl_returns_home_and_holds(rig):
 
 
 def test_position_estimate_readiness_gates_arming_and_setpoints():
-    host = make_host(boats=[BoatConfig(position_ready_s=40.0)], gps_sigma_m=0.3)
+    host = make_host(boats=[BoatConfig(position_ready_s=40.0)], gps_sigma_m=0.3, gps_velocity_sigma_mps=0.05)
     rig = Rig(host, MavClient.tcp(int(host.endpoints[0][1].rsplit(":", 1)[1])))
     ack = arm(rig)
     assert ack.result == M.MAV_RESULT_FAILED and "PreArm: AHRS: waiting for home" in texts(rig)
@@ -190,7 +190,7 @@ def test_position_estimate_readiness_gates_arming_and_setpoints():
     run_until(host, [rig.client], lambda: False, 40.5)
     gps = last(rig, "GPS_RAW_INT")  # SITL's u-blox: carrier solution fixed, 10 satellites, 0.3 m
     assert (gps.fix_type, gps.satellites_visible, gps.eph, gps.epv) == (M.GPS_FIX_TYPE_RTK_FIXED, 10, 121, 200)
-    assert (gps.h_acc, gps.v_acc, gps.vel_acc, gps.alt_ellipsoid) == (300, 300, 0, gps.alt)
+    assert (gps.h_acc, gps.v_acc, gps.vel_acc, gps.alt_ellipsoid) == (300, 300, 71, gps.alt)  # 0.05 m/s a axis
     guided_armed(rig)
     rig.client.close()
     host.close()

@@ -146,7 +146,8 @@ def test_paired_changes_are_each_runs_change_against_its_seeds_baseline_run(tmp_
             base = next(b for b in runs if (b["radio.loss_prob"], b["mode"], b["seed"]) == ("0.0", row["mode"], run["seed"]))
             changes.append(float(run["mean_distance_m"]) - float(base["mean_distance_m"]))
         assert float(row["d_mean_distance_m"]) == pytest.approx(sum(changes) / len(changes), abs=1e-9)
-        assert float(row["d_mean_distance_m_ci95"]) >= 0
+        spread = abs(changes[0] - changes[1]) / 2  # two pairs: the CI is t(0.975, 1) x |a - b| / 2
+        assert float(row["d_mean_distance_m_ci95"]) == pytest.approx(12.7062047 * spread, rel=1e-6)
     script = Path(__file__).resolve().parents[2] / "benchmarks" / "paired_tables.py"
     shown = subprocess.run([sys.executable, str(script), str(out), "--keys", "radio.loss_prob"],
                            capture_output=True, text=True, check=True).stdout

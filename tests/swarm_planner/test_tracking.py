@@ -230,6 +230,35 @@ def test_dense_gating_distances_are_each_pairs_bit_for_bit_shared_covariance_or_
     assert np.array_equal(mahalanobis_sq(pos, P, z, R), want)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.integers(2, 90))
+def test_duplicates_are_every_close_pair_taken_in_order_small_or_large(seed, n):
+    """The duplicate test (dense below 65 tracks, ball queries above) drops what comparing
+    every pair in row-major order drops: of each pair within the position gate not already
+    settled, the tentative or younger track."""
+    from swarm_planner.tracking.deleter import MissesOrSigmaDeleter
+    from swarm_planner.tracking.tracks import TrackTable
+
+    rng = np.random.default_rng(seed)
+    tracks = TrackTable(4)
+    P = np.zeros((n, 4, 4))
+    P[:, :2, :2] = _covariances(rng, n)
+    P[:, 2, 2] = P[:, 3, 3] = 1.0
+    x = np.zeros((n, 4))
+    x[:, :2] = rng.uniform(0, 40 + 3 * n, (n, 2))
+    tracks.add(x, P, 0)
+    tracks.confirmed[:] = rng.random(n) < 0.5
+    deleter = MissesOrSigmaDeleter()
+    want = np.zeros(n, dtype=bool)
+    for a in range(n):
+        for b in range(a + 1, n):
+            d2 = pair_mahalanobis_sq(x[a:a + 1, :2], P[a:a + 1, :2, :2], x[b:b + 1, :2], P[b:b + 1, :2, :2])[0]
+            if d2 < deleter.threshold and not (want[a] or want[b]):
+                keep_a = (tracks.confirmed[a], -tracks.ids[a]) >= (tracks.confirmed[b], -tracks.ids[b])
+                want[b if keep_a else a] = True
+    assert np.array_equal(deleter.duplicates(tracks), want)
+
+
 def test_gating_rejects_an_outlier():
     tr = MultiTargetTracker()
     for k in range(6):
