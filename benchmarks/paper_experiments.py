@@ -2,17 +2,25 @@
 targets, pursuit-evasion with 10, and the effect of the sensing radius (paper_10_targets
 with all radii 25 m against all 60 m). Mean +- 95 % CI per scenario.
 
-    python benchmarks/paper_experiments.py [--seeds N] [--workers W]
+`--inertia`: the paper's claim that boats slow down as the inertia weight falls, on
+paper_20_targets with the linear schedule (eq. 3) and the adaptive one: per run, the
+correlation of the weight with the swarm's mean speed over the mission (timeseries.csv)
+and the mean speed in its first and last quarters.
+
+    python benchmarks/paper_experiments.py [--seeds N] [--workers W] [--inertia]
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import csv
 import json
 import multiprocessing as mp
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from bridge.config import from_dict, load_yaml, to_dict
 from usv_swarm.inprocess import run_mission
@@ -28,6 +36,36 @@ def _one(job):
     name, data, seed, out = job
     cfg = from_dict(MissionConfig, {**data, "seed": seed}, source=name)
     return name, run_mission(cfg, Path(out) / f"{name}-{seed}", figures=False)["metrics"]
+
+
+def _inertia_run(job):
+    """(schedule, seed, corr(w, mean speed), first-quarter speed, last-quarter speed)."""
+    schedule, data, seed, out = job
+    cfg = from_dict(MissionConfig, {**data, "seed": seed}, source=f"inertia {schedule}")
+    run_dir = Path(out) / f"inertia-{schedule}-{seed}"
+    run_mission(cfg, run_dir, figures=False)
+    with open(run_dir / "timeseries.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    w = np.array([float(r["inertia"]) for r in rows])
+    speed = np.array([float(r["mean_speed_mps"]) for r in rows])
+    quarter = len(rows) // 4
+    corr = float(np.corrcoef(w, speed)[0, 1]) if w.std() > 0 and speed.std() > 0 else float("nan")
+    return schedule, seed, corr, float(speed[:quarter].mean()), float(speed[-quarter:].mean())
+
+
+def inertia_study(seeds: int, workers: int) -> None:
+    base = to_dict(load_yaml(ROOT / "configs" / "paper_20_targets.yaml", MissionConfig))
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs = []
+        for schedule in ("linear", "adaptive"):
+            data = json.loads(json.dumps(base))
+            data["planner"]["apso"]["inertia"] = schedule
+            jobs += [(schedule, data, seed, tmp) for seed in range(1, seeds + 1)]
+        with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            for schedule, seed, corr, first, last in pool.map(_inertia_run, jobs):
+                print(json.dumps({"inertia": schedule, "seed": seed, "corr_w_speed": round(corr, 3),
+                                  "speed_first_quarter_mps": round(first, 2),
+                                  "speed_last_quarter_mps": round(last, 2)}), flush=True)
 
 
 def scenarios() -> dict[str, dict]:
@@ -46,7 +84,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--inertia", action="store_true", help="the inertia-schedule study instead")
     args = ap.parse_args()
+    if args.inertia:
+        inertia_study(args.seeds, args.workers)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         jobs = [(name, data, seed, tmp) for name, data in scenarios().items() for seed in range(1, args.seeds + 1)]
         with cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
