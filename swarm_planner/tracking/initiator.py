@@ -87,16 +87,17 @@ class MOfNInitiator(Initiator):
                 i, j = i[joined], j[joined]
             if i.size:
                 k, label = components(len(z), i, j)
-        Rinv = inverse(R)
-        if label is None:  # every detection its own track: the sums below are 0 + one term
-            info, vec = Rinv + 0.0, np.einsum("kij,kj->ki", Rinv, z) + 0.0
-        else:
+        if label is None:  # every detection its own track: its fix is the detection
+            pos, P_pos = z, R
+        else:  # a group's detections fused: information sums
+            Rinv = inverse(R)
             info = np.zeros((k, 2, 2))
             vec = np.zeros((k, 2))
             np.add.at(info, label, Rinv)
             np.add.at(vec, label, np.einsum("kij,kj->ki", Rinv, z))
-        P_pos = inverse(info)
-        x, P, extra = filt.prior(np.einsum("kij,kj->ki", P_pos, vec), P_pos, self.cfg.initial_speed_sigma_mps)
+            P_pos = inverse(info)
+            pos = np.einsum("kij,kj->ki", P_pos, vec)
+        x, P, extra = filt.prior(pos, P_pos, self.cfg.initial_speed_sigma_mps)
         tracks.add(x, P, now_us, extra)
         return k
 
