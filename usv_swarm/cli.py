@@ -308,7 +308,8 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"usv-swarm sweep: {exc}", file=sys.stderr)
         return 2
     print(f"usv-swarm sweep: {res['ran']} ran, {res['skipped']} skipped, {len(res['failed'])} failed of "
-          f"{res['total']}; results in {out}/ (results.csv, summary.csv, figures/)", flush=True)
+          f"{res['total']}; results in {out}/ (results.csv, summary.csv, {'paired.csv, ' if spec.baseline else ''}"
+          "figures/)", flush=True)
     for line in res["failed"]:
         print(f"  failed: {line}", file=sys.stderr)
     if res["interrupted"]:
