@@ -119,7 +119,7 @@ def _pair_innovations(x: np.ndarray, P: np.ndarray, z: np.ndarray,
 def _pair_posteriors(x: np.ndarray, P: np.ndarray, y: np.ndarray,
                      Sinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     K = P[:, :, :2] @ Sinv
-    x_new = x + np.einsum("kij,kj->ki", K, y)
+    x_new = x + (K @ y[:, :, None])[:, :, 0]  # a batched matmul: less fixed cost than einsum
     P_new = P - K @ P[:, :2, :]
     return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
 
