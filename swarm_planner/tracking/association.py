@@ -85,9 +85,9 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
     every assignment in plain Python, larger ones (and near ties) by the solver itself."""
     if track.size == 0:
         return track, det
-    key = track * (int(group.max()) + 1) + group if group.any() else track
+    key = track * (int(group.max()) + 1) + group if np.count_nonzero(group) else track
     alone = (np.bincount(key)[key] == 1) & (np.bincount(det)[det] == 1)
-    if alone.all():
+    if np.count_nonzero(alone) == len(alone):
         return track, det
     rivals = np.flatnonzero(~alone)
     contested: dict[int, dict[tuple[int, int], float]] = {}  # group -> {(track, det): d2}

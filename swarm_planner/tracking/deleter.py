@@ -65,7 +65,7 @@ class MissesOrSigmaDeleter(Deleter):
         limit = self.cfg.max_position_sigma_m
         P = tracks.P
         maybe = P[:, 0, 0] + P[:, 1, 1] > limit ** 2  # the largest eigenvalue is below the trace
-        if maybe.any():
+        if np.count_nonzero(maybe):
             wide = np.zeros(len(tracks), dtype=bool)
             wide[maybe] = np.sqrt(max_eigenvalue_2x2(P[maybe, :2, :2])) > limit
             lost |= wide
@@ -83,7 +83,7 @@ class MissesOrSigmaDeleter(Deleter):
             near = cdist(pos, pos, "sqeuclidean") <= self.threshold * RADIUS_MARGIN * np.add.outer(trace, trace)
             i, j = near.nonzero()
             upper = i < j
-            if not upper.any():
+            if not np.count_nonzero(upper):
                 return drop
             i, j = i[upper], j[upper]
             close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold

@@ -62,9 +62,8 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
     comes back within rounding of itself): one path, fewer array operations."""
     if len(z) == 0:
         return x, P
-    counts = np.bincount(track_of)
-    if counts.max() > 1:  # a track with several: fuse them
-        touched = np.flatnonzero(counts)
+    touched = np.flatnonzero(np.bincount(track_of))
+    if len(touched) < len(track_of):  # a track with several: fuse them
         slot = np.searchsorted(touched, track_of)
         Rinv = inverse(R)
         info, vec = np.zeros((len(touched), 2, 2)), np.zeros((len(touched), 2))

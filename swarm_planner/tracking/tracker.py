@@ -171,24 +171,27 @@ class MultiTargetTracker:
     def _confirm(self, now_us: int) -> None:
         tr = self.tracks
         new = self.initiator.confirmed(tr)
-        if new.any():
+        count = np.count_nonzero(new)  # ndarray.any() costs 7x this on a few tracks
+        if count:
             tr.confirmed |= new
             tr.confirmed_us[new] = now_us
-            self.counters.tracks_confirmed += int(new.sum())
+            self.counters.tracks_confirmed += count
 
     def _delete(self) -> None:
         tr = self.tracks
         if not len(tr):
             return
         dead = self.deleter.deleted(tr) | self.initiator.abandoned(tr)
-        if dead.any():
-            self.counters.tracks_deleted += int(dead.sum())
+        count = np.count_nonzero(dead)
+        if count:
+            self.counters.tracks_deleted += count
             tr.keep(~dead)
 
     def _merge_duplicates(self) -> None:
         drop = self.deleter.duplicates(self.tracks)
-        if drop.any():
-            self.counters.tracks_deleted += int(drop.sum())
+        count = np.count_nonzero(drop)
+        if count:
+            self.counters.tracks_deleted += count
             self.tracks.keep(~drop)
 
     # ------------------------------------------------------------ output
@@ -209,7 +212,7 @@ def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
     covered = np.zeros(len(pos), dtype=bool)
     if not len(pos) or not len(scan.radius_m):
         return covered
-    if np.isnan(scan.radius_m).any():
+    if np.count_nonzero(np.isnan(scan.radius_m)):
         covered[:] = True
         return covered
     if len(pos) * len(scan.radius_m) <= DENSE_PAIRS:
