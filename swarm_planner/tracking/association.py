@@ -89,7 +89,7 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
     alone = (np.bincount(key)[key] == 1) & (np.bincount(det)[det] == 1)
     if np.count_nonzero(alone) == len(alone):
         return track, det
-    rivals = np.flatnonzero(~alone)
+    rivals = (~alone).nonzero()[0]
     contested: dict[int, dict[tuple[int, int], float]] = {}  # group -> {(track, det): d2}
     for t, d, g, c in zip(track[rivals].tolist(), det[rivals].tolist(), group[rivals].tolist(), d2[rivals].tolist()):
         contested.setdefault(g, {})[(t, d)] = c

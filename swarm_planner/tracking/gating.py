@@ -98,7 +98,7 @@ def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.n
     if len(pa) == 0 or len(pb) == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     if len(pa) * len(pb) <= DENSE_PAIRS:
-        return np.nonzero(cdist(pa, pb, "sqeuclidean") <= radius * radius)
+        return (cdist(pa, pb, "sqeuclidean") <= radius * radius).nonzero()
     m = cKDTree(pa).sparse_distance_matrix(cKDTree(pb), radius, output_type="ndarray")  # no sparse matrix set-up
     order = np.lexsort((m["j"], m["i"]))  # row-major, as brute force: the same results either way
     return m["i"][order].astype(int), m["j"][order].astype(int)
@@ -138,7 +138,7 @@ def gated_pairs(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarr
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
     if len(pos) * len(z) <= DENSE_PAIRS:
         d2 = mahalanobis_sq(pos, pos_cov, z, R)
-        ti, di = np.nonzero(d2 < threshold)
+        ti, di = (d2 < threshold).nonzero()
         return ti, di, d2[ti, di]
     ti, di = ball_pairs(pos, z, gate_radii(threshold, pos_cov, R))
     d2 = pair_mahalanobis_sq(pos[ti], pos_cov[ti], z[di], R[di])

@@ -62,7 +62,7 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
     comes back within rounding of itself): one path, fewer array operations."""
     if len(z) == 0:
         return x, P
-    touched = np.flatnonzero(np.bincount(track_of))
+    touched = np.bincount(track_of).nonzero()[0]
     if len(touched) < len(track_of):  # a track with several: fuse them
         slot = np.searchsorted(touched, track_of)
         Rinv = inverse(R)
