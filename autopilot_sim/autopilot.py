@@ -37,7 +37,7 @@ from autopilot_sim.services.signing import Signing
 from autopilot_sim.services.stream_config import StreamConfig
 from autopilot_sim.services.timesync import TimeSync
 from autopilot_sim.services.vehicle import BoatCounters, Service
-from autopilot_sim.servo import SERVO_OUTPUTS, SETTABLE_FUNCTIONS
+from autopilot_sim.servo import SERVO_OUTPUTS, SETTABLE_FUNCTIONS, RepeatServo
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import decode_rows
 from bridge.mavlink_codec import Frame, MavlinkEncoder
@@ -140,6 +140,8 @@ class RoverAutopilot:
         self.nav_speed_mps: float | None = None
         #: Outputs DO_SET_SERVO set (output 1..16 -> PWM us); a boot clears them.
         self.servo_pwm: dict[int, int] = {}
+        #: DO_REPEAT_SERVO in progress (one at a time, as `AP_ServoRelayEvents`), or None.
+        self.servo_repeat: RepeatServo | None = None
         self._auto_done = False
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m
@@ -197,14 +199,39 @@ class RoverAutopilot:
         for port in self.ports:
             self.send(port, msg)
 
-    def set_servo(self, output: int, pwm: int) -> bool:
+    def _servo_free(self, output: int) -> bool:
+        """An output DO_SET_SERVO / DO_REPEAT_SERVO may drive (else the text, as ArduPilot)."""
         if not 1 <= output <= SERVO_OUTPUTS:
             return False
         if int(self.params.get(f"SERVO{output}_FUNCTION")) not in SETTABLE_FUNCTIONS:
             self.send_text(M.MAV_SEVERITY_INFO, f"ServoRelayEvent: Channel {output} is already in use")
             return False
+        return True
+
+    def set_servo(self, output: int, pwm: int) -> bool:
+        if not self._servo_free(output):
+            return False
+        if self.servo_repeat is not None and self.servo_repeat.output == output:
+            self.servo_repeat = None  # a set cancels the repeat on its output
         self.servo_pwm[output] = pwm & 0xFFFF  # the handler's uint16_t
         return True
+
+    def repeat_servo(self, output: int, pwm: int, cycles: int, cycle_ms: int) -> bool:
+        if not self._servo_free(output):
+            return False
+        self.servo_repeat = RepeatServo(output, pwm & 0xFFFF, cycles * 2, cycle_ms // 2 * 1000)
+        self._step_servo_repeat()
+        return True
+
+    def _step_servo_repeat(self) -> None:
+        rep = self.servo_repeat
+        if rep is None:
+            return
+        value = rep.step(self.now_us, int(self.params.get(f"SERVO{rep.output}_TRIM")))
+        if value is not None:
+            self.servo_pwm[rep.output] = value
+        if rep.due_us() is None:
+            self.servo_repeat = None
 
     def send_banner(self, port: Port) -> None:
         for text in telemetry.banner(self.sysid):
@@ -530,6 +557,7 @@ class RoverAutopilot:
             self.mission.current_seq += 1
             self._auto_start_item()
             self.broadcast(telemetry.mission_current(self, now_us))
+        self._step_servo_repeat()
         self.gcs_failsafe.check(now_us)
         self.ekf_failsafe.check(now_us)
         self.battery_failsafe.check(now_us)
@@ -547,6 +575,8 @@ class RoverAutopilot:
                     self.battery_failsafe.quiet_until_us(now_us), self.mission_protocol.quiet_until_us())
         if self.mode == RoverMode.GUIDED and self.guided_attitude_target:
             until = min(until, self.guided_last_us + guided_timeout_us)
+        if self.servo_repeat is not None:
+            until = min(until, self.servo_repeat.due_us())
         return until
 
 

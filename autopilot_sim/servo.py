@@ -11,6 +11,7 @@ unless DO_SET_SERVO set it (an output whose function leaves it free: `SETTABLE_F
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import IntEnum
 
 SERVO_OUTPUTS = 16
@@ -47,3 +48,32 @@ def pwm_outputs(params, actuators: dict[int, float], set_pwm: dict[int, int] | N
         lo, trim, hi = params.get(f"SERVO{n}_MIN"), params.get(f"SERVO{n}_TRIM"), params.get(f"SERVO{n}_MAX")
         out.append(int(round(trim + v * ((hi - trim) if v >= 0 else (trim - lo)))))
     return out
+
+
+@dataclass
+class RepeatServo:
+    """MAV_CMD_DO_REPEAT_SERVO as `AP_ServoRelayEvents` runs it: an output toggles between
+    `pwm` and its trim every half cycle, `half_cycles` times (twice the cycles asked; a
+    negative count toggles for ever), the first toggle (to `pwm`) once half a cycle has
+    passed since sim time 0 (its start time begins at 0)."""
+
+    output: int
+    pwm: int
+    half_cycles: int
+    half_period_us: int
+    last_us: int = 0
+
+    def due_us(self) -> int | None:
+        """When the next toggle is due; None once the repeats are done."""
+        return None if self.half_cycles == 0 else self.last_us + self.half_period_us
+
+    def step(self, now_us: int, trim_pwm: int) -> int | None:
+        """The PWM to set at `now_us` (None: nothing due), as `update_events`: odd half
+        cycles go to the trim, even ones to `pwm`; a negative count flips its lowest bit."""
+        due = self.due_us()
+        if due is None or now_us < due:
+            return None
+        self.last_us = now_us
+        value = trim_pwm if self.half_cycles & 1 else self.pwm
+        self.half_cycles = self.half_cycles - 1 if self.half_cycles > 0 else self.half_cycles ^ 1
+        return value

@@ -194,6 +194,13 @@ class CommandService(Service):
         """DO_SET_SERVO: output param1 to PWM param2 (`Vehicle.set_servo`)."""
         return _result(self._vehicle.set_servo(int(msg.param1), int(msg.param2)))
 
+    def _repeat_servo(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """DO_REPEAT_SERVO: output param1, PWM param2, param3 cycles (int16: negative for
+        ever), param4 the cycle time in s (its ms a uint16, as the handler casts it)."""
+        cycles = ((int(msg.param3) + 0x8000) & 0xFFFF) - 0x8000
+        return _result(self._vehicle.repeat_servo(int(msg.param1), int(msg.param2), cycles,
+                                                  int(msg.param4 * 1000) & 0xFFFF))
+
     def _send_banner(self, port: Port, peer: PeerId, msg: Any) -> int:
         """DO_SEND_BANNER: the banner on the asking link, ACCEPTED."""
         self._vehicle.send_banner(port)
@@ -227,6 +234,7 @@ class CommandService(Service):
                 M.MAV_CMD_REQUEST_MESSAGE: _request_message,
                 M.MAV_CMD_DO_SEND_BANNER: _send_banner,
                 M.MAV_CMD_DO_SET_SERVO: _set_servo,
+                M.MAV_CMD_DO_REPEAT_SERVO: _repeat_servo,
                 M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _request_autopilot_capabilities,
                 M.MAV_CMD_GET_HOME_POSITION: _get_home_position,
                 M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,

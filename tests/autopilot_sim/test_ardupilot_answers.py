@@ -6,6 +6,7 @@ results of requests for messages, guided "fly to" items and an upload kept from 
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -589,3 +590,34 @@ def test_a_missions_set_servo_items_run_as_auto_reaches_them(rig):
     assert last(rig, "SERVO_OUTPUT_RAW").servo5_raw == 1100
     assert "ServoRelayEvent: Channel 1 is already in use" in texts(rig)
     assert run_until(rig.host, [c], lambda: "Mission Complete" in texts(rig), 60.0)
+
+
+def test_repeat_servo_toggles_an_output_between_its_pwm_and_trim(rig):
+    """DO_REPEAT_SERVO (`AP_ServoRelayEvents::do_repeat_servo`): 2 cycles of 2 s on output 5
+    give 1800, trim, 1800, trim a second apart, then the trim stays; an output in use is
+    FAILED; a DO_SET_SERVO on the output cancels a repeat for ever (count -1)."""
+    c = rig.client
+    assert command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 50_000).result \
+        == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(1.5)
+    assert command(rig, M.MAV_CMD_DO_REPEAT_SERVO, 1, 1800, 2, 2.0).result == M.MAV_RESULT_FAILED  # steering
+    c.clear()
+    assert command(rig, M.MAV_CMD_DO_REPEAT_SERVO, 5, 1800, 2, 2.0).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(6.0)
+    c.poll()
+    seen = [m.servo5_raw for m in c.of_type("SERVO_OUTPUT_RAW")]
+    changes = [v for k, v in enumerate(seen) if k == 0 or v != seen[k - 1]]
+    assert changes == [1800, 1500, 1800, 1500]
+    run = [sum(1 for _ in g) for _, g in itertools.groupby(seen)]
+    assert all(17 <= n <= 23 for n in run[1:3])  # a second (20 frames at 20 Hz) each, in 10 Hz steps
+    assert command(rig, M.MAV_CMD_DO_REPEAT_SERVO, 5, 1700, -1, 1.0).result == M.MAV_RESULT_ACCEPTED
+    c.clear()
+    rig.host.run_for(3.0)
+    c.poll()
+    assert [m.servo5_raw for m in c.of_type("SERVO_OUTPUT_RAW")].count(1700) >= 20  # still toggling
+    assert command(rig, M.MAV_CMD_DO_SET_SERVO, 5, 1234).result == M.MAV_RESULT_ACCEPTED
+    rig.host.run_for(2.0)
+    c.clear()
+    rig.host.run_for(1.0)
+    c.poll()
+    assert {m.servo5_raw for m in c.of_type("SERVO_OUTPUT_RAW")} == {1234}
