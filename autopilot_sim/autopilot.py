@@ -486,6 +486,8 @@ class RoverAutopilot:
                 self.set_nav_speed(it.param2)
             elif it.command == M.MAV_CMD_DO_SET_SERVO:
                 self.set_servo(int(it.param1), int(it.param2))
+            elif it.command == M.MAV_CMD_DO_REPEAT_SERVO:
+                self.repeat_servo(int(it.param1), int(it.param2), int(it.param3), int(it.param4 * 1000) & 0xFFFF)
             self.mission.current_seq += 1
         self._mission_complete()
 

@@ -89,6 +89,8 @@ class DoItem(NamedTuple):
     command: int
     param1: float
     param2: float
+    param3: float = 0.0
+    param4: float = 0.0
 
 
 def upload_mission(rig, items: list) -> int:
@@ -102,7 +104,7 @@ def upload_mission(rig, items: list) -> int:
     def encode(seq: int, item):
         if isinstance(item, DoItem):
             return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_MISSION, item.command, 0, 1, item.param1,
-                                                 item.param2, 0, 0, 0, 0, 0, 0)
+                                                 item.param2, item.param3, item.param4, 0, 0, 0, 0)
         n, e = item
         lat, lon = lat0 + int(n / 0.011131884502145034), lon0 + int(e / (0.011131884502145034 * scale))
         return c.mav.mission_item_int_encode(1, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,

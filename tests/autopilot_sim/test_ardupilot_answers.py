@@ -573,14 +573,15 @@ def test_set_servo_drives_a_free_output_and_refuses_one_in_use(rig):
 
 
 def test_a_missions_set_servo_items_run_as_auto_reaches_them(rig):
-    """DO_SET_SERVO items in a mission run when AUTO comes to them (AP_Mission's do
+    """DO_SET_SERVO and DO_REPEAT_SERVO items in a mission run when AUTO comes to them (AP_Mission.s do
     commands): output 5 reads 1600 on the way to the first waypoint, 1100 after it; an item
     for the steering output is refused with ArduPilot's text and the mission goes on."""
     from tests.autopilot_sim.helpers import DoItem, upload_mission
 
     c = rig.client
     servo = M.MAV_CMD_DO_SET_SERVO
-    items = [DoItem(servo, 5, 1600), (15, 0), DoItem(servo, 5, 1100), DoItem(servo, 1, 1900), (15, 15)]
+    items = [DoItem(servo, 5, 1600), (15, 0), DoItem(servo, 5, 1100), DoItem(servo, 1, 1900),
+             DoItem(M.MAV_CMD_DO_REPEAT_SERVO, 6, 1900, -1, 1.0), (15, 15)]
     assert upload_mission(rig, items) == M.MAV_MISSION_ACCEPTED
     assert set_mode(rig, 10).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
     rig.host.run_for(1.0)
@@ -589,6 +590,12 @@ def test_a_missions_set_servo_items_run_as_auto_reaches_them(rig):
     rig.host.run_for(1.0)
     assert last(rig, "SERVO_OUTPUT_RAW").servo5_raw == 1100
     assert "ServoRelayEvent: Channel 1 is already in use" in texts(rig)
+    assert command(rig, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 50_000).result \
+        == M.MAV_RESULT_ACCEPTED  # 20 Hz: the default rate could sample one phase of the toggles only
+    c.clear()
+    rig.host.run_for(2.0)
+    c.poll()
+    assert {m.servo6_raw for m in c.of_type("SERVO_OUTPUT_RAW")} == {1900, 1500}  # the repeat item toggles
     assert run_until(rig.host, [c], lambda: "Mission Complete" in texts(rig), 60.0)
 
 
