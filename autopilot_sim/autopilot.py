@@ -216,10 +216,12 @@ class RoverAutopilot:
         self.servo_pwm[output] = pwm & 0xFFFF  # the handler's uint16_t
         return True
 
-    def repeat_servo(self, output: int, pwm: int, cycles: int, cycle_ms: int) -> bool:
+    def repeat_servo(self, output: int, pwm: int, cycles: float, cycle_s: float) -> bool:
         if not self._servo_free(output):
             return False
-        self.servo_repeat = RepeatServo(output, pwm & 0xFFFF, cycles * 2, cycle_ms // 2 * 1000)
+        count = ((int(cycles) + 0x8000) & 0xFFFF) - 0x8000  # the handler's int16_t
+        cycle_ms = int(cycle_s * 1000) & 0xFFFF  # and its uint16_t milliseconds
+        self.servo_repeat = RepeatServo(output, pwm & 0xFFFF, count * 2, cycle_ms // 2 * 1000)
         self._step_servo_repeat()
         return True
 
@@ -487,7 +489,7 @@ class RoverAutopilot:
             elif it.command == M.MAV_CMD_DO_SET_SERVO:
                 self.set_servo(int(it.param1), int(it.param2))
             elif it.command == M.MAV_CMD_DO_REPEAT_SERVO:
-                self.repeat_servo(int(it.param1), int(it.param2), int(it.param3), int(it.param4 * 1000) & 0xFFFF)
+                self.repeat_servo(int(it.param1), int(it.param2), it.param3, it.param4)
             self.mission.current_seq += 1
         self._mission_complete()
 

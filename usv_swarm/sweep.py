@@ -290,7 +290,7 @@ def _write_results(out: Path, spec: Sweep, rows: dict[int, dict]) -> None:
     lines = []
     for job in spec.jobs:
         if job.index in rows:
-            lines.append([job.run_id, job.index, *(_cell(job.changes.get(p)) for p in spec.params),
+            lines.append([job.run_id, job.index, *_key(job.changes, spec.params),
                           *(rows[job.index].get(m) for m in spec.metrics)])
     write_csv(out / "results.csv", head, lines)
 

@@ -195,11 +195,9 @@ class CommandService(Service):
         return _result(self._vehicle.set_servo(int(msg.param1), int(msg.param2)))
 
     def _repeat_servo(self, port: Port, peer: PeerId, msg: Any) -> int:
-        """DO_REPEAT_SERVO: output param1, PWM param2, param3 cycles (int16: negative for
-        ever), param4 the cycle time in s (its ms a uint16, as the handler casts it)."""
-        cycles = ((int(msg.param3) + 0x8000) & 0xFFFF) - 0x8000
-        return _result(self._vehicle.repeat_servo(int(msg.param1), int(msg.param2), cycles,
-                                                  int(msg.param4 * 1000) & 0xFFFF))
+        """DO_REPEAT_SERVO: output param1, PWM param2, param3 cycles, param4 the cycle time
+        in s (`Vehicle.repeat_servo`)."""
+        return _result(self._vehicle.repeat_servo(int(msg.param1), int(msg.param2), msg.param3, msg.param4))
 
     def _send_banner(self, port: Port, peer: PeerId, msg: Any) -> int:
         """DO_SEND_BANNER: the banner on the asking link, ACCEPTED."""

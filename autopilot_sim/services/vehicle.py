@@ -83,10 +83,11 @@ class Vehicle(Protocol):
         leaves it free (`servo.SETTABLE_FUNCTIONS`); False for an output in use (with
         "ServoRelayEvent: Channel N is already in use") or one the boat does not have."""
 
-    def repeat_servo(self, output: int, pwm: int, cycles: int, cycle_ms: int) -> bool:
+    def repeat_servo(self, output: int, pwm: int, cycles: float, cycle_s: float) -> bool:
         """`AP_ServoRelayEvents::do_repeat_servo`: toggle a free output between `pwm` and its
-        trim, `cycles` times (negative: for ever), every half of `cycle_ms`; False as
-        `set_servo`. One repeat at a time; a DO_SET_SERVO on its output cancels it."""
+        trim, `cycles` times (an int16: negative for ever), every half of `cycle_s` (whole
+        ms, a uint16, as the handler casts them); False as `set_servo`. One repeat at a
+        time; a DO_SET_SERVO on its output cancels it."""
 
     def send_banner(self, port: Port) -> None:
         """The firmware banner (`telemetry.banner`) as INFO texts on `port` only, as
