@@ -179,6 +179,10 @@ class StreamSubscription:
         #: Samples that reached this subscription per source sysid (0: the truth stream),
         #: before link emulation and decoding: what lock-step waits count.
         self.arrived_from: dict[int, int] = {}
+        #: Per source sysid, how many samples may be taken in all (`admit_until`); None: all.
+        self._admit: dict[int, int] | None = None
+        self._admitted_from: dict[int, int] = {}
+        self._waiting: list = []  # (source, from a boat key, sample) past their admission
         #: The receiver's radio (or its process) is down: samples arrive (counted for
         #: lock-step waits, through their links) and `poll` hands none out, counting them
         #: `unheard` (fault injection, `usv_swarm.faults`).
@@ -216,15 +220,41 @@ class StreamSubscription:
         counters.received += len(out)
         return [e[0] for e in out]
 
-    def _read(self) -> list:
-        out: list = []
-        links = self._links
-        arrived = self.arrived_from
+    def admit_until(self, counts: dict[int, int]) -> None:
+        """Take at most `counts[src]` samples from each source listed, in all; later ones
+        wait, in order, for a larger count (sources not listed are not held). A receiver
+        that lags its senders in sim time (a planner process the boats have run ahead of)
+        gives what each had published by the tick it is stepping, so a sample enters its
+        link, or is handed out, at the tick it was sent, as in lock-step."""
+        self._admit = counts
+
+    def _admitted(self) -> list:
+        """(source, from a boat key, sample) of what may be taken now: the samples still
+        waiting, then what arrived since the last read (counted in `arrived_from`), each
+        source's in order up to its admission."""
+        arrived, admit, admitted = self.arrived_from, self._admit, self._admitted_from
+        entries, self._waiting = self._waiting, []
         for sample in self._sub.poll():
             parsed = parse_boat_key(sample.key)
             src = parsed[1] if parsed is not None else 0
             arrived[src] = arrived.get(src, 0) + 1
-            if links is not None and parsed is not None and links.offer(src, sample.key, sample.payload):
+            entries.append((src, parsed is not None, sample))
+        taken = []
+        for entry in entries:
+            src = entry[0]
+            n = admitted.get(src, 0)
+            if admit is not None and n >= admit.get(src, n + 1):  # it and its source's later ones wait
+                self._waiting.append(entry)
+                continue
+            admitted[src] = n + 1
+            taken.append(entry)
+        return taken
+
+    def _read(self) -> list:
+        out: list = []
+        links = self._links
+        for src, boat, sample in self._admitted():
+            if links is not None and boat and links.offer(src, sample.key, sample.payload):
                 continue
             self._take(sample.key, sample.payload, out)
         if links is not None:

@@ -262,7 +262,12 @@ class EmulatedTransport:
     A stream transport (TCP) cuts its input anywhere; `split(peer, data)` regroups it into
     whole packets (MAVLink frames, say) before the inbound emulator, so a packet is lost or
     delayed whole, as on a radio. `offered_in` counts what reached the inbound emulator and
-    `released_out` what the outbound one handed to the transport (lock-step accounting)."""
+    `released_out` what the outbound one handed to the transport (lock-step accounting).
+
+    `admit_in` caps `offered_in`: a receiver that lags its sender in sim time (a planner
+    process the boats have run ahead of) sets it to what the sender had sent by the tick it
+    is stepping, so packets that were sent later wait (`arrived_in` counts them too) and
+    enter the emulator at the tick they were sent, as in lock-step. None: no cap."""
 
     def __init__(self, inner, outbound: LinkEmulator | None, inbound: LinkEmulator | None, now_us,
                  distance_m=None, split=None) -> None:
@@ -274,7 +279,20 @@ class EmulatedTransport:
         self._split = split or (lambda peer, data: [data])
         self.offered_in = 0
         self.released_out = 0
+        self.admit_in: int | None = None
+        self._waiting: deque[tuple[object, bytes]] = deque()  # (peer, packet) past `admit_in`
         self._inner_idle = idle_test(inner)
+
+    @property
+    def arrived_in(self) -> int:
+        """Packets that have reached the inbound emulator or wait for `admit_in`."""
+        return self.offered_in + sum(1 for _, packet in self._waiting if packet)
+
+    @property
+    def next_release_us(self) -> int | None:
+        """When the outbound emulator next hands a packet to the transport (None: nothing
+        in flight): until then this end puts nothing on the wire unless it sends."""
+        return self.outbound.next_due_us if self.outbound is not None else None
 
     def send(self, data: bytes, peer=None) -> None:
         if self.outbound is None:
@@ -300,7 +318,7 @@ class EmulatedTransport:
         """A poll now would do nothing: the inner transport can tell it has no input, and
         neither emulator has a packet due (so a link may skip the poll, as over an
         in-process transport; an inner transport that cannot tell is never idle)."""
-        if not self._inner_idle():
+        if not self._inner_idle() or self._waiting:
             return False
         now = self._now_us()
         out, inb = self.outbound, self.inbound
@@ -312,18 +330,47 @@ class EmulatedTransport:
         got = self.inner.poll()
         if self.inbound is None:
             return got
+        if self.admit_in is not None or self._waiting:
+            return self._admit(got, now)
         out = []
         distance_m = self._distance_for(self.inbound) if got else None  # one position, all of this poll's packets
         for peer, data in got:
             if not data:  # a peer leaving is not a packet
-                forget = getattr(self._split, "forget", None)
-                if forget is not None:
-                    forget(peer)
+                self._forget(peer)
                 out.append((peer, data))
                 continue
             for packet in self._split(peer, data):
                 self.offered_in += 1
                 self.inbound.submit(packet, now, distance_m, tag=peer)
+        out.extend(self.inbound.due(now))
+        return out
+
+    def _forget(self, peer) -> None:
+        forget = getattr(self._split, "forget", None)
+        if forget is not None:
+            forget(peer)
+
+    def _admit(self, got, now: int) -> list:
+        """`poll` under `admit_in`: what arrived joins the packets waiting, in order, and
+        they enter the emulator up to the cap (a peer's leaving passes once the packets
+        before it have)."""
+        waiting = self._waiting
+        for peer, data in got:
+            if not data:
+                self._forget(peer)  # at once: packets after it come from a new connection
+                waiting.append((peer, data))
+            else:
+                waiting.extend((peer, packet) for packet in self._split(peer, data))
+        out = []
+        cap = self.admit_in
+        distance_m = self._distance_for(self.inbound) if waiting else None  # one position, as `poll`
+        while waiting and (cap is None or self.offered_in < cap or not waiting[0][1]):
+            peer, packet = waiting.popleft()
+            if not packet:
+                out.append((peer, packet))
+                continue
+            self.offered_in += 1
+            self.inbound.submit(packet, now, distance_m, tag=peer)
         out.extend(self.inbound.due(now))
         return out
 

@@ -191,14 +191,23 @@ class MavlinkVehicle:
         return self._next_try_us
 
     def quiet_until_us(self, now_us: int) -> int:
-        """The earliest sim time after `now_us` at which this vehicle may send, if what it
-        hears until then changes nothing it knows (heartbeats of the same mode and arming,
-        positions, acks, texts): its next setpoint refresh once it is settled (alive, streams
-        set, GUIDED, armed and placed); else the next microsecond (what it hears next may
-        make it retry a command at once)."""
-        if not (self._interval_acked and self.ready and self.alive(now_us)):
+        """The earliest sim time after `now_us` at which this vehicle may send, whatever it
+        hears until then from a boat that stays as it is (heartbeats of the same mode and
+        arming, positions, acks, texts; a boat that changes is the caller's to notice):
+        its next retry while a command is still owed (streams not acknowledged - on a lossy
+        radio an ack can take many tries -, not GUIDED or not armed), its next setpoint
+        refresh while it holds a velocity, and never past the moment it would be given up
+        for dead (a heartbeat heard after that brings it back, and it asks for its streams
+        at once). The next microsecond while it is dead, or holds a velocity it cannot yet
+        send (hearing it ready sends one at once)."""
+        if not self.alive(now_us) or (self._velocity is not None and not self.ready):
             return now_us + 1
-        return max(now_us + 1, self._next_setpoint_us) if self._velocity is not None else NEVER_US
+        until = self.last_heartbeat_us + int(self.gcs.cfg.heartbeat_timeout_s * 1e6) + 1
+        if not (self._interval_acked and self.mode == GUIDED and self.armed):
+            until = min(until, max(now_us + 1, self._next_try_us))
+        if self._velocity is not None:
+            until = min(until, max(now_us + 1, self._next_setpoint_us))
+        return until
 
     def _command(self, command: int, p1: float = 0.0, p2: float = 0.0) -> None:
         self.counters.commands_sent += 1

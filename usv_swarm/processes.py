@@ -20,12 +20,20 @@ seed gives the same summary.json and timeseries.csv.
 The lookahead assumes that what the planners hear changes nothing that makes them answer at
 once. That holds while every boat is GUIDED, armed and on the air (`BoatsSide.settled`), so
 a tick in which one is not is a `sync` tick, lock-step as before; so is every tick of a run
-with emulated links (a frame in flight can arrive later) or scheduled faults. A planner that
-sends before the lookahead it announced fails the run rather than let it differ.
+with scheduled faults, or with boat-to-planner MAVLink that reorders (a stale heartbeat
+overtaking a newer one can make a planner command at once). A planner that sends before the
+lookahead it announced fails the run rather than let it differ.
+
+A planner process steps behind the boats, so its sockets may already hold what the boats
+sent in later ticks. Each `go` therefore also caps what the planner takes in that tick: the
+frames of each boat link and the samples of each source up to the counts the `go` gives
+(`EmulatedTransport.admit_in`, `StreamSubscription.admit_until`); the rest wait for their
+own tick, so they enter an emulated link, or reach a planner, when they would in process.
 
 Emulated links run in the planner processes, on the tick's sim time: the waits count what
 reached a link (frames before the inbound emulator, samples before the stream links) and
-the planners report the frames their outbound emulators put on the wire.
+the planners report the frames their outbound emulators put on the wire. A frame held by an
+outbound emulator goes on the wire when it is due, so a lookahead ends there at the latest.
 
 A dead or silent participant never hangs the run (`usv_swarm.supervise`): every wait of the
 coordinator watches the planner processes' exit and the stop request, and has a deadline; a
@@ -96,7 +104,7 @@ def _frames_arrived(link, transport) -> int:
     """MAVLink frames that have reached the planner's end of a boat's link (before its
     inbound emulator, if any)."""
     if isinstance(transport, EmulatedTransport) and transport.inbound is not None:
-        return transport.offered_in
+        return transport.arrived_in
     return link.link.counters.frames_in
 
 
@@ -105,6 +113,20 @@ def _frames_sent(link, transport) -> int:
     if isinstance(transport, EmulatedTransport):
         return transport.released_out
     return link.link.counters.frames_out
+
+
+def _admit(transports, mine: list[int], subs, frames: dict[str, int], published: dict[str, int]) -> None:
+    """Cap what the planner takes in a tick at what the boats and the other planners had
+    sent by it (`go`'s `frames` and `published`): later frames and samples wait."""
+    for t, s in zip(transports, mine):
+        if isinstance(t, EmulatedTransport) and t.inbound is not None:
+            t.admit_in = frames[str(s)]
+    by_stream: dict[str, dict[int, int]] = {}
+    for key, n in published.items():
+        stream, _, source = key.rpartition("/")
+        by_stream.setdefault(stream, {})[int(source)] = n
+    for sub in subs:
+        sub.admit_until(by_stream.get(sub.stream, {}))
 
 
 def _expected(subs, published: dict[str, int]) -> list[int]:
@@ -190,7 +212,7 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
     pubs = {f"state/{p.sysid}": p.state_pub for p in side.boat_planners}
     pubs.update({f"tracks/{s}": pic.tracks_pub for s, pic in side.pictures.items() if s is not None})
     ack.wait_matched(START_TIMEOUT_S)
-    ack.put(json.dumps({"k": -1}).encode())
+    ack.put(json.dumps({"k": -1, "published": {k: 0 for k in pubs}}).encode())  # its sources, none sent yet
     try:
         _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions)
         report = {**side.report(), "links": records(link_entries())}
@@ -206,7 +228,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     """Step the planner side on each `go` until the coordinator's stop: wait for the tick's
     frames and samples, step, and acknowledge with what was sent and the new lookahead when
     the last one is reached or the tick is a sync point (between the two, nothing is sent)."""
-    promise = LookaheadPromise(side)
+    promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)])
     while True:
         _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
         if clock.stopped:
@@ -221,6 +243,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         # recounted at every poll of the wait)
         due = [(lk, t, frames[str(s)]) for lk, t, s in zip(links, transports, mine)]
         expected = list(zip(subs, _expected(subs, published)))
+        _admit(transports, mine, subs, frames, published)
 
         def ready(due=due, expected=expected):
             for link in links:
@@ -236,7 +259,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             break
         side.step(go["now_us"])
         sent = ({str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)},
-                {k: p.sent for k, p in pubs.items()})
+                {k: p.sent for k, p in pubs.items()}, [lk.link.counters.frames_out for lk in links])
         if promise.kept(go["now_us"], go["sync"], sent):
             continue
         ack.put(json.dumps({"k": go["k"], "frames": sent[0], "published": sent[1],
@@ -246,12 +269,14 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
 class LookaheadPromise:
     """A planner side's promise to send nothing before its lookahead, tick by tick. `kept`
     is True for a tick inside the last promise (nothing to acknowledge), and raises if the
-    side sent anyway: the boats have run on, so the run would differ from in process. At a
-    sync point or once the lookahead is reached it takes a new promise
-    (`PlannerSide.quiet_until_us`) and is False: acknowledge."""
+    side sent anyway (`sent`: whatever counts what it sent and put on the wire): the boats
+    have run on, so the run would differ from in process. At a sync point or once the
+    lookahead is reached it takes a new promise (`PlannerSide.quiet_until_us`, and no later
+    than a frame its emulated links still hold is due on the wire) and is False: acknowledge."""
 
-    def __init__(self, side: PlannerSide) -> None:
+    def __init__(self, side: PlannerSide, emulated: list[EmulatedTransport] = ()) -> None:
         self.side = side
+        self.emulated = list(emulated)
         self.until_us = 0
         self._said = None  # what the side had sent when it promised
 
@@ -261,7 +286,9 @@ class LookaheadPromise:
                 raise RuntimeError(f"processes deployment: the planner side sent at {now_us} us, "
                                    f"before the lookahead it announced ({self.until_us} us)")
             return True
-        self.until_us, self._said = self.side.quiet_until_us(now_us), sent
+        releases = [t.next_release_us for t in self.emulated]
+        self.until_us = min([self.side.quiet_until_us(now_us)] + [r for r in releases if r is not None])
+        self._said = sent
         return False
 
 
@@ -313,11 +340,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     if cfg.external or cfg.targets_from != "tracks":
         raise ValueError(f"{source}: the processes deployment runs simulated boats with trackers "
                          "(external endpoints and sensed_truth run in process)")
-    emulated = bool(cfg.emulated_classes())
     ranged = cfg.ranged_links()
     mavlink_cfg = cfg.link_sections()[0]
-    if any((m := mavlink_cfg.model("up", s)) is not None and m.corrupt_prob > 0
-           for s in range(1, len(cfg.fleet.resolved_boats()) + 1)):
+    sysids = range(1, len(cfg.fleet.resolved_boats()) + 1)
+    reorders = any((m := mavlink_cfg.model("down", s)) is not None and m.reorder_prob > 0 for s in sysids)
+    if any((m := mavlink_cfg.model("up", s)) is not None and m.corrupt_prob > 0 for s in sysids):
         raise ValueError(f"{source}: corrupting planner-to-boat MAVLink runs in process only: a corrupted frame "
                          "can hold a boat's parser until more bytes come, which lock-step counts cannot foresee")
     out = Path(out)
@@ -367,7 +394,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             supervisor.wait(lambda pub=pub: pub.wait_matched(MATCH_STEP_S), "the planners' subscriptions",
                             START_TIMEOUT_S)
         end_us = int(cfg.duration_s * 1e6)
-        lookahead = not emulated and not cfg.faults  # else every tick is a sync point (lock-step)
+        lookahead = not cfg.faults and not reorders  # else every tick is a sync point (lock-step)
         was_settled = False
         told = 0
         record = RunRecord(boats.recorder.truth_rows, [], [], boats.recorder.rows, [],

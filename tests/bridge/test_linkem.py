@@ -270,3 +270,41 @@ def test_a_transport_that_cannot_tell_is_never_idle():
             return []
 
     assert not EmulatedTransport(Opaque(), None, None, lambda: 0).idle()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 3), min_size=1, max_size=25), st.integers(0, 2**32 - 1))
+def test_a_lagging_receiver_capped_at_what_was_sent_delivers_as_in_lock_step(per_tick, seed):
+    """A receiver that steps a tick after later ticks' packets have arrived (a planner
+    process the boats ran ahead of), capped at each tick to what had been sent by then
+    (`admit_in`), submits every packet at the tick it was sent: the same deliveries, at the
+    same ticks, as a receiver stepped in lock-step with the sender."""
+    model = LinkModel(delay_s=0.03, jitter="uniform", jitter_s=0.02, loss="bernoulli", loss_prob=0.3)
+    ticks = list(enumerate(per_tick + [0] * 5))  # a few more ticks for what is still in flight
+
+    def receiver():
+        a, b = InProcessTransport.pair()
+        clock = {"us": 0}
+        return a, EmulatedTransport(b, None, LinkEmulator(model, RngStreams(seed).stream("l")), lambda: clock["us"]), clock
+
+    def send(a, k, n):
+        for i in range(n):
+            a.send(f"{k}:{i}".encode())
+
+    a, rx, clock = receiver()
+    in_lock_step = []
+    for k, n in ticks:
+        clock["us"] = k * 20_000
+        send(a, k, n)
+        in_lock_step.append([d for _, d in rx.poll()])
+    a, rx, clock = receiver()
+    for k, n in ticks:
+        send(a, k, n)
+    lagging, sent = [], 0
+    for k, n in ticks:
+        clock["us"] = k * 20_000
+        sent += n
+        rx.admit_in = sent
+        lagging.append([d for _, d in rx.poll()])
+        assert rx.arrived_in == sum(per_tick) and rx.offered_in == sent
+    assert lagging == in_lock_step

@@ -170,3 +170,25 @@ def test_each_sample_is_handed_out_at_the_first_poll_after_its_link_delivers_it(
     assert got == expected
     assert len(got) == 3 * 30  # every sample delivered
     assert sum(em.counters.reordered for em in reference.values()) > 0  # and some overtaken
+
+
+def test_a_lagging_receiver_admitting_what_each_sender_had_sent_hears_as_in_lock_step():
+    """A receiver stepping behind its senders (a planner process) finds later ticks' samples
+    already arrived; admitting at each tick only what each sender had published by then
+    (`admit_until`), every sample enters its link at the tick it was sent, so it is heard
+    at the same tick as in lock-step."""
+    cfg = {"state": {"delay_s": 0.05, "jitter": "normal", "jitter_s": 0.03, "loss": "gilbert_elliott",
+                     "ge_good_to_bad": 0.1, "ge_bad_to_good": 0.3}}
+    pos = {1: (0, 0), 2: (5, 0), 3: (0, 7)}
+    in_lock_step = Air(cfg, pos).run(3.0)
+    air = Air(cfg, pos)
+    step_us, ticks = 100_000, 31
+    for k in range(ticks - 1):  # every sample is out before the receiver steps its first tick
+        for s, pub in air.pubs.items():
+            pub.put(_state(s, k * step_us))
+    lagging = []
+    for k in range(ticks):
+        air.now_us = k * step_us
+        air.sub.admit_until({s: min(k + 1, ticks - 1) for s in air.pubs})
+        lagging.extend((air.now_us, m.sysid, m.time_us) for m in air.sub.poll())
+    assert lagging == in_lock_step and len(lagging) > 20

@@ -146,6 +146,35 @@ def test_a_silent_boat_is_not_alive_and_rejoins_when_it_heartbeats_again():
     assert v.alive(host.now_us) and v.counters.commands_sent > before  # streams asked for again
 
 
+def test_a_vehicle_sends_nothing_before_its_lookahead_even_when_its_heartbeats_are_lost():
+    """`quiet_until_us` is a promise the processes deployment runs the boats ahead on. A
+    settled vehicle with no velocity to refresh has nothing to send, but once its heartbeats
+    stop coming (lost on a radio) it is given up for dead, and the next heartbeat makes it
+    ask for its streams at once: its promise must end where it would die."""
+    host, [(gcs, _tap)] = _rig()
+    assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
+    v, boat = gcs.vehicles[1], host.boats[0]
+    promise = {"until_us": 0, "sends": 0, "checked": 0}
+
+    def audit(now_us: int) -> None:
+        sends = v.counters.commands_sent + v.counters.setpoints_sent
+        if now_us < promise["until_us"]:
+            assert sends == promise["sends"], (now_us, promise)
+            promise["checked"] += 1
+        else:
+            promise.update(until_us=v.quiet_until_us(now_us), sends=sends)
+
+    host.tick_hooks.append(audit)
+    host.run_for(3.0)  # settled: streams acknowledged, GUIDED, armed
+    boat.silent = True
+    host.run_for(4.0)
+    assert not v.alive(host.now_us)
+    before = v.counters.commands_sent
+    boat.silent = False
+    host.run_for(2.0)
+    assert v.counters.commands_sent > before and promise["checked"] > 200
+
+
 def test_links_stepped_together_see_what_each_sees_stepped_alone():
     """`step_links` reads every link first and decodes all position reports in one batch
     (placed per plane): each vehicle ends each tick as it would with its link stepped alone,

@@ -199,34 +199,55 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     assert _without_wall(a) == _without_wall(b)
     for name in ("timeseries.csv", "tracks.csv", "truth.csv", "assignments.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
-    if radio is None:  # the boats ran ahead to the planners' lookahead most ticks
-        assert b["wall"]["ticks_waited"] < b["wall"]["ticks"] / 3, b["wall"]
+    # the boats ran ahead to the planners' lookahead most ticks, over a lossy radio too
+    # (there central, less often: a boat whose heartbeats were lost holds its planner in
+    # lock-step until it is heard again)
+    waited = b["wall"]["ticks_waited"] / b["wall"]["ticks"]
+    assert waited < (0.6 if radio is not None and mode == "central" else 1 / 3), b["wall"]
     assert bool(a["links"]) == (radio is not None)
     if radio is not None:
         assert all(c["lost"] > 0 and c["delivered"] > 0 for c in a["links"].values())
         assert (tmp_path / "a" / "links.csv").read_bytes() == (tmp_path / "b" / "links.csv").read_bytes()
-    for name in ("timeseries.csv", "tracks.csv", "truth.csv", "assignments.csv"):
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert sorted(p.name for p in (tmp_path / "b" / "mavlink").glob("*.tlog")) == [f"boat{i}.tlog" for i in (1, 2, 3, 4)]
 
 
-@pytest.mark.parametrize("mode", ["central", "per_boat"])
-def test_the_planner_side_sends_nothing_before_its_lookahead(mode):
+def test_a_processes_run_over_reordering_boat_to_planner_mavlink_is_lock_step_and_the_same(tmp_path):
+    """A boat's stale heartbeat overtaking a newer one can make a planner command at once,
+    so no lookahead holds: every tick waits for the planners, and the run is the same."""
+    from usv_swarm.processes import run_processes
+
+    radio = {**LOSSY_RADIO, "reorder_prob": 0.3, "reorder_gap_s": 1.5}
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": "central", "duration_s": 10, "radio": radio}, source="test")
+    a = run_mission(cfg, tmp_path / "a", figures=False)
+    b = run_processes(cfg, tmp_path / "b", figures=False)
+    assert _without_wall(a) == _without_wall(b) and a["links"]["mavlink_down"]["reordered"] > 0
+    assert b["wall"]["ticks_waited"] == b["wall"]["ticks"], b["wall"]
+    assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (tmp_path / "b" / "timeseries.csv").read_bytes()
+
+
+@pytest.mark.parametrize("mode, radio", [("central", None), ("per_boat", None), ("central", LOSSY_RADIO),
+                                         ("per_boat", LOSSY_RADIO)])
+def test_the_planner_side_sends_nothing_before_its_lookahead(mode, radio):
     """The processes deployment lets the boats run ahead to the planner side's lookahead
     (`quiet_until_us`). In process, every tick: while the boats stay settled, the side sends
-    no frame and no sample before the lookahead it gave at its last sync; and the boats do
-    settle, so most ticks are checked."""
+    no frame and no sample before the lookahead it gave at its last sync, and its emulated
+    links put no frame on the wire before it either (lost heartbeats, acks and setpoints
+    included); and the boats do settle, so most ticks are checked."""
+    from bridge.linkem import EmulatedTransport
     from usv_swarm.processes import LookaheadPromise
 
-    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 30}, source="test")
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 30, "radio": radio}, source="test")
     m = Mission(cfg)
     side = m.planner
     pubs = [p.state_pub for p in side.boat_planners] + [pic.tracks_pub for k, pic in side.pictures.items() if k]
-    promise = LookaheadPromise(side)  # raises at a tick that breaks it
+    emulated = [lk.link.transport for lk in side.links if isinstance(lk.link.transport, EmulatedTransport)]
+    assert bool(emulated) == (radio is not None and mode == "central")  # per boat, the radio is the data plane's
+    promise = LookaheadPromise(side, emulated)  # raises at a tick that breaks it
     seen = {"was_settled": False, "checked": 0, "ticks": 0}
 
     def audit(now_us: int) -> None:
-        sent = ([lk.link.counters.frames_out for lk in side.links], [p.sent for p in pubs])
+        sent = ([lk.link.counters.frames_out for lk in side.links], [p.sent for p in pubs],
+                [t.released_out for t in emulated])
         settled = m.boats.settled()
         seen["checked"] += promise.kept(now_us, not (settled and seen["was_settled"]), sent)
         seen["was_settled"] = settled
@@ -237,7 +258,7 @@ def test_the_planner_side_sends_nothing_before_its_lookahead(mode):
         m.run_for(cfg.duration_s)
     finally:
         m.close()
-    assert seen["checked"] > 0.6 * seen["ticks"], seen
+    assert seen["checked"] > (0.25 if emulated else 0.6) * seen["ticks"], seen  # see the test above
 
 
 def test_the_cli_runs_the_processes_deployment(tmp_path):
