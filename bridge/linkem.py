@@ -242,6 +242,15 @@ class LinkEmulator:
         """When the next packet is due (None: nothing in flight)."""
         return self._heap[0][0] if self._heap else None
 
+    def earliest_due_us(self, now_us: int, accept) -> int:
+        """The earliest sim time after `now_us` at which `due` may hand out a packet whose
+        data `accept`s, whatever is submitted after `now_us`: one in flight, or a later one,
+        which keeps order and so comes no earlier than the last due so far (a model that
+        reorders: the next microsecond)."""
+        if self.model.reorder_prob > 0:
+            return now_us + 1
+        return max(now_us + 1, min([self._last_due_us] + [e[0] for e in self._heap if accept(e[3])]))
+
     @property
     def in_flight(self) -> int:
         return len(self._heap)
@@ -287,6 +296,13 @@ class EmulatedTransport:
     def arrived_in(self) -> int:
         """Packets that have reached the inbound emulator or wait for `admit_in`."""
         return self.offered_in + sum(1 for _, packet in self._waiting if packet)
+
+    def next_arrival_us(self, now_us: int, accept) -> int:
+        """The earliest sim time after `now_us` at which `poll` may hand out a packet that
+        `accept`s (`LinkEmulator.earliest_due_us`; an ideal inbound: the next microsecond)."""
+        if self.inbound is None:
+            return now_us + 1
+        return self.inbound.earliest_due_us(now_us, accept)
 
     @property
     def next_release_us(self) -> int | None:

@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from bridge.config import bounds
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import decode_rows
-from bridge.mavlink_codec import MavlinkEncoder, decode
+from bridge.mavlink_codec import MAGIC_V1, MAGIC_V2, MavlinkEncoder, decode
 from bridge.mavlink_link import MavlinkLink
 
 log = logging.getLogger("usv_swarm.gcs")
@@ -198,9 +198,12 @@ class MavlinkVehicle:
         radio an ack can take many tries -, not GUIDED or not armed), its next setpoint
         refresh while it holds a velocity, and never past the moment it would be given up
         for dead (a heartbeat heard after that brings it back, and it asks for its streams
-        at once). The next microsecond while it is dead, or holds a velocity it cannot yet
-        send (hearing it ready sends one at once)."""
-        if not self.alive(now_us) or (self._velocity is not None and not self.ready):
+        at once). While it is dead, when its next heartbeat can come (`GcsLink.heartbeat_by_us`);
+        the next microsecond while it holds a velocity it cannot yet send (hearing it ready
+        sends one at once)."""
+        if not self.alive(now_us):
+            return self.gcs.heartbeat_by_us(self.sysid, now_us)
+        if self._velocity is not None and not self.ready:
             return now_us + 1
         until = self.last_heartbeat_us + int(self.gcs.cfg.heartbeat_timeout_s * 1e6) + 1
         if not (self._interval_acked and self.mode == GUIDED and self.armed):
@@ -279,6 +282,23 @@ class GcsLink:
         if not self.vehicles:
             return now_us + 1
         return min(self._next_heartbeat_us, *(v.quiet_until_us(now_us) for v in self.vehicles.values()))
+
+    def heartbeat_by_us(self, sysid: int, now_us: int) -> int:
+        """The earliest sim time after `now_us` at which a heartbeat from `sysid` can reach
+        this link: the next microsecond, unless its transport can tell (an emulated radio
+        that keeps order, `EmulatedTransport.next_arrival_us`)."""
+        arrival = getattr(self.link.transport, "next_arrival_us", None)
+        if arrival is None:
+            return now_us + 1
+
+        def heartbeat(raw: bytes) -> bool:  # a whole frame (what an emulated link carries)
+            magic = raw[0] if raw else None
+            if magic == MAGIC_V2:  # sysid at 5, msgid (HEARTBEAT is 0) at 7-9
+                return len(raw) > 9 and raw[5] == sysid and not (raw[7] | raw[8] | raw[9])
+            if magic == MAGIC_V1:  # sysid at 3, msgid at 5
+                return len(raw) > 5 and raw[3] == sysid and raw[5] == 0
+            return True  # no frame it can read: assume the worst
+        return arrival(now_us, heartbeat)
 
     def receive_frames(self, frames: list, reports, now_us: int) -> None:
         """What the link brought this tick (`step_links`), in arrival order: its position

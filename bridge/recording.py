@@ -120,6 +120,7 @@ class RecordingLink:
         self.log = log
         self.name = link.name
         self.counters = link.counters
+        self.transport = link.transport
         self._unix_us = unix_us
 
     def send(self, frame: bytes, peer: PeerId | None = None) -> None:

@@ -308,3 +308,45 @@ def test_a_lagging_receiver_capped_at_what_was_sent_delivers_as_in_lock_step(per
         lagging.append([d for _, d in rx.poll()])
         assert rx.arrived_in == sum(per_tick) and rx.offered_in == sent
     assert lagging == in_lock_step
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.sampled_from(["none", "normal", "uniform", "pareto"]), st.floats(0.0, 0.3), st.floats(0.0, 0.2),
+       st.floats(0.0, 0.6), st.sampled_from([0, 20_000]), st.floats(0.0, 0.3),
+       st.lists(st.tuples(st.integers(0, 1_000_000), st.booleans()), max_size=20),
+       st.lists(st.tuples(st.integers(1, 2_000_000), st.booleans()), min_size=1, max_size=20),
+       st.integers(0, 2**32 - 1))
+def test_no_accepted_packet_comes_out_before_the_earliest_due_bound(jitter, delay_s, jitter_s, loss_prob, bps,
+                                                                    duplicate_prob, before, after, seed):
+    """`earliest_due_us(now)` bounds when a packet the predicate accepts can come out,
+    whatever is submitted after `now`: the planner's lookahead rests on it. Packets keep
+    order, so one submitted later comes out no earlier than the last due so far."""
+    model = LinkModel(delay_s=delay_s, jitter=jitter, jitter_s=jitter_s, loss="bernoulli", loss_prob=loss_prob,
+                      bandwidth_bps=bps, duplicate_prob=duplicate_prob)
+    em = LinkEmulator(model, RngStreams(seed).stream("l"))
+    now = 1_000_000
+    sent = []  # sent time of each packet, by its number
+
+    def submit(at_us: int, accepted: bool) -> None:
+        em.submit(bytes([accepted, len(sent) % 256]), at_us, tag=len(sent))
+        sent.append(at_us)
+
+    for t, accepted in sorted(before):
+        submit(t, accepted)
+    em.due(now)
+    done = len(em.latencies_us)
+    bound = em.earliest_due_us(now, lambda data: data[0] == 1)
+    assert bound > now
+    for t, accepted in sorted(after):
+        submit(now + t, accepted)
+    out = em.due(2**62)
+    dues = [sent[tag] + lat for (tag, _), lat in zip(out, em.latencies_us[done:])]
+    accepted_dues = [d for (_, data), d in zip(out, dues) if data[0] == 1]
+    assert all(d >= bound for d in accepted_dues), (bound, accepted_dues)
+
+
+def test_a_reordering_link_gives_no_earliest_due_bound():
+    em = LinkEmulator(LinkModel(delay_s=1.0, reorder_prob=0.1), RngStreams(1).stream("l"))
+    em.submit(b"\x01", 0)
+    assert em.earliest_due_us(10, lambda data: True) == 11
+    assert LinkEmulator(LinkModel(delay_s=1.0), RngStreams(1).stream("l")).earliest_due_us(10, bool) == 11

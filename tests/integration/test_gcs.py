@@ -175,6 +175,42 @@ def test_a_vehicle_sends_nothing_before_its_lookahead_even_when_its_heartbeats_a
     assert v.counters.commands_sent > before and promise["checked"] > 200
 
 
+def test_a_dead_boats_next_heartbeat_is_looked_for_in_what_its_radio_has_in_flight():
+    """Over an emulated radio that keeps order, a heartbeat from a boat reaches the planner
+    no earlier than one already in flight from it, or than the last frame in flight (all
+    later ones come after it): when a dead boat can come back. Frames of other messages or
+    boats do not count; MAVLink 1 frames are read too. A plain link can bring one at once."""
+    from pymavlink.dialects.v10 import ardupilotmega as M1
+
+    from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
+    from bridge.mavlink_link import FrameSplitter
+    from bridge.rng import RngStreams
+
+    a, b = InProcessTransport.pair()
+    clock = {"us": 0}
+    radio = LinkEmulator(LinkModel(delay_s=0.5), RngStreams(1).stream("l"))
+    gcs = GcsLink(MavlinkLink(EmulatedTransport(b, None, radio, lambda: clock["us"], split=FrameSplitter())),
+                  LocalTangentPlane(0.0, 0.0, 0.0))
+    hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_SURFACE_BOAT, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0, 3)
+    v1 = M1.MAVLink(None, srcSystem=4, srcComponent=1)
+    for at_us, frame in ((0, MavlinkEncoder(2, 1).encode(hb)),
+                         (100_000, MavlinkEncoder(1, 1).encode(M.MAVLink_global_position_int_message(
+                             0, 0, 0, 0, 0, 0, 0, 0, 65535))),
+                         (200_000, MavlinkEncoder(1, 1).encode(hb)),
+                         (250_000, v1.heartbeat_encode(M1.MAV_TYPE_SURFACE_BOAT, 3, 0, 0, 0).pack(v1)),
+                         (300_000, MavlinkEncoder(1, 1).encode(M.MAVLink_global_position_int_message(
+                             0, 0, 0, 0, 0, 0, 0, 0, 65535)))):
+        clock["us"] = at_us
+        a.send(frame)
+        gcs.link.poll()
+    assert gcs.heartbeat_by_us(1, 300_000) == 700_000
+    assert gcs.heartbeat_by_us(2, 300_000) == 500_000
+    assert gcs.heartbeat_by_us(4, 300_000) == 750_000  # MAVLink 1
+    assert gcs.heartbeat_by_us(3, 300_000) == 800_000  # none in flight: after the last frame
+    plain = GcsLink(MavlinkLink(InProcessTransport.pair()[1]), LocalTangentPlane(0.0, 0.0, 0.0))
+    assert plain.heartbeat_by_us(1, 300_000) == 300_001
+
+
 def test_links_stepped_together_see_what_each_sees_stepped_alone():
     """`step_links` reads every link first and decodes all position reports in one batch
     (placed per plane): each vehicle ends each tick as it would with its link stepped alone,
