@@ -245,11 +245,15 @@ class LinkEmulator:
     def earliest_due_us(self, now_us: int, accept) -> int:
         """The earliest sim time after `now_us` at which `due` may hand out a packet whose
         data `accept`s, whatever is submitted after `now_us`: one in flight, or a later one,
-        which keeps order and so comes no earlier than the last due so far (a model that
-        reorders: the next microsecond)."""
-        if self.model.reorder_prob > 0:
+        which keeps order and so comes no earlier than the last due so far, nor before its
+        least latency after the next microsecond (a model that reorders: the next
+        microsecond)."""
+        m = self.model
+        if m.reorder_prob > 0:
             return now_us + 1
-        return max(now_us + 1, min([self._last_due_us] + [e[0] for e in self._heap if accept(e[3])]))
+        least_s = {"none": m.delay_s, "pareto": m.delay_s, "uniform": max(0.0, m.delay_s - m.jitter_s)}.get(m.jitter, 0.0)
+        later_us = max(self._last_due_us, now_us + int(least_s * 1e6))  # less a microsecond for rounding
+        return max(now_us + 1, min([later_us] + [e[0] for e in self._heap if accept(e[3])]))
 
     @property
     def in_flight(self) -> int:
@@ -290,19 +294,19 @@ class EmulatedTransport:
         self.released_out = 0
         self.admit_in: int | None = None
         self._waiting: deque[tuple[object, bytes]] = deque()  # (peer, packet) past `admit_in`
+        self._waiting_packets = 0  # of them, packets (the rest: peers leaving)
         self._inner_idle = idle_test(inner)
 
     @property
     def arrived_in(self) -> int:
         """Packets that have reached the inbound emulator or wait for `admit_in`."""
-        return self.offered_in + sum(1 for _, packet in self._waiting if packet)
+        return self.offered_in + self._waiting_packets
 
-    def next_arrival_us(self, now_us: int, accept) -> int:
+    def next_arrival_us(self, now_us: int, accept) -> int | None:
         """The earliest sim time after `now_us` at which `poll` may hand out a packet that
-        `accept`s (`LinkEmulator.earliest_due_us`; an ideal inbound: the next microsecond)."""
-        if self.inbound is None:
-            return now_us + 1
-        return self.inbound.earliest_due_us(now_us, accept)
+        `accept`s (`LinkEmulator.earliest_due_us`); None for an ideal inbound, which hands
+        a packet out the tick it is sent."""
+        return None if self.inbound is None else self.inbound.earliest_due_us(now_us, accept)
 
     @property
     def next_release_us(self) -> int | None:
@@ -346,45 +350,29 @@ class EmulatedTransport:
         got = self.inner.poll()
         if self.inbound is None:
             return got
-        if self.admit_in is not None or self._waiting:
-            return self._admit(got, now)
-        out = []
-        distance_m = self._distance_for(self.inbound) if got else None  # one position, all of this poll's packets
-        for peer, data in got:
-            if not data:  # a peer leaving is not a packet
-                self._forget(peer)
-                out.append((peer, data))
-                continue
-            for packet in self._split(peer, data):
-                self.offered_in += 1
-                self.inbound.submit(packet, now, distance_m, tag=peer)
-        out.extend(self.inbound.due(now))
-        return out
-
-    def _forget(self, peer) -> None:
-        forget = getattr(self._split, "forget", None)
-        if forget is not None:
-            forget(peer)
-
-    def _admit(self, got, now: int) -> list:
-        """`poll` under `admit_in`: what arrived joins the packets waiting, in order, and
-        they enter the emulator up to the cap (a peer's leaving passes once the packets
-        before it have)."""
+        # What arrived joins the packets waiting (split into packets at once, in order), and
+        # they enter the emulator up to `admit_in`; a peer's leaving passes once the packets
+        # before it have (its splitter state goes at once: packets after it are a new peer's).
         waiting = self._waiting
         for peer, data in got:
             if not data:
-                self._forget(peer)  # at once: packets after it come from a new connection
+                forget = getattr(self._split, "forget", None)
+                if forget is not None:
+                    forget(peer)
                 waiting.append((peer, data))
-            else:
-                waiting.extend((peer, packet) for packet in self._split(peer, data))
+                continue
+            packets = self._split(peer, data)
+            self._waiting_packets += len(packets)
+            waiting.extend((peer, packet) for packet in packets)
         out = []
         cap = self.admit_in
-        distance_m = self._distance_for(self.inbound) if waiting else None  # one position, as `poll`
+        distance_m = self._distance_for(self.inbound) if waiting else None  # one position, all of this poll's packets
         while waiting and (cap is None or self.offered_in < cap or not waiting[0][1]):
             peer, packet = waiting.popleft()
-            if not packet:
+            if not packet:  # a peer leaving is not a packet
                 out.append((peer, packet))
                 continue
+            self._waiting_packets -= 1
             self.offered_in += 1
             self.inbound.submit(packet, now, distance_m, tag=peer)
         out.extend(self.inbound.due(now))

@@ -239,6 +239,19 @@ _CHECK: dict[int, tuple[bytes, int]] = {msgid: (bytes((cls.crc_extra,)), cls.unp
                                         for msgid, cls in MESSAGE_CLASSES.items()}
 
 
+def frame_source(raw: bytes) -> tuple[int, int] | None:
+    """(sysid, msgid) from the header of a MAVLink 1 or 2 frame's bytes; None when they do
+    not start with a whole header (nothing is checked past it)."""
+    magic = raw[0] if raw else None
+    if magic == MAGIC_V2 and len(raw) >= HEADER_LEN_V2:
+        _, _, _, _, _, sysid, _, msgid_lo, msgid_hi = _HEADER_V2.unpack_from(raw)
+        return sysid, msgid_lo | (msgid_hi << 16)
+    if magic == MAGIC_V1 and len(raw) >= HEADER_LEN_V1:
+        _, _, _, sysid, _, msgid = _HEADER_V1.unpack_from(raw)
+        return sysid, msgid
+    return None
+
+
 class FrameParser:
     """Splits a byte stream into CRC-checked MAVLink 1/2 frames; never raises on input.
 

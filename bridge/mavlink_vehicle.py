@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from bridge.config import bounds
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import decode_rows
-from bridge.mavlink_codec import MAGIC_V1, MAGIC_V2, MavlinkEncoder, decode
+from bridge.mavlink_codec import MavlinkEncoder, decode, frame_source
 from bridge.mavlink_link import MavlinkLink
 
 log = logging.getLogger("usv_swarm.gcs")
@@ -98,7 +98,13 @@ class MavlinkVehicle:
     # ------------------------------------------------------------ what the planner reads
 
     def alive(self, now_us: int) -> bool:
-        return self.last_heartbeat_us >= 0 and now_us - self.last_heartbeat_us <= self.gcs.cfg.heartbeat_timeout_s * 1e6
+        return self.last_heartbeat_us >= 0 and now_us < self.dead_at_us
+
+    @property
+    def dead_at_us(self) -> int:
+        """When it is given up for dead if no heartbeat comes: `heartbeat_timeout_s` after the
+        last one, the first microsecond past it."""
+        return self.last_heartbeat_us + int(self.gcs.cfg.heartbeat_timeout_s * 1e6) + 1
 
     @property
     def has_position(self) -> bool:
@@ -194,20 +200,27 @@ class MavlinkVehicle:
         """The earliest sim time after `now_us` at which this vehicle may send, whatever it
         hears until then from a boat that stays as it is (heartbeats of the same mode and
         arming, positions, acks, texts; a boat that changes is the caller's to notice):
-        its next retry while a command is still owed (streams not acknowledged - on a lossy
-        radio an ack can take many tries -, not GUIDED or not armed), its next setpoint
-        refresh while it holds a velocity, and never past the moment it would be given up
-        for dead (a heartbeat heard after that brings it back, and it asks for its streams
-        at once). While it is dead, when its next heartbeat can come (`GcsLink.heartbeat_by_us`);
-        the next microsecond while it holds a velocity it cannot yet send (hearing it ready
+        - its next retry while a command is still owed (streams not acknowledged - on a
+          lossy radio an ack can take many tries -, not GUIDED or not armed);
+        - else its next retry or the next heartbeat its radio can bring, whichever is later:
+          over a delayed radio, a heartbeat sent before the boat changed back can still
+          say it left GUIDED, and a retry follows it;
+        - its next setpoint refresh while it holds a velocity;
+        - never past the moment it would be given up for dead (a heartbeat heard after that
+          brings it back, and it asks for its streams at once).
+        While it is dead, until its next heartbeat can come (`GcsLink.heartbeat_by_us`); the
+        next microsecond while it holds a velocity it cannot yet send (hearing it ready
         sends one at once)."""
+        heartbeat_us = self.gcs.heartbeat_by_us(self.sysid, now_us)  # None: heard the tick it is sent
         if not self.alive(now_us):
-            return self.gcs.heartbeat_by_us(self.sysid, now_us)
+            return now_us + 1 if heartbeat_us is None else heartbeat_us
         if self._velocity is not None and not self.ready:
             return now_us + 1
-        until = self.last_heartbeat_us + int(self.gcs.cfg.heartbeat_timeout_s * 1e6) + 1
+        until = self.dead_at_us
         if not (self._interval_acked and self.mode == GUIDED and self.armed):
             until = min(until, max(now_us + 1, self._next_try_us))
+        elif heartbeat_us is not None:
+            until = min(until, max(self._next_try_us, heartbeat_us))
         if self._velocity is not None:
             until = min(until, max(now_us + 1, self._next_setpoint_us))
         return until
@@ -283,21 +296,18 @@ class GcsLink:
             return now_us + 1
         return min(self._next_heartbeat_us, *(v.quiet_until_us(now_us) for v in self.vehicles.values()))
 
-    def heartbeat_by_us(self, sysid: int, now_us: int) -> int:
+    def heartbeat_by_us(self, sysid: int, now_us: int) -> int | None:
         """The earliest sim time after `now_us` at which a heartbeat from `sysid` can reach
-        this link: the next microsecond, unless its transport can tell (an emulated radio
-        that keeps order, `EmulatedTransport.next_arrival_us`)."""
+        this link, when its transport can tell (an emulated radio,
+        `EmulatedTransport.next_arrival_us`); None when a heartbeat is heard the tick it is
+        sent (no emulated inbound radio)."""
         arrival = getattr(self.link.transport, "next_arrival_us", None)
         if arrival is None:
-            return now_us + 1
+            return None
 
         def heartbeat(raw: bytes) -> bool:  # a whole frame (what an emulated link carries)
-            magic = raw[0] if raw else None
-            if magic == MAGIC_V2:  # sysid at 5, msgid (HEARTBEAT is 0) at 7-9
-                return len(raw) > 9 and raw[5] == sysid and not (raw[7] | raw[8] | raw[9])
-            if magic == MAGIC_V1:  # sysid at 3, msgid at 5
-                return len(raw) > 5 and raw[3] == sysid and raw[5] == 0
-            return True  # no frame it can read: assume the worst
+            source = frame_source(raw)
+            return source is None or source == (sysid, M.MAVLINK_MSG_ID_HEARTBEAT)  # unreadable: assume the worst
         return arrival(now_us, heartbeat)
 
     def receive_frames(self, frames: list, reports, now_us: int) -> None:

@@ -26,9 +26,11 @@ lookahead it announced fails the run rather than let it differ.
 
 A planner process steps behind the boats, so its sockets may already hold what the boats
 sent in later ticks. Each `go` therefore also caps what the planner takes in that tick: the
-frames of each boat link and the samples of each source up to the counts the `go` gives
-(`EmulatedTransport.admit_in`, `StreamSubscription.admit_until`); the rest wait for their
-own tick, so they enter an emulated link, or reach a planner, when they would in process.
+frames of each emulated boat link and the samples of each source up to the counts the `go`
+gives (`EmulatedTransport.admit_in`, `StreamSubscription.admit_until`); the rest wait for
+their own tick, so they enter an emulated link, or reach a planner, when they would in
+process. A plain TCP link is read ahead: its frames are positions and heartbeats of settled
+boats, which leave the planner's next sends where they were.
 
 Emulated links run in the planner processes, on the tick's sim time: the waits count what
 reached a link (frames before the inbound emulator, samples before the stream links) and
@@ -48,6 +50,7 @@ import json
 import multiprocessing as mp
 import os
 import signal
+from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
@@ -115,29 +118,32 @@ def _frames_sent(link, transport) -> int:
     return link.link.counters.frames_out
 
 
-def _admit(transports, mine: list[int], subs, frames: dict[str, int], published: dict[str, int]) -> None:
+def _by_stream(published: dict[str, int]) -> dict[str, dict[int, int]]:
+    """A `go`'s `published` (samples put so far per `stream/source` key) by stream, then
+    source sysid (0: the truth)."""
+    out: dict[str, dict[int, int]] = {}
+    for key, n in published.items():
+        stream, _, source = key.rpartition("/")
+        out.setdefault(stream, {})[int(source)] = n
+    return out
+
+
+def _admit(transports, mine: list[int], subs, frames: dict[str, int], published: dict[str, dict[int, int]]) -> None:
     """Cap what the planner takes in a tick at what the boats and the other planners had
-    sent by it (`go`'s `frames` and `published`): later frames and samples wait."""
+    sent by it (`go`'s `frames`, and `published` by stream): later frames and samples wait."""
     for t, s in zip(transports, mine):
         if isinstance(t, EmulatedTransport) and t.inbound is not None:
             t.admit_in = frames[str(s)]
-    by_stream: dict[str, dict[int, int]] = {}
-    for key, n in published.items():
-        stream, _, source = key.rpartition("/")
-        by_stream.setdefault(stream, {})[int(source)] = n
     for sub in subs:
-        sub.admit_until(by_stream.get(sub.stream, {}))
+        sub.admit_until(published.get(sub.stream, {}))
 
 
-def _expected(subs, published: dict[str, int]) -> list[int]:
-    """What each of `subs` must have received by a tick whose `go` says `published` (samples
-    put so far per `stream/source` key): its source's count, or for a subscription to every
-    source (`*`) its stream's total, summed once for all of them."""
-    per_stream: dict[str, int] = {}
-    for key, n in published.items():
-        stream = key.rpartition("/")[0]
-        per_stream[stream] = per_stream.get(stream, 0) + n
-    return [per_stream.get(sub.stream, 0) if sub.source == "*" else published.get(f"{sub.stream}/{sub.source}", 0)
+def _expected(subs, published: dict[str, dict[int, int]]) -> list[int]:
+    """What each of `subs` must have received by a tick whose `go` says `published` (by
+    stream): its source's count, or for a subscription to every source (`*`) its stream's
+    total, summed once a stream."""
+    totals = {stream: sum(counts.values()) for stream, counts in published.items()}
+    return [totals.get(sub.stream, 0) if sub.source == "*" else published.get(sub.stream, {}).get(sub.source, 0)
             for sub in subs]
 
 
@@ -234,7 +240,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         if clock.stopped:
             break
         go = clock.pending.pop(0)
-        frames, published = go["frames"], go["published"]
+        frames, published = go["frames"], _by_stream(go["published"])
         now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
         if "positions" in go:
             positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
@@ -274,7 +280,7 @@ class LookaheadPromise:
     lookahead is reached it takes a new promise (`PlannerSide.quiet_until_us`, and no later
     than a frame its emulated links still hold is due on the wire) and is False: acknowledge."""
 
-    def __init__(self, side: PlannerSide, emulated: list[EmulatedTransport] = ()) -> None:
+    def __init__(self, side: PlannerSide, emulated: Sequence[EmulatedTransport] = ()) -> None:
         self.side = side
         self.emulated = list(emulated)
         self.until_us = 0

@@ -349,4 +349,20 @@ def test_a_reordering_link_gives_no_earliest_due_bound():
     em = LinkEmulator(LinkModel(delay_s=1.0, reorder_prob=0.1), RngStreams(1).stream("l"))
     em.submit(b"\x01", 0)
     assert em.earliest_due_us(10, lambda data: True) == 11
-    assert LinkEmulator(LinkModel(delay_s=1.0), RngStreams(1).stream("l")).earliest_due_us(10, bool) == 11
+    # keeping order, nothing in flight: a packet sent from the next microsecond on, 1 s late
+    assert LinkEmulator(LinkModel(delay_s=1.0), RngStreams(1).stream("l")).earliest_due_us(10, bool) == 1_000_010
+
+
+def test_a_capped_link_is_not_idle_while_packets_wait_and_a_peer_leaves_after_its_packets():
+    """Packets past `admit_in` make a poll worth doing (a link may skip idle polls), and a
+    peer's leaving comes out after the packets it sent before it, once they are admitted."""
+    a, b = InProcessTransport.pair()
+    clock = {"us": 0}
+    rx = EmulatedTransport(b, None, LinkEmulator(LinkModel(), RngStreams(1).stream("l")), lambda: clock["us"])
+    rx.admit_in = 0
+    a.send(b"one")
+    a.send(b"")  # the sender's connection closes (an empty read)
+    assert rx.poll() == [] and not rx.idle() and rx.arrived_in == 1 and rx.offered_in == 0
+    rx.admit_in = 1
+    assert [d for _, d in rx.poll()] == [b"", b"one"]  # the leaving passes once "one" entered the link
+    assert rx.idle()

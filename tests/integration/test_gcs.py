@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim.scenario import BoatConfig, FleetConfig
@@ -22,6 +23,7 @@ from bridge.mavlink_vehicle import (
     MavlinkVehicle,
     step_links,
 )
+from bridge.recording import RecordingLink, TlogWriter
 from bridge.transport import InProcessTransport
 
 
@@ -47,7 +49,9 @@ class Tap:
         self.inner.close()
 
 
-def _rig(boats=None, gcs=DEFAULT_GCS, count=1):
+def _rig(boats=None, gcs=DEFAULT_GCS, count=1, radio=None):
+    """A host of boats and a GCS link to each over in-process pairs; `radio(host, tap)`, if
+    given, wraps the GCS end (an emulated link)."""
     cfg = FleetConfig(boats=tuple(boats)) if boats else FleetConfig(count=count)
     host = SitlHost(cfg, 1, LockstepClock(), base_port=None)
     links = []
@@ -55,7 +59,7 @@ def _rig(boats=None, gcs=DEFAULT_GCS, count=1):
         boat_end, gcs_end = InProcessTransport.pair()
         host.attach(i, boat_end, SERIAL0)
         tap = Tap(gcs_end)
-        links.append((GcsLink(MavlinkLink(tap), host.plane, gcs), tap))
+        links.append((GcsLink(MavlinkLink(radio(host, tap) if radio else tap), host.plane, gcs), tap))
     host.tick_hooks.extend(lambda now, g=g: g.step(now) for g, _ in links)
     return host, links
 
@@ -146,12 +150,24 @@ def test_a_silent_boat_is_not_alive_and_rejoins_when_it_heartbeats_again():
     assert v.alive(host.now_us) and v.counters.commands_sent > before  # streams asked for again
 
 
-def test_a_vehicle_sends_nothing_before_its_lookahead_even_when_its_heartbeats_are_lost():
+def _delayed_radio(host, tap):
+    from bridge.linkem import EmulatedTransport, LinkEmulator, LinkModel
+    from bridge.mavlink_link import FrameSplitter
+    from bridge.rng import RngStreams
+
+    return EmulatedTransport(tap, None, LinkEmulator(LinkModel(delay_s=0.2), RngStreams(1).stream("down")),
+                             lambda: host.now_us, split=FrameSplitter())
+
+
+@pytest.mark.parametrize("radio", [None, _delayed_radio])
+def test_a_vehicle_sends_nothing_before_its_lookahead_even_when_its_heartbeats_are_lost(radio):
     """`quiet_until_us` is a promise the processes deployment runs the boats ahead on. A
     settled vehicle with no velocity to refresh has nothing to send, but once its heartbeats
     stop coming (lost on a radio) it is given up for dead, and the next heartbeat makes it
-    ask for its streams at once: its promise must end where it would die."""
-    host, [(gcs, _tap)] = _rig()
+    ask for its streams at once: its promise must end where it would die. Over a delayed
+    radio, a dead vehicle's promise runs to when a heartbeat can next arrive, not the next
+    microsecond."""
+    host, [(gcs, _tap)] = _rig(radio=radio)
     assert host.run_until(lambda: 1 in gcs.vehicles and gcs.vehicles[1].ready, timeout_s=10)
     v, boat = gcs.vehicles[1], host.boats[0]
     promise = {"until_us": 0, "sends": 0, "checked": 0}
@@ -169,13 +185,14 @@ def test_a_vehicle_sends_nothing_before_its_lookahead_even_when_its_heartbeats_a
     boat.silent = True
     host.run_for(4.0)
     assert not v.alive(host.now_us)
+    assert v.quiet_until_us(host.now_us) == (host.now_us + 1 if radio is None else host.now_us + 200_000)
     before = v.counters.commands_sent
     boat.silent = False
     host.run_for(2.0)
     assert v.counters.commands_sent > before and promise["checked"] > 200
 
 
-def test_a_dead_boats_next_heartbeat_is_looked_for_in_what_its_radio_has_in_flight():
+def test_a_dead_boats_next_heartbeat_is_looked_for_in_what_its_radio_has_in_flight(tmp_path):
     """Over an emulated radio that keeps order, a heartbeat from a boat reaches the planner
     no earlier than one already in flight from it, or than the last frame in flight (all
     later ones come after it): when a dead boat can come back. Frames of other messages or
@@ -207,8 +224,12 @@ def test_a_dead_boats_next_heartbeat_is_looked_for_in_what_its_radio_has_in_flig
     assert gcs.heartbeat_by_us(2, 300_000) == 500_000
     assert gcs.heartbeat_by_us(4, 300_000) == 750_000  # MAVLink 1
     assert gcs.heartbeat_by_us(3, 300_000) == 800_000  # none in flight: after the last frame
+    assert gcs.heartbeat_by_us(3, 900_000) == 1_400_000  # nothing in flight: a frame sent now, delayed 0.5 s
+    recorded = GcsLink(RecordingLink(gcs.link, TlogWriter(tmp_path / "boat.tlog"), lambda: 0),
+                       LocalTangentPlane(0.0, 0.0, 0.0))
+    assert recorded.heartbeat_by_us(1, 300_000) == 700_000  # what the run directory's links are
     plain = GcsLink(MavlinkLink(InProcessTransport.pair()[1]), LocalTangentPlane(0.0, 0.0, 0.0))
-    assert plain.heartbeat_by_us(1, 300_000) == 300_001
+    assert plain.heartbeat_by_us(1, 300_000) is None  # heard the tick it is sent
 
 
 def test_links_stepped_together_see_what_each_sees_stepped_alone():

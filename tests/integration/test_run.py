@@ -200,8 +200,8 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     for name in ("timeseries.csv", "tracks.csv", "truth.csv", "assignments.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     # the boats ran ahead to the planners' lookahead most ticks, over a lossy radio too
-    # (there central, less often: a boat whose heartbeats were lost holds its planner in
-    # lock-step until it is heard again)
+    # (there central, less often: setpoints held by the radio go on the wire when due, and
+    # a boat between lost heartbeats can be heard again as soon as the radio brings one)
     waited = b["wall"]["ticks_waited"] / b["wall"]["ticks"]
     assert waited < (0.6 if radio is not None and mode == "central" else 1 / 3), b["wall"]
     assert bool(a["links"]) == (radio is not None)
