@@ -70,6 +70,10 @@ class DataPlaneConfig:
 PLANE_REASONS = ("wrong_type", "key_mismatch", "link_corrupted")
 #: A sequence jump larger than this (either way) is a restart of the publisher, not loss.
 SEQ_WINDOW = 65536
+#: Samples a subscription holds past their admission (`StreamSubscription.admit_until`) at
+#: most: a flood on a boat's key (what its real publisher never sent) is then taken, and
+#: rejected or counted, instead of growing without bound. A lookahead holds a few dozen.
+MAX_WAITING = 4096
 
 
 @dataclass
@@ -240,12 +244,15 @@ class StreamSubscription:
             arrived[src] = arrived.get(src, 0) + 1
             entries.append((src, parsed is not None, sample))
         taken = []
+        force = len(entries) - MAX_WAITING  # past the bound, the oldest are taken unadmitted
         for entry in entries:
             src = entry[0]
             n = admitted.get(src, 0)
             if admit is not None and n >= admit.get(src, n + 1):  # it and its source's later ones wait
-                self._waiting.append(entry)
-                continue
+                if force <= 0:
+                    self._waiting.append(entry)
+                    continue
+                force -= 1
             admitted[src] = n + 1
             taken.append(entry)
         return taken

@@ -260,3 +260,24 @@ def test_planes_of_one_factory_decode_a_fanned_out_sample_once_and_share_it_read
             assert r.snapshot()["tracks"]["decode_errors"] == 1
     finally:
         factory.close()
+
+
+def test_a_flood_past_its_admission_is_held_only_up_to_a_bound_and_then_counted():
+    """Samples on a boat's key beyond what its publisher announced wait for admission, but
+    a flood of them (a forger on the key space) is held only up to `MAX_WAITING`: the rest
+    are taken, and rejected or counted as any sample, so memory stays bounded."""
+    from bridge.dataplane import MAX_WAITING
+
+    bus = InProcessBus()
+    rx, tx = DataPlane(bus.session(), "f"), DataPlane(bus.session(), "f")
+    sub = rx.subscribe("state")
+    sub.admit_until({3: 1})
+    pub = tx.publisher("state", 3)
+    for t in range(MAX_WAITING + 50):
+        pub.put(_state(3, t))
+    got = sub.poll()
+    assert [m.time_us for m in got] == list(range(51))  # the admitted one, then the oldest 50, in order
+    assert sub.arrived_from[3] == MAX_WAITING + 50
+    assert sub.poll() == []  # the rest still wait
+    sub.admit_until({3: 51 + MAX_WAITING})
+    assert [m.time_us for m in sub.poll()] == list(range(51, MAX_WAITING + 50))
