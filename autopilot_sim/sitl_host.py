@@ -54,7 +54,10 @@ class SitlHost(TickLoop):
     def __init__(self, cfg: FleetConfig, seed: int, clock: LockstepClock | WallClock,
                  base_port: int | None = 5760, bind_host: str = "127.0.0.1",
                  out: str | Endpoint | None = None,
-                 param_store: ParamStore | None = None) -> None:
+                 param_store: ParamStore | None = None,
+                 wrap_port: Callable[[int, Transport], Transport] | None = None) -> None:
+        """`wrap_port(index, transport)`, if given, stands in front of each boat's TCP port
+        (an emulated radio at the boat's end)."""
         boats = cfg.resolved_boats()
         self.cfg = cfg
         self.clock = clock
@@ -91,7 +94,7 @@ class SitlHost(TickLoop):
             for i, boat in enumerate(self.boats):
                 port = 0 if base_port == 0 else base_port + 10 * i
                 transport = TcpServerTransport(Endpoint("tcp_server", bind_host, port))
-                self.attach(i, transport, SERIAL0)
+                self.attach(i, wrap_port(i, transport) if wrap_port else transport, SERIAL0)
                 self.endpoints.append((boat.sysid, f"tcp:{bind_host}:{transport.local_address[1]}"))
         self.out_link: MavlinkLink | None = None
         if out is not None:

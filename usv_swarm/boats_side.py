@@ -45,7 +45,8 @@ class BoatsSide:
     sensors publishing on the data plane, and the truth-based part of the record."""
 
     def __init__(self, cfg: MissionConfig, rng: RngStreams, factory: DataPlaneFactory, source: str,
-                 base_port: int | None, record: bool) -> None:
+                 base_port: int | None, record: bool, wrap_port=None) -> None:
+        """`wrap_port` as `SitlHost`'s: what stands in front of each boat's TCP port."""
         self.cfg = cfg
         if cfg.external:
             plane = LocalTangentPlane(cfg.fleet.origin_lat_deg, cfg.fleet.origin_lon_deg, cfg.fleet.origin_alt_m)
@@ -57,7 +58,7 @@ class BoatsSide:
             self.specs = {s: BoatSpec(s, b.max_speed_mps, b.radius_m) for s, b in zip(self.sysids, cfg.external)}
             self.snapshot = self.host.snapshot
         else:
-            self.host = SitlHost(cfg.fleet, cfg.seed, LockstepClock(), base_port=base_port)
+            self.host = SitlHost(cfg.fleet, cfg.seed, LockstepClock(), base_port=base_port, wrap_port=wrap_port)
             boats = self.host.boats
             self.sysids = [b.sysid for b in boats]
             self.world = World(cfg.world, self.sysids, rng, source)

@@ -19,19 +19,22 @@ from usv_swarm.mission_config import MissionConfig
 
 
 def emulate_mavlink(links: MavlinkLinkConfig, transport, sysid: int, seed: int, now_us,
-                    positions: RadioPositions) -> tuple[object, list[LinkEntry]]:
-    """Boat `sysid`'s planner-end transport behind its emulated MAVLink link (frame by frame,
-    streams `link/mavlink/<sysid>/up|down`, range to the station), and the link's entries;
-    the transport itself when both directions are ideal."""
-    up, down = links.model("up", sysid), links.model("down", sysid)
-    if up is None and down is None:
-        return transport, []
+                    positions: RadioPositions, directions: tuple[str, ...] = ("up", "down"),
+                    at: str = "planner") -> tuple[object, list[LinkEntry]]:
+    """Boat `sysid`'s transport behind its emulated MAVLink link (frame by frame, streams
+    `link/mavlink/<sysid>/up|down`, range to the station), and the link's entries; the
+    transport itself when the `directions` emulated here are ideal. The planner's end (`at`)
+    sends up and receives down, the boat's end the other way round (the processes deployment
+    emulates the uplink there, so a frame the radio holds needs no planner to release it)."""
     rng = RngStreams(seed)
-    up = LinkEmulator(up, rng.stream(f"link/mavlink/{sysid}/up")) if up else None
-    down = LinkEmulator(down, rng.stream(f"link/mavlink/{sysid}/down")) if down else None
-    wrapped = EmulatedTransport(transport, up, down, now_us, lambda: positions.distance_m(sysid, None),
+    ems = {d: LinkEmulator(m, rng.stream(f"link/mavlink/{sysid}/{d}"))
+           for d in directions if (m := links.model(d, sysid)) is not None}
+    if not ems:
+        return transport, []
+    outbound, inbound = (ems.get("up"), ems.get("down")) if at == "planner" else (ems.get("down"), ems.get("up"))
+    wrapped = EmulatedTransport(transport, outbound, inbound, now_us, lambda: positions.distance_m(sysid, None),
                                 split=FrameSplitter())
-    entries = [e for e in (("mavlink_up", None, sysid, up), ("mavlink_down", sysid, None, down)) if e[3] is not None]
+    entries = [(f"mavlink_{d}", *((None, sysid) if d == "up" else (sysid, None)), em) for d, em in ems.items()]
     return wrapped, entries
 
 

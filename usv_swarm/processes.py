@@ -55,6 +55,7 @@ from pathlib import Path
 
 import yaml
 
+from autopilot_sim.sitl_host import sysid_of
 from bridge.clock import Stopwatch, WallClock, poll_until
 from bridge.config import from_dict, to_dict
 from bridge.dataplane import DataPlaneFactory
@@ -147,6 +148,77 @@ def _expected(subs, published: dict[str, dict[int, int]]) -> list[int]:
             for sub in subs]
 
 
+def uplink_at_boats(mavlink_cfg, sysids) -> bool:
+    """Whether the planner-to-boat radio is emulated at the boats' end (`UplinkAtBoats`): so
+    unless it reorders, because frames a boat reads in one tick then come out in due order,
+    where at the planner's end those the radio released before the planner's sends come
+    first."""
+    return not any((m := mavlink_cfg.model("up", s)) is not None and m.reorder_prob > 0 for s in sysids)
+
+
+class UplinkAtBoats:
+    """The planners' uplinks emulated where the boats read them (`emulate_mavlink` at the
+    boat's end), so a frame the radio holds goes to the boat when it is due, with no planner
+    to release it and no lookahead to end there. The frames enter the link when the boats
+    read them: the tick the planner sent them, as in process. The link figures of each of
+    the planner side's iterations are taken once the boats have read what the planners sent
+    in it, and joined to the planners' rows (`write_results`)."""
+
+    def __init__(self, cfg: MissionConfig, positions: RadioPositions, now_us) -> None:
+        self.cfg = cfg
+        self.positions = positions
+        self.now_us = now_us
+        self.entries: list = []
+        self.meter = IterationMeter(cfg.emulated_classes(), lambda: self.entries)
+        self.period_us = int(round(cfg.planner.iteration_s * 1e6))
+        self.rows: list[dict] = []
+        self._next_us = 0
+
+    def wrap(self, index: int, transport):
+        """Boat `index`'s TCP port behind its uplink emulator (`SitlHost`'s `wrap_port`)."""
+        t, entries = emulate_mavlink(self.cfg.link_sections()[0], transport, sysid_of(index), self.cfg.seed,
+                                     self.now_us, self.positions, ("up",), at="boat")
+        self.entries.extend(entries)
+        return t
+
+    def read(self, planner_step_us: int) -> None:
+        """The boats have read what the planners sent at their step at `planner_step_us`:
+        if the planner side ended an iteration there (its rule: the first step at or after
+        the previous one's end plus the period), take the iteration's link figures."""
+        if planner_step_us > 0 and planner_step_us >= self._next_us:
+            self.rows.append(self.meter.columns())
+            self._next_us = planner_step_us + self.period_us
+
+
+def _boat_frames_in(link) -> int:
+    """Frames a boat's link has brought from its planner (before its uplink emulator, if any)."""
+    t = link.transport
+    return t.arrived_in if isinstance(t, EmulatedTransport) and t.inbound is not None else link.counters.frames_in
+
+
+def _reported(latest: dict[int, dict]) -> tuple[dict[int, int], dict[str, int]]:
+    """What the planners' latest acknowledgements say they sent: MAVLink frames per boat,
+    and samples per `stream/source`."""
+    sent: dict[int, int] = {}
+    published: dict[str, int] = {}
+    for ack in latest.values():
+        sent.update({int(s): c for s, c in ack.get("frames", {}).items()})
+        published.update(ack.get("published", {}))
+    return sent, published
+
+
+def _await_commands(supervisor: Supervisor, host, sysids, sent: dict[int, int]) -> None:
+    """Wait until every boat's link holds the frames its planner reported sending."""
+    for i, s in enumerate(sysids):
+        link, want = host.own_link(i), sent.get(s, 0)
+        if _boat_frames_in(link) >= want:
+            continue
+        # read ahead only while frames are missing: the host's own poll must see the link
+        # exactly as in process (a client's arrival included)
+        supervisor.wait(lambda link=link, want=want: link.prefetch() or _boat_frames_in(link) >= want,
+                        f"boat {s}'s commands", SILENT_PLANNER_S)
+
+
 class _Clock:
     """The coordinator's clock messages as a planner receives them: `go`s in order, and
     whether a stop came (the run is over, normally or not: the planner reports at once)."""
@@ -196,9 +268,10 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
     mavlink_cfg, dataplane_link = cfg.link_sections()
     positions = RadioPositions(dataplane_link.station_ne_m)
     transports, entries, opened = [], [], []
+    directions = ("down",) if uplink_at_boats(mavlink_cfg, sysids) else ("up", "down")
     for s in mine:
         t, e = emulate_mavlink(mavlink_cfg, TcpClientTransport(parse_endpoint(urls[str(s)])), s, cfg.seed,
-                               lambda: now["us"], positions)
+                               lambda: now["us"], positions, directions)
         transports.append(t)
         entries.extend(e)
     links = [gcs_link(cfg, t, s, plane, Path(record_dir), lambda: epoch_us + now["us"]) for t, s in zip(transports, mine)]
@@ -358,8 +431,18 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     watch = Stopwatch()
     zcfg = dataclasses.replace(cfg, dataplane=dataclasses.replace(cfg.dataplane, transport="zenoh"))
     factory = DataPlaneFactory(zcfg.dataplane)
-    boats = BoatsSide(zcfg, RngStreams(cfg.seed), factory, source, base_port=0, record=True)
+    radio_positions = RadioPositions(cfg.link_sections()[1].station_ne_m)
+    uplink = UplinkAtBoats(cfg, radio_positions, lambda: boats.host.now_us) \
+        if cfg.emulated_classes() and uplink_at_boats(mavlink_cfg, sysids) else None
+    boats = BoatsSide(zcfg, RngStreams(cfg.seed), factory, source, base_port=0, record=True,
+                      wrap_port=uplink.wrap if uplink is not None else None)
     host = boats.host
+    if uplink is not None and uplink.entries:
+        if ranged:  # the distance a frame is sent over, as the planner's end records it
+            host.tick_hooks.append(lambda now: radio_positions.record(now, boats.sysids, boats.snapshot().true_ne_m))
+        host.tick_hooks.append(lambda now: uplink.read(now - host.dt_us))
+    else:
+        uplink = None
     if speedup is not None:  # real time: the coordinator paces every tick to the wall clock
         host.tick_hooks.append(WallClock(speedup).sleep_until)
     host.tick_hooks.append(boats.after_step)
@@ -407,20 +490,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                            {s: spec.radius_m for s, spec in boats.specs.items()})
         while host.now_us < end_us:
             supervisor.check()
-            sent = {}
-            published_by_planners = {}
-            for n in range(len(groups)):
-                a = latest.get(n, {})
-                sent.update({int(s): c for s, c in a.get("frames", {}).items()})
-                published_by_planners.update(a.get("published", {}))
-            for i, s in enumerate(boats.sysids):
-                link, want = host.own_link(i), sent.get(s, 0)
-                if link.counters.frames_in >= want:
-                    continue
-                # read ahead only while frames are missing: the host's own poll must see the
-                # link exactly as in process (a client's arrival included)
-                supervisor.wait(lambda link=link, want=want: link.prefetch() or link.counters.frames_in >= want,
-                                f"boat {s}'s commands", SILENT_PLANNER_S)
+            sent, published_by_planners = _reported(latest)
+            _await_commands(supervisor, host, boats.sysids, sent)
             host.step()
             if observer is not None and len(boats.recorder.rows) > told:
                 told = len(boats.recorder.rows)
@@ -444,6 +515,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             k += 1
             if progress is not None and k % 50 == 0:
                 progress(host.now_us / 1e6, cfg.duration_s, host.now_us / 1e6 / max(watch.elapsed_s, 1e-9))
+        if uplink is not None:  # what the planners sent at their last step enters its links too
+            _await_commands(supervisor, host, boats.sysids, _reported(latest)[0])
+            for i in range(len(boats.sysids)):
+                host.own_link(i).prefetch()
+            uplink.read(host.now_us)
     except RunStopped as exc:
         end = RunEnd(exc.status, str(exc))
     except KeyboardInterrupt:
@@ -462,10 +538,10 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             end = RunEnd("failed", "; ".join(missing))
         reports = [got[name] for name, _, _ in supervisor.children if name in got]
         write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
-        link_recs = [e for r in reports for e in r["links"]]
+        link_recs = [e for r in reports for e in r["links"]] + records(uplink.entries if uplink else [])
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
                                 {"never_ready": [], "links": class_totals(link_recs)},
-                                {"ticks": k, "ticks_waited": waits})
+                                {"ticks": k, "ticks_waited": waits}, uplink.rows if uplink else None)
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
         host.close()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from bridge.link_accounting import merge_link_columns
 from usv_swarm import __version__
 from usv_swarm.boats_side import BoatsSide
 from usv_swarm.mission_config import MissionConfig
@@ -90,14 +91,20 @@ def summarise(cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: 
 
 
 def write_results(out: Path, cfg: MissionConfig, boats: BoatsSide, reports: list[dict], sim_s: float,
-                  end: RunEnd, wall_s: float, extra: dict, wall_extra: dict | None = None) -> dict:
+                  end: RunEnd, wall_s: float, extra: dict, wall_extra: dict | None = None,
+                  link_columns: list[dict] | None = None) -> dict:
     """Summarise and write the run directory; `wall_extra` joins summary.json `wall`, the
-    figures of how the run ran (they differ between deployments of the same run)."""
+    figures of how the run ran (they differ between deployments of the same run);
+    `link_columns`, iteration by iteration, the figures of links emulated outside the
+    planners' processes, added to theirs."""
     summary = summarise(cfg, boats, reports, sim_s, end)
     summary.update(extra)
     summary["wall"] = {"seconds": round(wall_s, 3), "realtime_factor": round(sim_s / max(wall_s, 1e-9), 2),
                        **(wall_extra or {})}
     rows = merge_planner_rows([r["rows"] for r in reports])
+    if link_columns:
+        rows = [{**r, **merge_link_columns([r, c])} if c is not None else r
+                for r, c in zip(rows, link_columns + [None] * (len(rows) - len(link_columns)))]
     tracks = sorted((row for r in reports for row in r["track_rows"]), key=lambda row: (row[0], row[1], row[2]))
     assignments = sorted((row for r in reports for row in r.get("assignment_rows", [])), key=lambda row: (row[0], row[1]))
     write_run(out, boats.recorder, rows, tracks, summary, assignments)
