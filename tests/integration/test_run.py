@@ -211,6 +211,21 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     assert sorted(p.name for p in (tmp_path / "b" / "mavlink").glob("*.tlog")) == [f"boat{i}.tlog" for i in (1, 2, 3, 4)]
 
 
+def test_per_boat_planners_in_two_processes_over_emulated_mavlink_both_ways_equal_the_inprocess_run(tmp_path):
+    """The uplink emulated at the boats' end (its figures joined to the rows of two planner
+    processes), the downlink and the data plane's radio at the planners': the same run."""
+    from usv_swarm.processes import run_processes
+
+    cfg = from_dict(MissionConfig, {**SMALL, "mode": "per_boat", "duration_s": 12, "radio": LOSSY_RADIO,
+                                    "mavlink_link": {"up": LOSSY_RADIO, "down": LOSSY_RADIO}}, source="test")
+    a = run_mission(cfg, tmp_path / "a", figures=False)
+    b = run_processes(cfg, tmp_path / "b", figures=False, planner_processes=2)
+    assert _without_wall(a) == _without_wall(b)
+    assert sorted(a["links"]) == ["mavlink_down", "mavlink_up", "state", "tracks"]
+    for name in ("timeseries.csv", "tracks.csv", "assignments.csv", "links.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
 def test_a_processes_run_over_reordering_boat_to_planner_mavlink_is_lock_step_and_the_same(tmp_path):
     """A boat's stale heartbeat overtaking a newer one can make a planner command at once,
     so no lookahead holds: every tick waits for the planners, and the run is the same."""
