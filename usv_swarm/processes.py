@@ -104,12 +104,11 @@ def _received(sub) -> int:
     return sub.arrived_from.get(sub.source, 0)
 
 
-def _frames_arrived(link, transport) -> int:
-    """MAVLink frames that have reached the planner's end of a boat's link (before its
-    inbound emulator, if any)."""
-    if isinstance(transport, EmulatedTransport) and transport.inbound is not None:
-        return transport.arrived_in
-    return link.link.counters.frames_in
+def _frames_in(link) -> int:
+    """MAVLink frames that have reached one end of a boat's link (a `MavlinkLink` or its
+    recording), before its inbound emulator, if any."""
+    t = link.transport
+    return t.arrived_in if isinstance(t, EmulatedTransport) and t.inbound is not None else link.counters.frames_in
 
 
 def _frames_sent(link, transport) -> int:
@@ -148,12 +147,17 @@ def _expected(subs, published: dict[str, dict[int, int]]) -> list[int]:
             for sub in subs]
 
 
+def _reorders(mavlink_cfg, direction: str, sysids) -> bool:
+    """Whether some boat's MAVLink link reorders frames in `direction` ("up" or "down")."""
+    return any((m := mavlink_cfg.model(direction, s)) is not None and m.reorder_prob > 0 for s in sysids)
+
+
 def uplink_at_boats(mavlink_cfg, sysids) -> bool:
     """Whether the planner-to-boat radio is emulated at the boats' end (`UplinkAtBoats`): so
     unless it reorders, because frames a boat reads in one tick then come out in due order,
     where at the planner's end those the radio released before the planner's sends come
     first."""
-    return not any((m := mavlink_cfg.model("up", s)) is not None and m.reorder_prob > 0 for s in sysids)
+    return not _reorders(mavlink_cfg, "up", sysids)
 
 
 class UplinkAtBoats:
@@ -190,12 +194,6 @@ class UplinkAtBoats:
             self._next_us = planner_step_us + self.period_us
 
 
-def _boat_frames_in(link) -> int:
-    """Frames a boat's link has brought from its planner (before its uplink emulator, if any)."""
-    t = link.transport
-    return t.arrived_in if isinstance(t, EmulatedTransport) and t.inbound is not None else link.counters.frames_in
-
-
 def _reported(latest: dict[int, dict]) -> tuple[dict[int, int], dict[str, int]]:
     """What the planners' latest acknowledgements say they sent: MAVLink frames per boat,
     and samples per `stream/source`."""
@@ -211,11 +209,11 @@ def _await_commands(supervisor: Supervisor, host, sysids, sent: dict[int, int]) 
     """Wait until every boat's link holds the frames its planner reported sending."""
     for i, s in enumerate(sysids):
         link, want = host.own_link(i), sent.get(s, 0)
-        if _boat_frames_in(link) >= want:
+        if _frames_in(link) >= want:
             continue
         # read ahead only while frames are missing: the host's own poll must see the link
         # exactly as in process (a client's arrival included)
-        supervisor.wait(lambda link=link, want=want: link.prefetch() or _boat_frames_in(link) >= want,
+        supervisor.wait(lambda link=link, want=want: link.prefetch() or _frames_in(link) >= want,
                         f"boat {s}'s commands", SILENT_PLANNER_S)
 
 
@@ -320,7 +318,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
 
         # what each link and subscription must have brought, fixed for the tick (not
         # recounted at every poll of the wait)
-        due = [(lk, t, frames[str(s)]) for lk, t, s in zip(links, transports, mine)]
+        due = [(lk, frames[str(s)]) for lk, s in zip(links, mine)]
         expected = list(zip(subs, _expected(subs, published)))
         _admit(transports, mine, subs, frames, published)
 
@@ -329,7 +327,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
                 link.link.prefetch()
             for sub in subs:
                 sub.prefetch()
-            return (all(_frames_arrived(lk, t) >= n for lk, t, n in due)
+            return (all(_frames_in(lk.link) >= n for lk, n in due)
                     and all(_received(sub) >= n for sub, n in expected))
 
         # a stop while waiting (another participant was lost): report what we have
@@ -422,7 +420,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     ranged = cfg.ranged_links()
     mavlink_cfg = cfg.link_sections()[0]
     sysids = range(1, len(cfg.fleet.resolved_boats()) + 1)
-    reorders = any((m := mavlink_cfg.model("down", s)) is not None and m.reorder_prob > 0 for s in sysids)
+    reorders = _reorders(mavlink_cfg, "down", sysids)
     if any((m := mavlink_cfg.model("up", s)) is not None and m.corrupt_prob > 0 for s in sysids):
         raise ValueError(f"{source}: corrupting planner-to-boat MAVLink runs in process only: a corrupted frame "
                          "can hold a boat's parser until more bytes come, which lock-step counts cannot foresee")

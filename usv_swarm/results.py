@@ -103,8 +103,7 @@ def write_results(out: Path, cfg: MissionConfig, boats: BoatsSide, reports: list
                        **(wall_extra or {})}
     rows = merge_planner_rows([r["rows"] for r in reports])
     if link_columns:
-        rows = [{**r, **merge_link_columns([r, c])} if c is not None else r
-                for r, c in zip(rows, link_columns + [None] * (len(rows) - len(link_columns)))]
+        rows = [{**r, **merge_link_columns([r, c])} for r, c in zip(rows, link_columns)] + rows[len(link_columns):]
     tracks = sorted((row for r in reports for row in r["track_rows"]), key=lambda row: (row[0], row[1], row[2]))
     assignments = sorted((row for r in reports for row in r.get("assignment_rows", [])), key=lambda row: (row[0], row[1]))
     write_run(out, boats.recorder, rows, tracks, summary, assignments)
