@@ -3,7 +3,7 @@
 d^2 = y^T S^-1 y with y = z - Hx and S = H P H^T + R (track and detection covariances), kept
 when below the chi-square quantile of 2 degrees of freedom at the gate probability
 (0.999: 13.8). Small problems compute d^2 for every pair at once; large ones first keep the
-pairs within a Euclidean bound (cKDTree), which no gated pair can exceed. That bound is each
+pairs within a Euclidean bound (`ball_pairs`), which no gated pair can exceed. That bound is each
 track's own: one wide track (a target that left every sensor, sigma tens of metres) must not
 widen every other track's search to its radius, which made a cluttered scan's candidates
 nearly every pair.
@@ -94,25 +94,64 @@ DENSE_PAIRS = 4096
 
 def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """(rows of a, rows of b) within `radius` of each other, in row-major order: brute force
-    for small sets, a cKDTree sparse distance matrix for large ones."""
+    for small sets, `ball_pairs` for large ones."""
     if len(pa) == 0 or len(pb) == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     if len(pa) * len(pb) <= DENSE_PAIRS:
         return (cdist(pa, pb, "sqeuclidean") <= radius * radius).nonzero()
-    m = cKDTree(pa).sparse_distance_matrix(cKDTree(pb), radius, output_type="ndarray")  # no sparse matrix set-up
-    order = np.lexsort((m["j"], m["i"]))  # row-major, as brute force: the same results either way
-    return m["i"][order].astype(int), m["j"][order].astype(int)
+    return ball_pairs(pa, pb, np.full(len(pa), float(radius)))
+
+
+#: Above this many candidates (points of b in the bands of a's balls) the sweep of
+#: `ball_pairs` gives way to a cKDTree, whose work stays bounded however the points cluster.
+SWEEP_MAX_CANDIDATES = 1 << 18
 
 
 def ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rows of a, rows of b) with |a_i - b_j| <= radius_a[i], row-major: one ball query of
-    b's cKDTree per row of a, each with its own radius, its list sorted."""
+    """(rows of a, rows of b) with |a_i - b_j|^2 <= radius_a[i]^2, row-major.
+
+    A sweep along b's wider axis (north or east): b sorted along it once, each row's band
+    [c_i - r_i, c_i + r_i] found by binary search, the band's points checked - a few array
+    operations for the whole set, where a cKDTree costs a build and a Python list per row
+    (the tree is kept for bands too full to check point by point). The bands are widened by
+    a hair against rounding; the exact test decides."""
     if len(pa) == 0 or len(pb) == 0:
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    found = cKDTree(pb).query_ball_point(pa, radius_a, return_sorted=True)
+    a_cols, b_cols = np.array(pa.T), np.array(pb.T)  # contiguous columns: the fast path of every gather
+    axis = int(b_cols[1].max() - b_cols[1].min() > b_cols[0].max() - b_cols[0].min())
+    order = np.argsort(b_cols[axis], kind="stable")
+    centre = a_cols[axis]
+    reach = radius_a + (np.abs(centre) + radius_a) * 1e-12 + 1e-300
+    n = len(pa)
+    ends = np.searchsorted(b_cols[axis][order], np.concatenate([centre - reach, centre + reach]))  # both ends
+    lo = ends[:n]
+    counts = ends[n:] - lo
+    total = int(counts.sum())
+    if total > SWEEP_MAX_CANDIDATES:
+        return _tree_ball_pairs(pa, pb, radius_a)
+    i = np.repeat(np.arange(n), counts)
+    j = order[np.arange(total) + np.repeat(lo - (np.cumsum(counts) - counts), counts)]
+    i, j = _inside(a_cols, b_cols, radius_a, i, j)
+    return np.divmod(np.sort(i * len(pb) + j), len(pb))  # row-major
+
+
+def _inside(a_cols: np.ndarray, b_cols: np.ndarray, radius_a: np.ndarray, i: np.ndarray,
+            j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate pairs (i, j) with |a_i - b_j|^2 <= radius_a[i]^2, the squares summed as
+    brute force sums them; a and b as (2, n) columns."""
+    d0, d1 = a_cols[0][i] - b_cols[0][j], a_cols[1][i] - b_cols[1][j]
+    inside = d0 * d0 + d1 * d1 <= radius_a[i] ** 2
+    return i[inside], j[inside]
+
+
+def _tree_ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`ball_pairs` by one ball query of b's cKDTree per row of a (its list sorted), the
+    exact test applied to what it finds."""
+    found = cKDTree(pb).query_ball_point(pa, radius_a * RADIUS_MARGIN, return_sorted=True)
     counts = np.fromiter(map(len, found), dtype=np.intp, count=len(found))
     i = np.repeat(np.arange(len(pa)), counts)
-    return i, np.fromiter(chain.from_iterable(found), dtype=np.intp, count=len(i))
+    j = np.fromiter(chain.from_iterable(found), dtype=np.intp, count=len(i))
+    return _inside(np.array(pa.T), np.array(pb.T), radius_a, i, j)
 
 
 def pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +171,7 @@ def pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float) -> 
 def gated_pairs(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarray,
                 threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(track rows, detection rows, d^2) of the pairs inside the gate, in track-major order
-    (every pair's d^2 at once for small problems, for large ones the cKDTree candidates
+    (every pair's d^2 at once for small problems, for large ones the `ball_pairs` candidates
     within each track's own radius, `gate_radii`)."""
     if len(pos) == 0 or len(z) == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)

@@ -29,7 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from bridge.config import bounds
@@ -37,7 +36,7 @@ from bridge.payload import DetectionBatch
 from swarm_planner.tracking.association import Associator, GnnAssociator, GnnConfig
 from swarm_planner.tracking.deleter import Deleter, MissesOrSigmaConfig, MissesOrSigmaDeleter
 from swarm_planner.tracking.filters import Filter, KalmanFilter
-from swarm_planner.tracking.gating import DENSE_PAIRS, gate_threshold
+from swarm_planner.tracking.gating import DENSE_PAIRS, ball_pairs, gate_threshold
 from swarm_planner.tracking.imm import ImmConfig, ImmFilter
 from swarm_planner.tracking.initiator import Initiator, MOfNConfig, MOfNInitiator
 from swarm_planner.tracking.jpda import JpdaAssociator, JpdaConfig
@@ -217,7 +216,5 @@ def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
         return covered
     if len(pos) * len(scan.radius_m) <= DENSE_PAIRS:
         return np.any(cdist(pos, scan.boat_ne_m, "sqeuclidean") <= scan.radius_m ** 2, axis=1)
-    near = cKDTree(pos).sparse_distance_matrix(cKDTree(scan.boat_ne_m), float(scan.radius_m.max()),
-                                                output_type="ndarray")
-    covered[near["i"][near["v"] <= scan.radius_m[near["j"]]]] = True
+    covered[ball_pairs(scan.boat_ne_m, pos, scan.radius_m)[1]] = True  # the tracks of (boat, track) pairs
     return covered

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from bridge.payload import DetectionBatch, MeasurementModel
+from swarm_planner.tracking import gating
 from swarm_planner.tracking.deleter import MissesOrSigmaConfig
 from swarm_planner.tracking.fusion import covariance_intersection, fuse_pictures
 from swarm_planner.tracking.gating import (
@@ -191,10 +193,30 @@ def test_ball_pairs_are_the_pairs_within_each_rows_radius_row_major(seed, n_a, n
         pb[0] = pa[0] + [3.0, 4.0]
         pb[1:3] = pa[0] + np.array([[5.0, 0.0], [0.0, -5.0]])[:n_b - 1]  # 5 m along one axis
     radius = rng.choice([0.0, 5.0, 20.0, side_m], n_a)
-    i, j = ball_pairs(pa, pb, radius)
     d2 = ((pa[:, None, :] - pb[None, :, :]) ** 2).sum(-1)
     want_i, want_j = np.nonzero(d2 <= radius[:, None] ** 2) if n_a and n_b else (np.zeros(0), np.zeros(0))
-    assert np.array_equal(i, want_i) and np.array_equal(j, want_j)
+    for cap in (gating.SWEEP_MAX_CANDIDATES, 0):  # the sweep, then the cKDTree it gives way to
+        with mock.patch.object(gating, "SWEEP_MAX_CANDIDATES", cap):
+            i, j = ball_pairs(pa, pb, radius)
+        assert np.array_equal(i, want_i) and np.array_equal(j, want_j)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 150), st.integers(1, 60), st.booleans())
+def test_covered_tracks_are_those_inside_some_boats_disc_small_or_large(seed, n_tracks, n_boats, on_edge):
+    """A track counts as seen by the scan (a miss if not detected) when it lies in some
+    batch's sensed disc, edge included: brute force's answer, whether the tracks and boats
+    are few (every pair) or many (`ball_pairs`)."""
+    from swarm_planner.tracking.measurement import Scan
+    from swarm_planner.tracking.tracker import _covered
+    rng = np.random.default_rng(seed)
+    pos, boats = rng.uniform(0, 400, (n_tracks, 2)), rng.uniform(0, 400, (n_boats, 2))
+    radius = rng.choice([0.0, 10.0, 50.0], n_boats)
+    if on_edge and n_tracks:
+        pos[0] = boats[0] + [0.6 * radius[0], 0.8 * radius[0]]
+    scan = Scan(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int), boats, radius)
+    d2 = ((pos[:, None, :] - boats[None, :, :]) ** 2).sum(-1)
+    assert np.array_equal(_covered(pos, scan), (d2 <= radius[None, :] ** 2).any(axis=1))
 
 
 @settings(max_examples=80, deadline=None)
