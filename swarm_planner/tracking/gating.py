@@ -107,8 +107,10 @@ def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.n
 SWEEP_MAX_CANDIDATES = 1 << 18
 
 
-def ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rows of a, rows of b) with |a_i - b_j|^2 <= radius_a[i]^2, row-major.
+def ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray,
+               row_major: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(rows of a, rows of b) with |a_i - b_j|^2 <= radius_a[i]^2, row-major (or in no
+    particular order, for a caller that only collects them).
 
     A sweep along b's wider axis (north or east): b sorted along it once, each row's band
     [c_i - r_i, c_i + r_i] found by binary search, the band's points checked - a few array
@@ -132,7 +134,7 @@ def ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray) -> tuple[np
     i = np.repeat(np.arange(n), counts)
     j = order[np.arange(total) + np.repeat(lo - (np.cumsum(counts) - counts), counts)]
     i, j = _inside(a_cols, b_cols, radius_a, i, j)
-    return np.divmod(np.sort(i * len(pb) + j), len(pb))  # row-major
+    return np.divmod(np.sort(i * len(pb) + j), len(pb)) if row_major else (i, j)
 
 
 def _inside(a_cols: np.ndarray, b_cols: np.ndarray, radius_a: np.ndarray, i: np.ndarray,

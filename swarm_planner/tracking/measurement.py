@@ -48,20 +48,26 @@ class Scan:
 
     @classmethod
     def of(cls, batches: list[DetectionBatch]) -> Scan:
-        where = np.array([(b.boat_north_m, b.boat_east_m, b.radius_m) for b in batches], dtype=float).reshape(-1, 3)
+        where, zs, covs, sizes = [], [], [], []
+        plain = True  # positions as float64 arrays pass through (a builtin dtype is one object: `is` tells)
+        for b in batches:  # one pass: a scan of a big fleet is hundreds of small batches
+            z, cov = b.z, b.cov
+            where += (b.boat_north_m, b.boat_east_m, b.radius_m)  # flat: numpy reads a flat list fastest
+            zs.append(z)
+            covs.append(cov)
+            sizes.append(len(z))
+            plain = plain and b.model is MeasurementModel.POSITION_NE and z.ndim == 2 and cov.ndim == 3 \
+                and z.dtype is _F64 and cov.dtype is _F64
+        where = np.array(where, dtype=float).reshape(-1, 3)
         boats, radius = where[:, :2], where[:, 2]
         if not batches:
             return cls(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int), boats, radius)
-        # positions as float64 arrays pass through (a builtin dtype is one object: `is` tells)
-        if all(b.model is MeasurementModel.POSITION_NE and b.z.ndim == 2 and b.cov.ndim == 3
-               and b.z.dtype is _F64 and b.cov.dtype is _F64 for b in batches):
-            meas = [(b.z, b.cov) for b in batches]
-        else:
-            meas = [position_measurements(b) for b in batches]
-        if len(meas) == 1:
-            return cls(meas[0][0], meas[0][1], np.zeros(len(meas[0][0]), dtype=int), boats, radius)
-        group = np.repeat(np.arange(len(meas)), [len(z) for z, _ in meas])
-        return cls(np.concatenate([z for z, _ in meas]), np.concatenate([r for _, r in meas]), group, boats, radius)
+        if not plain:
+            zs, covs = zip(*(position_measurements(b) for b in batches))
+            sizes = [len(z) for z in zs]
+        if len(batches) == 1:
+            return cls(zs[0], covs[0], np.zeros(sizes[0], dtype=int), boats, radius)
+        return cls(np.concatenate(zs), np.concatenate(covs), np.repeat(np.arange(len(batches)), sizes), boats, radius)
 
     def __len__(self) -> int:
         return len(self.z)

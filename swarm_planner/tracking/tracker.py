@@ -216,5 +216,5 @@ def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
         return covered
     if len(pos) * len(scan.radius_m) <= DENSE_PAIRS:
         return np.any(cdist(pos, scan.boat_ne_m, "sqeuclidean") <= scan.radius_m ** 2, axis=1)
-    covered[ball_pairs(scan.boat_ne_m, pos, scan.radius_m)[1]] = True  # the tracks of (boat, track) pairs
+    covered[ball_pairs(scan.boat_ne_m, pos, scan.radius_m, row_major=False)[1]] = True  # of (boat, track) pairs
     return covered
