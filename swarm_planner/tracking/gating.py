@@ -162,7 +162,7 @@ def pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float) -> 
     max(lambda_i, lambda_j), so each such pair is in the ball of its wider member, radius
     sqrt(2 threshold lambda)."""
     radius = np.sqrt(2.0 * threshold * max_eigenvalue_2x2(cov)) * RADIUS_MARGIN
-    a, b = ball_pairs(pos, pos, radius)
+    a, b = ball_pairs(pos, pos, radius, row_major=False)  # ordered by the unique below
     n = len(pos)
     key = np.unique(np.minimum(a, b) * n + np.maximum(a, b))  # each pair once, in order
     lo, hi = np.divmod(key, n)
