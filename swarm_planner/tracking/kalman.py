@@ -99,11 +99,12 @@ def inverse(A: np.ndarray) -> np.ndarray:
 
 def inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverses and determinants of 2x2 matrices (k, 2, 2), closed form."""
-    a, b, c, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
-    det = a * d - b * c
-    inv = np.empty_like(S)
-    inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 0], inv[:, 1, 1] = d / det, -b / det, -c / det, a / det
-    return inv, det
+    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+    # the adjugate [[d, -b], [-c, a]]: S with both axes reversed, transposed, signed
+    return S[:, ::-1, ::-1].swapaxes(1, 2) * _ADJUGATE_SIGN / det[:, None, None], det
+
+
+_ADJUGATE_SIGN = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
 
 def _pair_innovations(x: np.ndarray, P: np.ndarray, z: np.ndarray,
