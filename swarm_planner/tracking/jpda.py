@@ -82,25 +82,22 @@ class JpdaAssociator(Associator):
         self.sensor = sensor
         self.gate_probability = gate_probability
 
-    def _clutter(self, batch: np.ndarray, scan) -> np.ndarray:
-        """Per pair: its batch's clutter density (per m^2); a batch that states no sensing
-        radius needs `pd` and `clutter_per_m2` configured."""
+    def _pd_and_clutter(self, pos: np.ndarray, batch: np.ndarray, scan) -> tuple[np.ndarray, np.ndarray]:
+        """Per pair: the track's detection probability by the batch's sensor, and the
+        batch's clutter density (per m^2)."""
         cfg = self.cfg
         radius = scan.radius_m[batch]
         if (cfg.pd is None or cfg.clutter_per_m2 is None) and np.isnan(radius).any():
             raise ValueError("a batch states no sensing radius: jpda then needs pd and clutter_per_m2 "
                              "set in tracking.association")
+        if cfg.pd is not None:
+            pd = np.full(len(batch), cfg.pd)
+        else:
+            rel = pos - scan.boat_ne_m[batch]
+            pd = self.sensor.pd(np.hypot(rel[:, 0], rel[:, 1]), radius)
         clutter = (np.full(len(batch), cfg.clutter_per_m2) if cfg.clutter_per_m2 is not None
                    else self.sensor.clutter_per_m2(radius))
-        return np.maximum(clutter, MIN_CLUTTER_PER_M2)
-
-    def _pd(self, pos: np.ndarray, boat: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        """Per pair: the track's detection probability by its batch's sensor (at `boat`,
-        sensing `radius`), the track at `pos`."""
-        if self.cfg.pd is not None:
-            return np.full(len(pos), self.cfg.pd)
-        rel = pos - boat
-        return self.sensor.pd(np.hypot(rel[:, 0], rel[:, 1]), radius)
+        return pd, np.maximum(clutter, MIN_CLUTTER_PER_M2)
 
     def associate(self, tracks, filt, scan, threshold):
         hit = np.zeros(len(tracks), dtype=bool)
@@ -115,33 +112,27 @@ class JpdaAssociator(Associator):
     def _associate(self, tracks, filt, scan, threshold, ti: np.ndarray, di: np.ndarray,
                    hit: np.ndarray, used: np.ndarray) -> None:
         """JPDA of the candidate pairs (ti, di), batch layer after batch layer; marks the
-        tracks hit and the detections used. What does not change from layer to layer (each
-        pair's detection, its batch's sensor and clutter) is gathered once."""
+        tracks hit and the detections used."""
         if not ti.size:
             return
-        batch = scan.group[di]
-        layer = layers(ti, batch)
-        z, R, clutter = scan.z[di], scan.R[di], self._clutter(batch, scan)
-        boat, radius = scan.boat_ne_m[batch], scan.radius_m[batch]
+        layer = layers(ti, scan.group[di])
         for k in range(int(layer.max()) + 1):
-            sel = (layer == k).nonzero()[0]
-            t = ti[sel]
+            sel = layer == k
+            t, d = ti[sel], di[sel]
             pos = tracks.x[t, :2]
-            y = z[sel] - pos
-            Sinv, det = inverse_2x2(tracks.P[t, :2, :2] + R[sel])
+            y = scan.z[d] - pos
+            Sinv, det = inverse_2x2(tracks.P[t, :2, :2] + scan.R[d])
             d2 = np.einsum("ki,kij,kj->k", y, Sinv, y)
             inside = d2 < threshold
-            if np.count_nonzero(inside) < len(inside):  # a track moved by an earlier layer: re-gated
-                sel, t, d2, det, pos = sel[inside], t[inside], d2[inside], det[inside], pos[inside]
-                if not t.size:
-                    continue
-            pd = self._pd(pos, boat[sel], radius[sel])
+            t, d, d2, det, pos = t[inside], d[inside], d2[inside], det[inside], pos[inside]
+            if not t.size:
+                continue
+            pd, clutter = self._pd_and_clutter(pos, scan.group[d], scan)
             miss = 1.0 - pd * self.gate_probability  # per pair: in a layer a track has one sensor
-            w = pd * np.exp(-0.5 * d2 - LOG_2PI - 0.5 * np.log(det)) / clutter[sel] / miss
-            d = di[sel]
+            w = pd * np.exp(-0.5 * d2 - LOG_2PI - 0.5 * np.log(det)) / clutter / miss
             beta, beta_miss = marginals(t, d, w, len(tracks), len(scan), self.cfg)
-            rows, pair_of = np.unique(t, return_inverse=True)
-            filt.update_mixture(tracks, rows, beta_miss[rows], pair_of, z[sel], R[sel], beta)
+            rows = np.unique(t)
+            filt.update_mixture(tracks, rows, beta_miss[rows], np.searchsorted(rows, t), scan.z[d], scan.R[d], beta)
             taken = beta > beta_miss[t]
             hit[t[taken]] = True
             used[d[taken]] = True
