@@ -27,7 +27,7 @@ import numpy as np
 
 from bridge.config import bounds
 from swarm_planner.tracking.filters import Filter
-from swarm_planner.tracking.kalman import group_sum, loglik_pairs, reduce_mixture, update_pairs
+from swarm_planner.tracking.kalman import loglik_pairs, reduce_mixture, update_pairs
 from swarm_planner.tracking.models import CoordinatedTurnModel, LinearMotionModel
 
 
@@ -139,8 +139,8 @@ class ImmFilter(Filter):
         for j in range(2):
             x0, P0 = e["xm"][rows, j], e["Pm"][rows, j]
             xp, Pp, ll = update_pairs(x0[pair_of], P0[pair_of], z, R)
-            # beta_miss first, then each pair's term in order: add.at onto beta_miss, bit for bit
-            like = group_sum(u, of, np.concatenate([beta_miss, beta * np.exp(np.minimum(ll - ll_mix, 700.0))]))
+            like = beta_miss.copy()
+            np.add.at(like, pair_of, beta * np.exp(np.minimum(ll - ll_mix, 700.0)))
             loglik[:, j] = np.log(like)
             xm[:, j], Pm[:, j] = reduce_mixture(u, of, w, np.concatenate([x0, xp]), np.concatenate([P0, Pp]))
         self._set(tracks, rows, xm, Pm, loglik)

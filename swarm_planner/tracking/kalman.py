@@ -66,7 +66,9 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
     if len(touched) < len(track_of):  # a track with several: fuse them
         slot = np.searchsorted(touched, track_of)
         Rinv = inverse(R)
-        info, vec = group_sum(len(touched), slot, Rinv), group_sum(len(touched), slot, np.einsum("kij,kj->ki", Rinv, z))
+        info, vec = np.zeros((len(touched), 2, 2)), np.zeros((len(touched), 2))
+        np.add.at(info, slot, Rinv)
+        np.add.at(vec, slot, np.einsum("kij,kj->ki", Rinv, z))
         R = inverse_2x2(info)[0]
         z, track_of = np.einsum("kij,kj->ki", R, vec), touched
     x, P = x.copy(), P.copy()
@@ -152,17 +154,9 @@ def reduce_mixture(n: int, of: np.ndarray, w: np.ndarray, x: np.ndarray,
     """Moment-matched Gaussian per group: components x (k, d), P (k, d, d) with weights w
     (k,) summing to one within each group `of` (k,) in [0, n):
     mean = sum w x, cov = sum w (P + (x - mean)(x - mean)^T)."""
-    mean = group_sum(n, of, w[:, None] * x)
+    mean = np.zeros((n, x.shape[1]))
+    np.add.at(mean, of, w[:, None] * x)
     dx = x - mean[of]
-    cov = group_sum(n, of, w[:, None, None] * (P + dx[:, :, None] * dx[:, None, :]))
+    cov = np.zeros((n, x.shape[1], x.shape[1]))
+    np.add.at(cov, of, w[:, None, None] * (P + dx[:, :, None] * dx[:, None, :]))
     return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
-
-
-def group_sum(n: int, group: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Per group in [0, n), the sum of the rows of `values` (k, ...) whose `group` (k,) it
-    is, added in row order from zero: np.add.at's numbers bit for bit, in one bincount over
-    (group, entry) pairs, at 0.4x add.at's cost on a scan's few dozen rows."""
-    shape = values.shape[1:]
-    width = int(np.prod(shape, dtype=np.int64))
-    flat = (np.asarray(group, dtype=np.int64)[:, None] * width + np.arange(width)).ravel()
-    return np.bincount(flat, values.reshape(len(group), width).ravel(), n * width).reshape((n, *shape))

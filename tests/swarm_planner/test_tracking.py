@@ -178,20 +178,6 @@ def _covariances(rng, k: int) -> np.ndarray:
     return rot @ (sigma[:, :, None] ** 2 * np.eye(2)) @ np.swapaxes(rot, 1, 2)
 
 
-@settings(max_examples=100, deadline=None)
-@given(st.integers(0, 2**31), st.integers(0, 40), st.integers(1, 12), st.sampled_from([(), (2,), (2, 2), (4, 4), (2, 5, 5)]))
-def test_group_sum_is_add_at_bit_for_bit(seed, k, n, shape):
-    """Sums per group (mixture moments, fused measurements) in one bincount: np.add.at's
-    numbers onto zeros, bit for bit, values of any sign and magnitude, any group order."""
-    from swarm_planner.tracking.kalman import group_sum
-    rng = np.random.default_rng(seed)
-    group = rng.integers(0, n, k)
-    values = rng.normal(0, 1, (k, *shape)) * 10.0 ** rng.integers(-8, 9, (k, *shape))
-    want = np.zeros((n, *shape))
-    np.add.at(want, group, values)
-    assert np.array_equal(group_sum(n, group, values), want)
-
-
 @settings(max_examples=80, deadline=None)
 @given(st.integers(0, 2**31), st.integers(0, 60), st.integers(0, 120), st.floats(1.0, 300.0),
        st.sampled_from(["spread", "north-south line", "east-west line"]))
