@@ -15,7 +15,6 @@ from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
 from scipy.special import gammaincinv
 
 
@@ -90,16 +89,6 @@ def gate_radii(threshold: float, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
 
 
 DENSE_PAIRS = 4096
-
-
-def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """(rows of a, rows of b) within `radius` of each other, in row-major order: brute force
-    for small sets, `ball_pairs` for large ones."""
-    if len(pa) == 0 or len(pb) == 0:
-        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-    if len(pa) * len(pb) <= DENSE_PAIRS:
-        return (cdist(pa, pb, "sqeuclidean") <= radius * radius).nonzero()
-    return ball_pairs(pa, pb, np.full(len(pa), float(radius)))
 
 
 #: Above this many candidates (points of b in the bands of a's balls) the sweep of

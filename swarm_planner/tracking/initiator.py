@@ -21,7 +21,7 @@ from swarm_planner.tracking.clusters import components
 from swarm_planner.tracking.filters import Filter
 from swarm_planner.tracking.gating import (
     DENSE_PAIRS,
-    candidate_pairs,
+    ball_pairs,
     gate_radius,
     mahalanobis_sq,
     pair_mahalanobis_sq,
@@ -80,7 +80,8 @@ class MOfNInitiator(Initiator):
                 upper = i < j
                 i, j = i[upper], j[upper]
             else:
-                i, j = candidate_pairs(z, z, gate_radius(threshold, R, R))
+                # in any order: the components they join do not depend on it
+                i, j = ball_pairs(z, z, np.full(len(z), gate_radius(threshold, R, R)), row_major=False)
                 pair = (i < j) & (group[i] != group[j])
                 i, j = i[pair], j[pair]
                 joined = pair_mahalanobis_sq(z[i], R[i], z[j], R[j]) < threshold
