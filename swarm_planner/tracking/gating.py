@@ -112,6 +112,7 @@ def ball_pairs(pa: np.ndarray, pb: np.ndarray, radius_a: np.ndarray,
     axis = int(b_cols[1].max() - b_cols[1].min() > b_cols[0].max() - b_cols[0].min())
     order = np.argsort(b_cols[axis], kind="stable")
     centre = a_cols[axis]
+    # a hair wider than the radius (never 0: a zero radius still takes the points on its centre)
     reach = radius_a + (np.abs(centre) + radius_a) * 1e-12 + 1e-300
     n = len(pa)
     ends = np.searchsorted(b_cols[axis][order], np.concatenate([centre - reach, centre + reach]))  # both ends
