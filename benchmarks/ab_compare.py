@@ -114,8 +114,8 @@ def tracker(case: str, old: dict, new: dict) -> dict:
     for rep in range(3):
         trackers = {"old": make(old), "new": make(new)}
         hashes = {name: hashlib.sha256() for name in trackers}
-        for t_us, batches in data:
-            for name in (("old", "new") if rep % 2 == 0 else ("new", "old")):
+        for i, (t_us, batches) in enumerate(data):
+            for name in (("old", "new") if (rep + i) % 2 == 0 else ("new", "old")):  # each first as often
                 t0 = time.perf_counter()
                 trackers[name].process(t_us, batches)
                 times[name].append(time.perf_counter() - t0)

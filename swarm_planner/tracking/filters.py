@@ -20,7 +20,13 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from swarm_planner.tracking.kalman import posterior_pairs, predict, reduce_mixture, update_many
+from swarm_planner.tracking.kalman import (
+    pair_posteriors,
+    posterior_pairs,
+    predict,
+    reduce_mixture,
+    update_many,
+)
 from swarm_planner.tracking.models import MotionModel
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -53,10 +59,13 @@ class Filter(ABC):
 
     @abstractmethod
     def update_mixture(self, tracks: TrackTable, rows: np.ndarray, beta_miss: np.ndarray,
-                       pair_of: np.ndarray, z: np.ndarray, R: np.ndarray, beta: np.ndarray) -> None:
+                       pair_of: np.ndarray, z: np.ndarray, R: np.ndarray, beta: np.ndarray,
+                       innovations: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         """Tracks `rows` (u,) missed with probability beta_miss (u,), or took measurement k
         (z[k], R[k]) with probability beta[k], k's track being rows[pair_of[k]]; each track's
-        probabilities sum to one. The posterior mixture, moment-matched, in place."""
+        probabilities sum to one. The posterior mixture, moment-matched, in place.
+        `innovations`, when the caller has them: each pair's (y, S^-1, det S) against its
+        track's estimate now (`kalman.pair_innovations`), so they are not computed twice."""
 
 
 class KalmanFilter(Filter):
@@ -79,9 +88,12 @@ class KalmanFilter(Filter):
     def update(self, tracks, rows, z, R):
         tracks.x, tracks.P = update_many(tracks.x, tracks.P, rows, z, R)
 
-    def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta):
+    def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta, innovations=None):
         x0, P0 = tracks.x[rows], tracks.P[rows]
-        xp, Pp = posterior_pairs(x0[pair_of], P0[pair_of], z, R)
+        if innovations is None:
+            xp, Pp = posterior_pairs(x0[pair_of], P0[pair_of], z, R)
+        else:
+            xp, Pp = pair_posteriors(x0[pair_of], P0[pair_of], innovations[0], innovations[1])
         of = np.concatenate([np.arange(len(rows)), pair_of])
         tracks.x[rows], tracks.P[rows] = reduce_mixture(
             len(rows), of, np.concatenate([beta_miss, beta]), np.concatenate([x0, xp]), np.concatenate([P0, Pp]))

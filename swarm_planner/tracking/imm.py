@@ -27,7 +27,7 @@ import numpy as np
 
 from bridge.config import bounds
 from swarm_planner.tracking.filters import Filter
-from swarm_planner.tracking.kalman import loglik_pairs, reduce_mixture, update_pairs
+from swarm_planner.tracking.kalman import loglik_pairs, pair_loglik, reduce_mixture, update_pairs
 from swarm_planner.tracking.models import CoordinatedTurnModel, LinearMotionModel
 
 
@@ -128,10 +128,11 @@ class ImmFilter(Filter):
                 loglik[t, j] += ll
         self._set(tracks, touched, xm, Pm, loglik)
 
-    def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta):
+    def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta, innovations=None):
         e = tracks.extra
         u = len(rows)
-        ll_mix = loglik_pairs(tracks.x[rows][pair_of], tracks.P[rows][pair_of], z, R)
+        ll_mix = (loglik_pairs(tracks.x[rows][pair_of], tracks.P[rows][pair_of], z, R) if innovations is None
+                  else pair_loglik(*innovations))
         of = np.concatenate([np.arange(u), pair_of])
         w = np.concatenate([beta_miss, beta])
         xm, Pm = np.empty((u, 2, 5)), np.empty((u, 2, 5, 5))

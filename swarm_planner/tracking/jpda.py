@@ -124,7 +124,7 @@ class JpdaAssociator(Associator):
             Sinv, det = inverse_2x2(tracks.P[t, :2, :2] + scan.R[d])
             d2 = np.einsum("ki,kij,kj->k", y, Sinv, y)
             inside = d2 < threshold
-            t, d, d2, det, pos = t[inside], d[inside], d2[inside], det[inside], pos[inside]
+            t, d, d2, det, pos, y, Sinv = t[inside], d[inside], d2[inside], det[inside], pos[inside], y[inside], Sinv[inside]
             if not t.size:
                 continue
             pd, clutter = self._pd_and_clutter(pos, scan.group[d], scan)
@@ -132,7 +132,8 @@ class JpdaAssociator(Associator):
             w = pd * np.exp(-0.5 * d2 - LOG_2PI - 0.5 * np.log(det)) / clutter / miss
             beta, beta_miss = marginals(t, d, w, len(tracks), len(scan), self.cfg)
             rows = np.unique(t)
-            filt.update_mixture(tracks, rows, beta_miss[rows], np.searchsorted(rows, t), scan.z[d], scan.R[d], beta)
+            filt.update_mixture(tracks, rows, beta_miss[rows], np.searchsorted(rows, t), scan.z[d], scan.R[d], beta,
+                                innovations=(y, Sinv, det))
             taken = beta > beta_miss[t]
             hit[t[taken]] = True
             used[d[taken]] = True

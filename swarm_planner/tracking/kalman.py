@@ -109,14 +109,14 @@ def inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 _ADJUGATE_SIGN = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
 
-def _pair_innovations(x: np.ndarray, P: np.ndarray, z: np.ndarray,
+def pair_innovations(x: np.ndarray, P: np.ndarray, z: np.ndarray,
                       R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per (prior, measurement) pair: y = z - Hx, S^-1 and det S (S = HPH^T + R)."""
     Sinv, det = inverse_2x2(P[:, :2, :2] + R)
     return z - x[:, :2], Sinv, det
 
 
-def _pair_posteriors(x: np.ndarray, P: np.ndarray, y: np.ndarray,
+def pair_posteriors(x: np.ndarray, P: np.ndarray, y: np.ndarray,
                      Sinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     K = P[:, :, :2] @ Sinv
     x_new = x + (K @ y[:, :, None])[:, :, 0]  # a batched matmul: less fixed cost than einsum
@@ -124,7 +124,7 @@ def _pair_posteriors(x: np.ndarray, P: np.ndarray, y: np.ndarray,
     return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
 
 
-def _pair_loglik(y: np.ndarray, Sinv: np.ndarray, det: np.ndarray) -> np.ndarray:
+def pair_loglik(y: np.ndarray, Sinv: np.ndarray, det: np.ndarray) -> np.ndarray:
     m = np.einsum("ki,kij,kj->k", y, Sinv, y)
     return -0.5 * m - LOG_2PI - 0.5 * np.log(det)
 
@@ -134,19 +134,19 @@ def update_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray,
     """Posterior of each (prior, measurement) pair - priors x (k, d), P (k, d, d) with their
     positions first, measurements z (k, 2), R (k, 2, 2) - and the measurement's
     log-likelihood log N(z; Hx, S), S = HPH^T + R: (x+, P+ = P - K S K^T, loglik (k,))."""
-    y, Sinv, det = _pair_innovations(x, P, z, R)
-    return *_pair_posteriors(x, P, y, Sinv), _pair_loglik(y, Sinv, det)
+    y, Sinv, det = pair_innovations(x, P, z, R)
+    return *pair_posteriors(x, P, y, Sinv), pair_loglik(y, Sinv, det)
 
 
 def posterior_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """`update_pairs` without the log-likelihoods (x+, P+): what a mixture update needs."""
-    y, Sinv, _ = _pair_innovations(x, P, z, R)
-    return _pair_posteriors(x, P, y, Sinv)
+    y, Sinv, _ = pair_innovations(x, P, z, R)
+    return pair_posteriors(x, P, y, Sinv)
 
 
 def loglik_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:
     """`update_pairs`' log-likelihoods alone (k,)."""
-    return _pair_loglik(*_pair_innovations(x, P, z, R))
+    return pair_loglik(*pair_innovations(x, P, z, R))
 
 
 def reduce_mixture(n: int, of: np.ndarray, w: np.ndarray, x: np.ndarray,
