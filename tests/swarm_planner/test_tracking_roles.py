@@ -17,6 +17,7 @@ from swarm_planner.tracking.association import Associator
 from swarm_planner.tracking.fusion import fuse_pictures
 from swarm_planner.tracking.imm import ImmConfig, ImmFilter
 from swarm_planner.tracking.jpda import JpdaConfig, exact_marginals, lbp_marginals, marginals
+from swarm_planner.tracking.kalman import pair_innovations
 from swarm_planner.tracking.measurement import Scan, SensorModel
 from swarm_planner.tracking.metrics import gospa
 from swarm_planner.tracking.models import CoordinatedTurnModel, LinearMotionModel
@@ -115,6 +116,20 @@ def test_filter_contract(kind):
     x_pred, P_pred = c.x.copy(), c.P.copy()
     filt.update_mixture(c, rows, np.ones(5), rows, z, R, np.zeros(5))
     assert np.allclose(c.x, x_pred) and np.allclose(c.P, P_pred)
+    # the innovations a caller already has (JPDA's layers) give the same numbers, bit for bit
+    beta = rng.uniform(0.1, 0.9, 5)
+    d, e = _table(filt, pos), _table(filt, pos)
+    for t in (d, e):
+        t.x[:, 2:4] = [1.5, -0.5]  # moving, so that a turning model's prediction differs
+        if "xm" in t.extra:  # the IMM's models: moving, the turn model turning
+            t.extra["xm"][:, :, 2:4] = [1.5, -0.5]
+            t.extra["xm"][:, 1, 4] = 0.4
+        filt.predict(t, 0.5)
+    filt.update_mixture(d, rows, 1.0 - beta, rows, z, R, beta)
+    filt.update_mixture(e, rows, 1.0 - beta, rows, z, R, beta, innovations=pair_innovations(e.x, e.P, z, R))
+    assert np.array_equal(d.x, e.x) and np.array_equal(d.P, e.P)
+    for name in d.extra:
+        assert np.array_equal(d.extra[name], e.extra[name])
     for P in np.concatenate([a.P, tr.P]):
         assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0)
 
@@ -430,7 +445,7 @@ def _fleet_scans(seed, boats=9, targets=12, scans=60, clutter=1.0, radius=50.0):
 
 @pytest.mark.parametrize("association", sorted(ASSOCIATION_CONFIGS))
 def test_small_problem_paths_give_the_same_results_as_the_vectorised_ones(association, monkeypatch):
-    """Brute-force pairs, union-find and dense coverage (small scans) against cKDTree and
+    """Brute-force pairs, union-find and dense coverage (small scans) against the sweep and
     scipy's components (forced for every scan): identical tracks, bit for bit."""
     import swarm_planner.tracking.clusters as clusters
     import swarm_planner.tracking.deleter as deleter
