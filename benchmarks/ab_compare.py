@@ -127,6 +127,18 @@ def tracker(case: str, old: dict, new: dict) -> dict:
             "new_over_old": round(new_us / old_us, 3), "identical": digests["old"] == digests["new"]}
 
 
+def check_apart() -> None:
+    """Raise if some old_* module holds a function, class or module of the work tree's
+    packages: an import the renaming missed would time the new code as the old."""
+    for name, module in list(sys.modules.items()):
+        if not name.startswith("old_"):
+            continue
+        for attr, value in vars(module).items():
+            origin = value.__name__ if isinstance(value, type(sys)) else getattr(value, "__module__", None)
+            if isinstance(origin, str) and origin.split(".")[0] in PACKAGES:
+                raise RuntimeError(f"{name}.{attr} comes from the work tree's {origin}: an import was not renamed")
+
+
 def load(prefix: str) -> dict:
     import importlib
     names = {"config": "bridge.config", "inprocess": "usv_swarm.inprocess", "mission_config": "usv_swarm.mission_config",
@@ -151,6 +163,7 @@ def main() -> None:
         sys.path.insert(0, str(ROOT))
         sys.path.insert(0, tmp)
         old, new = load("old_"), load("")
+        check_apart()
         rows = [mission(args, old, new)] if args.what == "mission" else [tracker(c, old, new) for c in args.cases]
     for row in rows:
         print(json.dumps(row), flush=True)
