@@ -82,23 +82,26 @@ def key_expr(text: str) -> zenoh.KeyExpr:
 
 
 class PulledQueue:
-    """A pulled subscription: items appended by the bus (or a Zenoh thread), drained by poll."""
+    """A pulled subscription: items appended by the bus (or a Zenoh thread), drained by poll.
+
+    The event that wakes `wait` is touched only while someone waits: a push sets it only
+    then, and a poll never does. An in-process bus pushes and polls on one thread and never
+    waits, so its many small deliveries take no lock."""
 
     def __init__(self, on_close=None) -> None:
         self._items: deque = deque()
         self._ready = threading.Event()
+        self._waiting = False
         self._on_close = on_close
         self.closed = False
 
     def push(self, item) -> None:
         if not self.closed:
             self._items.append(item)
-            if not self._ready.is_set():  # is_set takes no lock; set and clear do
+            if self._waiting:
                 self._ready.set()
 
     def poll(self) -> list:
-        if self._ready.is_set():
-            self._ready.clear()
         items = self._items
         out = []
         while items:
@@ -107,8 +110,17 @@ class PulledQueue:
 
     def wait(self, timeout_s: float) -> bool:
         """Block up to `timeout_s` (wall time) until something is there to poll. Only a
-        subscription fed by another thread (Zenoh) can fill while this waits."""
-        return bool(self._items) or self._ready.wait(timeout_s)
+        subscription fed by another thread (Zenoh) can fill while this waits. The flag is up
+        before the last look at the items, so a push either sees it (and wakes this) or
+        comes before that look (which sees the item)."""
+        if self._items:
+            return True
+        self._ready.clear()
+        self._waiting = True
+        try:
+            return bool(self._items) or self._ready.wait(timeout_s)
+        finally:
+            self._waiting = False
 
     def close(self) -> None:
         if not self.closed:
