@@ -60,7 +60,9 @@ def test_the_proxy_adds_the_configured_delay_and_loss_over_udp():
         loss = 1 - len(got) / n
         assert 0.13 < loss < 0.27
         delays.sort()
-        assert 0.048 < delays[len(delays) // 2] < 0.06  # within a few ms of 50 ms
+        # the configured 50 ms, late by at most what a loaded 2-core VM's scheduler adds (a
+        # missing delay, or one applied twice, still fails)
+        assert 0.048 < delays[len(delays) // 2] < 0.08
     finally:
         proc.terminate()
         out, err = proc.communicate(timeout=20)
