@@ -75,3 +75,29 @@ def test_invalid_key_expressions_are_refused(open_session, bad):
         a.subscribe(bad)
     with pytest.raises(ValueError, match="invalid key expression"):
         a.publisher(bad)
+
+
+def test_a_waiting_subscription_wakes_on_a_push_from_another_thread_and_sleeps_when_drained():
+    """`wait` (what lock-step waits on a Zenoh subscription use) returns at once when items
+    are there, wakes within milliseconds when another thread pushes one, whether the push
+    lands before or during the wait, and times out once a poll has drained the queue; a
+    push with nobody waiting leaves the wake-up event alone."""
+    import threading
+    import time
+
+    from bridge.pubsub import PulledQueue
+
+    q = PulledQueue()
+    q.push("a")
+    assert not q._ready.is_set()  # nobody waits: no lock taken
+    assert q.wait(5.0) and q.poll() == ["a"]
+    t0 = time.monotonic()
+    assert not q.wait(0.2) and time.monotonic() - t0 >= 0.19  # drained: it sleeps its time
+    for delay_s in (0.0, 0.001, 0.05):  # pushes racing the wait's set-up, and one it sleeps through
+        timer = threading.Timer(delay_s, q.push, args=("b",))
+        t0 = time.monotonic()
+        timer.start()
+        assert q.wait(5.0)
+        assert time.monotonic() - t0 < 2.0
+        timer.join()
+        assert q.poll() == ["b"]
