@@ -87,8 +87,6 @@ def mission(args, old: dict, new: dict) -> dict:
 
 
 def tracker(case: str, old: dict, new: dict) -> dict:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    sys.path.insert(0, str(ROOT))
     import bench_tracking as bt
 
     from tests.swarm_planner.stonesoup_reference import batch_of, scenario
@@ -160,8 +158,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         extract_old(args.rev, Path(tmp))
-        sys.path.insert(0, str(ROOT))
-        sys.path.insert(0, tmp)
+        sys.path[:0] = [tmp, str(ROOT), str(ROOT / "benchmarks")]  # old_*, the work tree, bench_tracking
         old, new = load("old_"), load("")
         check_apart()
         rows = [mission(args, old, new)] if args.what == "mission" else [tracker(c, old, new) for c in args.cases]

@@ -110,14 +110,14 @@ _ADJUGATE_SIGN = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
 
 def pair_innovations(x: np.ndarray, P: np.ndarray, z: np.ndarray,
-                      R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per (prior, measurement) pair: y = z - Hx, S^-1 and det S (S = HPH^T + R)."""
     Sinv, det = inverse_2x2(P[:, :2, :2] + R)
     return z - x[:, :2], Sinv, det
 
 
 def pair_posteriors(x: np.ndarray, P: np.ndarray, y: np.ndarray,
-                     Sinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    Sinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     K = P[:, :, :2] @ Sinv
     x_new = x + (K @ y[:, :, None])[:, :, 0]  # a batched matmul: less fixed cost than einsum
     P_new = P - K @ P[:, :2, :]
