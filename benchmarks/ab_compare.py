@@ -12,8 +12,12 @@ minutes:
   records (truth, tracks, assignments, timeseries rows) are identical;
 - `tracker`: an old and a new tracker on the benchmark's scans (`bench_tracking.py`), scan by
   scan, three passes, median per scan; it also says whether their confirmed tracks are
-  bit-identical.
+  bit-identical;
+- `fleet`: an old and a new `bench_sitl_fleet.py` fleet (boats, their in-process links and a
+  client per boat), stepped one sim second at a time in turn; it also says whether the
+  boats' states and every client's frame count are identical.
 
+    python benchmarks/ab_compare.py REV fleet [--boats 1000] [--sim-s 10]
     python benchmarks/ab_compare.py REV mission [--mode per_boat] [--duration-s 40] [--radio LOSS DELAY]
     python benchmarks/ab_compare.py REV tracker [single|20|200|jpda|imm ...]
 """
@@ -125,6 +129,29 @@ def tracker(case: str, old: dict, new: dict) -> dict:
             "new_over_old": round(new_us / old_us, 3), "identical": digests["old"] == digests["new"]}
 
 
+def fleet(args) -> dict:
+    import bench_sitl_fleet as bf
+
+    benches = {"old": bf.FleetBench(args.boats, bf.packages("old_")), "new": bf.FleetBench(args.boats)}
+    times: dict[str, float] = {"old": 0.0, "new": 0.0}
+    ticks_per_s = benches["new"].host.cfg.loop_rate_hz
+    for k in range(int(args.sim_s)):
+        for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
+            bench = benches[name]
+            t0 = time.perf_counter()
+            for _ in range(ticks_per_s):
+                bench.tick()
+            times[name] += time.perf_counter() - t0
+
+    def state(bench) -> bytes:
+        dyn = bench.host.fleet.dyn
+        counts = np.array([(c.frames_in, c.frames_out) for c in bench.clients])
+        return b"".join(a.tobytes() for a in (dyn.north_m, dyn.east_m, dyn.yaw_rad, dyn.surge_mps, counts))
+    return {"case": f"fleet {args.boats} boats {args.sim_s:g} s", "old_s": round(times["old"], 3),
+            "new_s": round(times["new"], 3), "new_over_old": round(times["new"] / times["old"], 3),
+            "identical": state(benches["old"]) == state(benches["new"])}
+
+
 def check_apart() -> None:
     """Raise if some old_* module holds a function, class or module of the work tree's
     packages: an import the renaming missed would time the new code as the old."""
@@ -153,6 +180,9 @@ def main() -> None:
     m.add_argument("--mode", choices=("central", "per_boat"), default="per_boat")
     m.add_argument("--duration-s", type=float, default=40.0)
     m.add_argument("--radio", type=float, nargs=2, metavar=("LOSS", "DELAY_S"), default=None)
+    f = sub.add_parser("fleet")
+    f.add_argument("--boats", type=int, default=1000)
+    f.add_argument("--sim-s", type=float, default=10.0)
     t = sub.add_parser("tracker")
     t.add_argument("cases", nargs="*", default=["single", "20", "200", "jpda", "imm"])
     args = ap.parse_args()
@@ -161,7 +191,13 @@ def main() -> None:
         sys.path[:0] = [tmp, str(ROOT), str(ROOT / "benchmarks")]  # old_*, the work tree, bench_tracking
         old, new = load("old_"), load("")
         check_apart()
-        rows = [mission(args, old, new)] if args.what == "mission" else [tracker(c, old, new) for c in args.cases]
+        if args.what == "fleet":
+            rows = [fleet(args)]
+            check_apart()
+        elif args.what == "mission":
+            rows = [mission(args, old, new)]
+        else:
+            rows = [tracker(c, old, new) for c in args.cases]
     for row in rows:
         print(json.dumps(row), flush=True)
 

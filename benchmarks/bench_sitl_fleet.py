@@ -18,30 +18,34 @@ import json
 import math
 import time
 import tracemalloc
+from types import SimpleNamespace
 
 from pymavlink.dialects.v20 import ardupilotmega as M
-
-from autopilot_sim.params import STREAM_GROUPS
-from autopilot_sim.scenario import BoatConfig, FleetConfig
-from autopilot_sim.sitl_host import SitlHost, sysid_of
-from bridge.clock import LockstepClock
-from bridge.mavlink_batch import batch_layout, decode_rows
-from bridge.mavlink_codec import FrameParser, MavlinkEncoder, decode
-from bridge.transport import InProcessTransport
 
 TARGETS_RTF = {20: 300.0, 1000: 10.0, 10000: 1.0}
 STREAMED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
             M.MAVLINK_MSG_ID_ATTITUDE)
 
 
+def packages(prefix: str = "") -> SimpleNamespace:
+    """What the benchmark drives, from the work tree's packages or from an old revision's
+    extracted beside them (`prefix` "old_", `ab_compare.py fleet`)."""
+    import importlib
+    mod = lambda name: importlib.import_module(prefix + name)  # noqa: E731
+    return SimpleNamespace(params=mod("autopilot_sim.params"), scenario=mod("autopilot_sim.scenario"),
+                           sitl_host=mod("autopilot_sim.sitl_host"), clock=mod("bridge.clock"),
+                           batch=mod("bridge.mavlink_batch"), codec=mod("bridge.mavlink_codec"),
+                           transport=mod("bridge.transport"))
+
+
 class BenchClient:
     """One planner-side link: encodes setpoints, parses everything the boat sends."""
 
-    def __init__(self, transport: InProcessTransport, sysid: int) -> None:
+    def __init__(self, pkg: SimpleNamespace, transport, sysid: int) -> None:
         self.t = transport
         self.target = sysid
-        self.enc = MavlinkEncoder(255, 190)
-        self.parser = FrameParser()
+        self.enc = pkg.codec.MavlinkEncoder(255, 190)
+        self.parser = pkg.codec.FrameParser()
         self.frames_in = 0
         self.frames_out = 0
 
@@ -58,69 +62,87 @@ class BenchClient:
         return frames
 
 
-def receive(clients: list[BenchClient]) -> None:
-    """What every link brought this tick, decoded in batches across links (one batch per
-    message type, as the planner's `step_links` decodes its position reports)."""
-    by_msg: dict[int, list] = {}
-    for c in clients:
-        for frame in c.read():
-            by_msg.setdefault(frame.msgid, []).append(frame)
-    for msgid, group in by_msg.items():
-        if batch_layout(msgid) is not None:
-            decode_rows(group)
-        else:
-            for frame in group:
-                decode(frame)
+class FleetBench:
+    """N boats of one `SitlHost` and a client per boat, stepped tick by tick (`tick`)."""
 
+    def __init__(self, n: int, pkg: SimpleNamespace | None = None) -> None:
+        pkg = pkg or packages()
+        self.pkg = pkg
+        off = {f"SR0_{g}": 0 for g in pkg.params.STREAM_GROUPS}
+        side = math.ceil(math.sqrt(n))
+        boats = tuple(pkg.scenario.BoatConfig(north_m=(i // side) * 20.0, east_m=(i % side) * 20.0, params=off)
+                      for i in range(n))
+        self.host = host = pkg.sitl_host.SitlHost(pkg.scenario.FleetConfig(boats=boats), seed=1,
+                                                  clock=pkg.clock.LockstepClock(), base_port=None)
+        self.clients = []
+        for i in range(n):
+            boat_end, client_end = pkg.transport.InProcessTransport.pair()
+            host.attach(i, boat_end, 0)
+            sysid = pkg.sitl_host.sysid_of(i)
+            c = BenchClient(pkg, client_end, sysid)
+            for msgid in STREAMED:
+                c.send(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                      msgid, 100_000, 0, 0, 0, 0, 0))
+            c.send(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0))
+            c.send(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            self.clients.append(c)
+        host.step()
+        self.receive(self.clients)
+        self._woken: list[BenchClient] = []
+        for c in self.clients:
+            c.t.on_input = lambda c=c: self._woken.append(c)
+        self._ticks_per_setpoint = host.cfg.loop_rate_hz // 10
+        self._k = 0
 
-def build(n: int) -> tuple[SitlHost, list[BenchClient]]:
-    off = {f"SR0_{g}": 0 for g in STREAM_GROUPS}
-    side = math.ceil(math.sqrt(n))
-    boats = tuple(BoatConfig(north_m=(i // side) * 20.0, east_m=(i % side) * 20.0, params=off)
-                  for i in range(n))
-    host = SitlHost(FleetConfig(boats=boats), seed=1, clock=LockstepClock(), base_port=None)
-    clients = []
-    for i in range(n):
-        boat_end, client_end = InProcessTransport.pair()
-        host.attach(i, boat_end, 0)
-        sysid = sysid_of(i)
-        c = BenchClient(client_end, sysid)
-        for msgid in STREAMED:
-            c.send(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                  msgid, 100_000, 0, 0, 0, 0, 0))
-        c.send(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0))
-        c.send(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-        clients.append(c)
-    return host, clients
+    def receive(self, clients: list[BenchClient]) -> None:
+        """What every link brought this tick, decoded in batches across links (one batch per
+        message type, as the planner's `step_links` decodes its position reports)."""
+        batch = self.pkg.batch
+        by_msg: dict[int, list] = {}
+        for c in clients:
+            for frame in c.read():
+                by_msg.setdefault(frame.msgid, []).append(frame)
+        for msgid, group in by_msg.items():
+            if batch.batch_layout(msgid) is not None:
+                batch.decode_rows(group)
+            else:
+                for frame in group:
+                    self.pkg.codec.decode(frame)
 
-
-def run(n: int, sim_s: float) -> dict:
-    tracemalloc.start()
-    host, clients = build(n)
-    host.step()
-    receive(clients)
-    mem_bytes = tracemalloc.get_traced_memory()[0]
-    tracemalloc.stop()
-    woken: list[BenchClient] = []
-    for c in clients:
-        c.t.on_input = lambda c=c: woken.append(c)
-    ticks_per_setpoint = host.cfg.loop_rate_hz // 10
-    ticks = int(sim_s * host.cfg.loop_rate_hz)
-    start_in = sum(c.frames_in for c in clients)
-    start_out = sum(c.frames_out for c in clients)
-    wall0 = time.perf_counter()
-    for k in range(ticks):
-        if k % ticks_per_setpoint == 0:
-            for i, c in enumerate(clients):
+    def tick(self) -> None:
+        """One host tick: a 10 Hz velocity setpoint from every client when due, the boats'
+        tick, then what the links brought, read by only the clients whose link brought
+        something (as a GCS of many links reads)."""
+        host = self.host
+        if self._k % self._ticks_per_setpoint == 0:
+            for i, c in enumerate(self.clients):
                 a = 0.3 * i
                 c.send(M.MAVLink_set_position_target_local_ned_message(
                     host.now_us // 1000, c.target, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0,
                     2.0 * math.cos(a), 2.0 * math.sin(a), 0, 0, 0, 0, 0, 0))
+        self._k += 1
         host.step()
-        receive(woken)  # only the clients whose link brought something, as a GCS of many links reads
-        woken.clear()
+        self.receive(self._woken)
+        self._woken.clear()
+
+    def frames(self) -> int:
+        return sum(c.frames_in + c.frames_out for c in self.clients)
+
+
+def run(n: int, sim_s: float) -> dict:
+    pkg = packages()  # imported before memory is traced: the boats' share only
+    tracemalloc.start()
+    bench = FleetBench(n, pkg)
+    mem_bytes = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    host = bench.host
+    ticks = int(sim_s * host.cfg.loop_rate_hz)
+    start = bench.frames()
+    wall0 = time.perf_counter()
+    for _ in range(ticks):
+        bench.tick()
     wall = time.perf_counter() - wall0
-    frames = sum(c.frames_in for c in clients) - start_in + sum(c.frames_out for c in clients) - start_out
+    frames = bench.frames() - start
     moving = sum(1 for s in host.fleet.dyn.surge_mps if s > 1.5)
     host.close()
     rtf = sim_s / wall
