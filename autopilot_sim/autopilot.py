@@ -30,7 +30,7 @@ from autopilot_sim.scenario import BoatConfig, FleetConfig
 from autopilot_sim.services.commands import CommandService
 from autopilot_sim.services.failsafes import BatteryFailsafeHandler, EkfFailsafe, GcsFailsafe
 from autopilot_sim.services.file_transfer import FileTransfer
-from autopilot_sim.services.guided import GuidedSetpoints, guide_velocity, plain_velocity_rows
+from autopilot_sim.services.guided import GuidedSetpoints, plain_velocity_rows, velocity_courses
 from autopilot_sim.services.mission_protocol import MissionProtocol
 from autopilot_sim.services.parameters import ParamProtocol
 from autopilot_sim.services.signing import Signing
@@ -592,9 +592,12 @@ def receive_setpoints(boats: list[RoverAutopilot], frames: list[list[Frame]], no
     (`frames[k]` for `boats[k]`, every one SET_POSITION_TARGET_LOCAL_NED) are all plain
     velocity setpoints for them (`guided.plain_velocity_rows`, addressed to the boat or to all,
     to the autopilot or to all), while in GUIDED with a position estimate and without
-    signing, take them here: all decoded in one batch, each applied in order as `receive`
-    would. That changes the boat's target and nothing else, so no other boat can tell the
-    order. Returns which boats were taken; the rest go message by message."""
+    signing, take them here: all decoded in one batch, and each boat given the target its
+    last one makes (`guided.velocity_courses`), on the fleet's arrays at once. Each setpoint
+    would replace the one before it with a target of the same kind at the same time and
+    change nothing else, so the last one is what `receive` of them all, in order, leaves,
+    and no other boat can tell the order. Returns which boats were taken; the rest go
+    message by message."""
     rows = [f for fs in frames for f in fs]
     if not rows:
         return [False] * len(boats)
@@ -608,9 +611,19 @@ def receive_setpoints(boats: list[RoverAutopilot], frames: list[list[Frame]], no
     every = np.bincount(owner, ~plain, len(boats)) == 0
     taken = [bool(ok) and b.mode == RoverMode.GUIDED and b.signing.verifier is None and b.position_ready(now_us)
              for b, ok in zip(boats, every.tolist())]
-    vx, vy = columns["vx"].tolist(), columns["vy"].tolist()
-    for r, k in enumerate(owner.tolist()):
-        if taken[k]:
-            boats[k].now_us = now_us  # as `receive` sets it
-            guide_velocity(boats[k], vx[r], vy[r])
+    took = [k for k, ok in enumerate(taken) if ok]
+    if not took:
+        return taken
+    last = (np.cumsum(counts) - 1)[took]  # each taken boat's last setpoint
+    chosen = [boats[k] for k in took]
+    speeds, headings = velocity_courses(chosen, columns["vx"][last].tolist(), columns["vy"][last].tolist())
+    idx = np.fromiter((b.index for b in chosen), dtype=np.intp, count=len(chosen))
+    ctl = chosen[0].fleet.ctl
+    ctl.kind[idx] = TargetKind.HEADING_SPEED
+    ctl.heading_rad[idx] = headings
+    ctl.speed_mps[idx] = speeds
+    chosen[0].fleet.updates.guided_many(idx, now_us)
+    for b in chosen:  # as `guide_heading_and_speed` leaves each boat
+        b.now_us = b.guided_last_us = now_us
+        b.guided_attitude_target = True
     return taken

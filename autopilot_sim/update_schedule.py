@@ -51,6 +51,10 @@ class UpdateSchedule:
         if by < self.due_us[i]:
             self.due_us[i] = by
 
+    def guided_many(self, idx: np.ndarray, now_us: int) -> None:
+        """`guided` for every boat of `idx` (distinct indices) at once."""
+        self.due_us[idx] = np.minimum(self.due_us[idx], now_us + self.guided_timeout_us[idx])
+
     def plan(self, i: int, due_us: int, guided_timeout_us: int, battery: tuple[float, float, bool]) -> None:
         """What boat `i`'s loop has just said of itself: when it is next due, its GUIDED
         timeout and its battery watch (`BatteryFailsafeHandler.watch`)."""

@@ -173,7 +173,7 @@ def plain_velocity_rows(columns: dict[str, np.ndarray]) -> np.ndarray:
     """Which SET_POSITION_TARGET_LOCAL_NED rows (decoded columns) are plain velocity
     setpoints: velocity only, finite, in a frame that does not turn it. In GUIDED with a
     position estimate, `_on_local_ned` makes each a heading-and-speed target and nothing
-    else (no reply, no count): `guide_velocity`."""
+    else (no reply, no count): `velocity_courses`."""
     mask = columns["type_mask"].astype(np.int64)
     return (((mask & (VELOCITY_ONLY | VEL_IGNORE)) == VELOCITY_ONLY)
             & np.isin(columns["coordinate_frame"], UNTURNED_FRAMES)
@@ -186,8 +186,13 @@ def _course(v: Vehicle, vx_mps: float, vy_mps: float, yaw_offset_rad: float) -> 
     return min(math.hypot(vx_mps, vy_mps), v.speed_default_mps()), math.atan2(vy_mps, vx_mps) + yaw_offset_rad
 
 
-def guide_velocity(v: Vehicle, vx_mps: float, vy_mps: float) -> None:
-    """A plain velocity setpoint (`plain_velocity_rows`) as `_guide` takes it: its course
-    and speed (`_course`, in an unturned frame), as a heading-and-speed target."""
-    speed, heading = _course(v, vx_mps, vy_mps, 0.0)
-    v.guide_heading_and_speed(float(wrap_pi(heading)), speed)
+def velocity_courses(vehicles: list[Vehicle], vx_mps: list[float], vy_mps: list[float]) -> tuple[list[float], list[float]]:
+    """The (speeds, wrapped headings) of plain velocity setpoints (`plain_velocity_rows`),
+    one per vehicle, as `_guide` makes them: each vehicle's `_course` in an unturned frame,
+    the heading-and-speed target `guide_heading_and_speed` is given."""
+    speeds, headings = [], []
+    for v, vx, vy in zip(vehicles, vx_mps, vy_mps):
+        speed, heading = _course(v, vx, vy, 0.0)
+        speeds.append(speed)
+        headings.append(float(wrap_pi(heading)))
+    return speeds, headings
