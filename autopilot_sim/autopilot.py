@@ -145,6 +145,7 @@ class RoverAutopilot:
         self._auto_done = False
         # Start of the current waypoint leg (NAV_CONTROLLER_OUTPUT's crosstrack error).
         self.leg_origin_n_m, self.leg_origin_e_m = self.origin_n_m, self.origin_e_m
+        self.set_reversed(False)
         self.apply_params()
         self._set_target(TargetKind.MOTORS_OFF)
 
@@ -440,6 +441,13 @@ class RoverAutopilot:
         self.nav_speed_mps = speed_mps
         self.fleet.ctl.speed_max_mps[self.index] = speed_mps
 
+    def set_reversed(self, reversed_: bool) -> None:
+        """`Mode::set_reversed`: every mode's waypoint navigation (`AR_WPNav`) backs up, stern
+        first, or drives ahead again; a setting of the navigator, so it outlives mode changes
+        and lasts until the next or a boot. Velocity, heading and loiter targets are not
+        waypoint navigation and do not change."""
+        self.fleet.ctl.reversed[self.index] = reversed_
+
     # GUIDED targets from the GCS, as `ModeGuided::set_desired_*`: a heading or turn rate with
     # a speed must be refreshed within GUID_TIMEOUT (`update`), a location need not.
 
@@ -490,6 +498,8 @@ class RoverAutopilot:
                 self.set_servo(int(it.param1), int(it.param2))
             elif it.command == M.MAV_CMD_DO_REPEAT_SERVO:
                 self.repeat_servo(int(it.param1), int(it.param2), it.param3, it.param4)
+            elif it.command == M.MAV_CMD_DO_SET_REVERSE:  # `ModeAuto::do_set_reverse`
+                self.set_reversed(it.param1 == 1)
             self.mission.current_seq += 1
         self._mission_complete()
 

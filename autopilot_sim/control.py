@@ -10,7 +10,9 @@ commands for `FleetDynamics`:
   by ArduPilot's square-root controller (`ATC_STR_ANG_P`, `ATC_STR_ACC_MAX`), limited to
   `ATC_STR_RAT_MAX` and slewed by `ATC_STR_ACC_MAX` (deg/s/s), then limited by the hull;
 - waypoints: heading to the point, speed limited so the boat can stop at it, arrival within
-  `WP_RADIUS`; loiter: return at a speed growing with distance when outside `LOIT_RADIUS`.
+  `WP_RADIUS`; a boat `reversed` (MAV_CMD_DO_SET_REVERSE, `AR_WPNav::set_reversed`) backs to
+  its waypoints: stern first, the heading the bearing plus 180 degrees and the speed negative;
+  loiter: return at a speed growing with distance when outside `LOIT_RADIUS`.
 """
 
 from __future__ import annotations
@@ -70,6 +72,8 @@ class FleetController:
         self.speed_slewed_mps = np.zeros(n)
         self.speed_integral = np.zeros(n)
         self.arrived = np.zeros(n, dtype=bool)
+        #: Waypoint navigation drives backwards (DO_SET_REVERSE), until a boot or the next one.
+        self.reversed = np.zeros(n, dtype=bool)
 
     def _turn_rate_for(self, error_rad: np.ndarray) -> np.ndarray:
         """ArduPilot's square-root controller (`sqrt_controller`, AP_Math/control.cpp): the
@@ -98,11 +102,13 @@ class FleetController:
             dist = np.hypot(dn, de)
             bearing = np.arctan2(de, dn)
             to_point = (kind == _WAYPOINT) | (kind == _LOITER)
-            heading = np.where(to_point, bearing, self.heading_rad)
+            backing = (kind == _WAYPOINT) & self.reversed
+            course = np.where(backing, wrap_pi(bearing + math.pi), bearing) if backing.any() else bearing
+            heading = np.where(to_point, course, self.heading_rad)
             # Stop-at-the-point speed profile, and slowing for large heading errors.
             stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
-            align = clamp(np.cos(wrap_pi(bearing - yaw)), 0.1, 1.0)
-            wp_speed = np.minimum(self.speed_max_mps, stopping) * align
+            align = clamp(np.cos(wrap_pi(course - yaw)), 0.1, 1.0)
+            wp_speed = np.minimum(self.speed_max_mps, stopping) * np.where(backing, -align, align)
             loiter_out = dist > self.loiter_radius_m
             loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
                                                            0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)

@@ -186,6 +186,12 @@ class CommandService(Service):
         v.guide_to_location(*(float(c) for c in v.plane.latlon_e7_to_ned(msg.x, msg.y)))
         return M.MAV_RESULT_ACCEPTED
 
+    def _set_reverse(self, port: Port, peer: PeerId, msg: Any) -> int:
+        """DO_SET_REVERSE (`handle_command_int_packet`): param1 1 backs up, anything else
+        drives ahead; ACCEPTED in every mode."""
+        self._vehicle.set_reversed(msg.param1 == 1.0)
+        return M.MAV_RESULT_ACCEPTED
+
     def _request_message(self, port: Port, peer: PeerId, msg: Any) -> int:
         """REQUEST_MESSAGE: the message id in param1, sent once to the sender."""
         return self._send_once(port, peer, int(msg.param1))
@@ -240,4 +246,5 @@ class CommandService(Service):
                 M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
                 M.MAV_CMD_DO_SET_HOME: _set_home,
                 M.MAV_CMD_DO_REPOSITION: _reposition,
+                M.MAV_CMD_DO_SET_REVERSE: _set_reverse,
                 M.MAV_CMD_RUN_PREARM_CHECKS: _run_prearm_checks}

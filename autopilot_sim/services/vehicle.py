@@ -135,6 +135,9 @@ class Vehicle(Protocol):
     def set_nav_speed(self, speed_mps: float) -> None:
         """Drive at `speed_mps` until the next mode change (DO_CHANGE_SPEED)."""
 
+    def set_reversed(self, reversed_: bool) -> None:
+        """Waypoint navigation backs up (True) or drives ahead (DO_SET_REVERSE)."""
+
     def guide_to_location(self, north_m: float, east_m: float) -> None:
         """GUIDED drives to a point (`ModeGuided::set_desired_location`)."""
 

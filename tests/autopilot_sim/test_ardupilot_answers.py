@@ -628,3 +628,36 @@ def test_repeat_servo_toggles_an_output_between_its_pwm_and_trim(rig):
     rig.host.run_for(1.0)
     c.poll()
     assert {m.servo5_raw for m in c.of_type("SERVO_OUTPUT_RAW")} == {1234}
+
+
+def test_set_reverse_backs_the_boat_stern_first_to_its_waypoints(rig):
+    """DO_SET_REVERSE (`Mode::set_reversed` -> `AR_WPNav::set_reversed`): ACCEPTED in any mode;
+    with param1 1 waypoint navigation backs up, the stern towards the point and the speed
+    negative, in every mode that navigates to waypoints, until param1 0 or a boot; velocity
+    setpoints are not waypoint navigation and drive ahead."""
+    pos = here(rig)
+    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 1).result == M.MAV_RESULT_ACCEPTED  # MANUAL: taken
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    lat = pos.lat + 2000  # about 22 m north
+    ack = command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, pos.lon, 0.0)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    c = rig.client
+    run_until(rig.host, [c], lambda: last(rig, "GLOBAL_POSITION_INT").vx > 50, 20.0)  # under way north
+    boat = rig.host.boats[0]
+    dyn = rig.host.fleet.dyn
+    assert dyn.surge_mps[0] < -0.5  # moving astern
+    assert abs(math.remainder(float(dyn.yaw_rad[0]) - math.pi, 2 * math.pi)) < 0.35  # bow south
+    assert run_until(rig.host, [c], lambda: abs(last(rig, "GLOBAL_POSITION_INT").lat - lat) < 300, 40.0)
+    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 0).result == M.MAV_RESULT_ACCEPTED  # ahead again
+    ack = command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, pos.lon + 4000, 0.0)  # east
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    run_until(rig.host, [c], lambda: last(rig, "GLOBAL_POSITION_INT").vy > 100, 20.0)
+    assert dyn.surge_mps[0] > 0.5
+    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 1).result == M.MAV_RESULT_ACCEPTED
+    for _ in range(30):  # a velocity setpoint drives ahead whatever the navigator's direction
+        velocity(rig, 0.0, 1.5)
+        rig.host.run_for(0.1)
+    assert dyn.surge_mps[0] > 0.5 and bool(rig.host.fleet.ctl.reversed[0])
+    boat.power_off()
+    boat.boot(rig.host.now_us)
+    assert not rig.host.fleet.ctl.reversed[0]  # a boot drives ahead

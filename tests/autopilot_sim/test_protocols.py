@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from autopilot_sim.scenario import BoatConfig
 from tests.autopilot_sim.conftest import Rig, make_host
 from tests.autopilot_sim.helpers import (
+    DoItem,
     arm,
     command,
     fly,
@@ -113,6 +114,20 @@ def test_mission_flown_in_auto_then_hold(rig):
     assert any(t.startswith("Reached waypoint #1 dist") for t in texts(rig))
     rig.host.run_for(1.1)
     assert last(rig, "HEARTBEAT").custom_mode == 4  # MIS_DONE_BEHAVE 0: HOLD
+
+
+def test_mission_do_set_reverse_backs_to_the_next_waypoints(rig):
+    """A DO_SET_REVERSE item (`ModeAuto::do_set_reverse`) turns the navigator round for the
+    waypoints after it: the boat reaches them stern first."""
+    assert upload_mission(rig, [DoItem(M.MAV_CMD_DO_SET_REVERSE, 1, 0), (25, 0)]) == M.MAV_MISSION_ACCEPTED
+    assert set_mode(rig, 10).result == M.MAV_RESULT_ACCEPTED
+    assert arm(rig).result == M.MAV_RESULT_ACCEPTED
+    c = rig.client
+    astern = []
+    assert run_until(rig.host, [c], lambda: astern.append(float(rig.host.fleet.dyn.surge_mps[0])) or
+                     "Mission Complete" in texts(rig), 120.0)
+    assert min(astern) < -1.0 and max(astern) < 0.3  # all the way astern
+    assert [m.seq for m in c.of_type("MISSION_ITEM_REACHED")] == [2]
 
 
 def test_mission_upload_of_fence_is_refused_and_lists_are_empty(rig):
