@@ -9,8 +9,9 @@ built as arrays instead of one pymavlink object each:
 - MAVLink 2 trailing-zero truncation per row (at least one payload byte);
 - headers with each row's own sequence number, system and component id;
 - CRC-16/MCRF4XX over header and payload plus the message's CRC_EXTRA: vectorised over the
-  rows (`crc_x25_rows`, a byte-pair table: two bytes per numpy step) for big batches, one C
-  call per row below `VECTOR_CRC_MIN_ROWS`, where numpy's fixed cost per step dominates.
+  rows (`crc_x25_rows`, a byte-pair table: two bytes per numpy step, rows of any lengths at
+  once) for big batches, one C call per row below `VECTOR_CRC_MIN_ROWS`, where numpy's fixed
+  cost per step dominates.
 
 Rows come out as a list of frame bytes, byte-identical to pymavlink's `pack` of the same
 values (tested with hypothesis over messages, ids, sequence numbers and values). Signed frames
@@ -55,24 +56,30 @@ _T2 = ((_step >> 8) ^ _T1[_step & 0xFF]).astype(np.uint32)
 del _w, _step
 
 
-def crc_x25_rows(data: np.ndarray, lengths: np.ndarray, extra: int) -> np.ndarray:
-    """CRC-16/MCRF4XX of `data[i, :lengths[i]]` followed by the byte `extra`, for every row
-    of `data` (uint8, rows x width); the MAVLink frame check. Rows are grouped by length, so
-    each group runs one numpy step per byte pair."""
+def crc_x25_rows(data: np.ndarray, lengths: np.ndarray, extra) -> np.ndarray:
+    """CRC-16/MCRF4XX of `data[i, :lengths[i]]` followed by the byte `extra` (one for all
+    rows, or one per row), for every row of `data` (uint8, rows x width); the MAVLink frame
+    check. Rows are taken longest first, so each numpy step (a byte pair) runs over the rows
+    still going: rows of any mix of lengths in one pass."""
     rows = data.shape[0]
     out = np.empty(rows, dtype=np.uint16)
-    for n in np.unique(lengths):
-        sel = np.flatnonzero(lengths == n)
-        block = np.concatenate([data[sel, :n], np.full((len(sel), 1), extra, dtype=np.uint8)], axis=1)
-        crc = np.full(len(sel), 0xFFFF, dtype=np.uint32)
-        width = block.shape[1]
-        pairs = block[:, : width - width % 2].astype(np.uint32)
-        words = pairs[:, 0::2] | (pairs[:, 1::2] << 8)
-        for k in range(words.shape[1]):
-            crc = _T2[crc ^ words[:, k]]
-        if width % 2:
-            crc = (crc >> 8) ^ _T1[(crc ^ block[:, -1]) & 0xFF]
-        out[sel] = crc
+    if not rows:
+        return out
+    n = np.asarray(lengths, dtype=np.int64) + 1  # with the extra byte
+    order = np.argsort(-n, kind="stable")
+    n = n[order]
+    width = int(n[0])
+    block = np.zeros((rows, width), dtype=np.uint32)
+    block[:, :min(width, data.shape[1])] = data[order, :width]
+    block[np.arange(rows), n - 1] = np.broadcast_to(extra, (rows,))[order]
+    crc = np.full(rows, 0xFFFF, dtype=np.uint32)
+    pairs = n // 2
+    going = np.searchsorted(-pairs, -np.arange(int(pairs[0])), side="left")  # rows with more than k pairs
+    for k, m in enumerate(going.tolist()):
+        crc[:m] = _T2[crc[:m] ^ (block[:m, 2 * k] | (block[:m, 2 * k + 1] << 8))]
+    odd = np.flatnonzero(n % 2 == 1)
+    crc[odd] = (crc[odd] >> 8) ^ _T1[(crc[odd] ^ block[odd, n[odd] - 1]) & 0xFF]
+    out[order] = crc
     return out
 
 

@@ -10,8 +10,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from bridge.frame_table import FrameTable
 from bridge.mavlink_codec import Frame, FrameParser, ParserCounters
 from bridge.transport import PeerId, Transport, idle_test
+
+#: From this many chunks in one `read_links`, they are split in one `FrameTable`; below it a
+#: parser per link is cheaper (numpy's fixed cost per step outweighs its Python per frame).
+TABLE_MIN_CHUNKS = 64
 
 
 @dataclass
@@ -108,9 +115,10 @@ class MavlinkLink:
         out.extend(self._read())
         return out
 
-    def _read(self) -> list[tuple[PeerId, Frame]]:
+    def _read(self, chunks: list[tuple[PeerId, bytes]] | None = None) -> list[tuple[PeerId, Frame]]:
+        """Parse `chunks` (by default what the transport has now), peer by peer."""
         out: list[tuple[PeerId, Frame]] = []
-        for peer, data in self.transport.poll():
+        for peer, data in self.transport.poll() if chunks is None else chunks:
             if not data:
                 gone = self._parsers.pop(peer, None)
                 if gone is not None:
@@ -156,6 +164,104 @@ class MavlinkLink:
     def _retire(self, parser: FrameParser) -> None:
         for k, v in vars(parser.counters).items():
             setattr(self._retired, k, getattr(self._retired, k) + v)
+
+
+class LinkReads:
+    """What `read_links` read: each link's frames in arrival order (`frames`). Those of the
+    chunks split in one `FrameTable` stay columns there until asked for: `table_rows` are
+    every such frame, link by link, for readers that decode them in batches."""
+
+    def __init__(self, table: FrameTable | None, rows: list[slice | None], peers: list[PeerId],
+                 parsed: list[list[tuple[PeerId, Frame]]], table_rows: np.ndarray) -> None:
+        self.table = table
+        self._rows = rows
+        self._peers = peers  # per table chunk
+        self._parsed = parsed
+        self.table_rows = table_rows
+        self._built: list[tuple[PeerId, Frame]] | None = None
+
+    def frames(self, k: int) -> list[tuple[PeerId, Frame]]:
+        """Link `k`'s frames, as its `poll` would have returned them (the table's built
+        once for every link, at the first ask)."""
+        rows = self._rows[k]
+        if rows is None:
+            return self._parsed[k]
+        if self._built is None:
+            table, peers = self.table, self._peers
+            self._built = list(zip([peers[c] for c in table.chunk.tolist()], table.frames(slice(None))))
+        return self._built[rows]
+
+    def parsed(self, k: int) -> list[tuple[PeerId, Frame]]:
+        """Link `k`'s frames that are not in `table_rows` (all of them for a link its parsers
+        read)."""
+        return self._parsed[k] if self._rows[k] is None else []
+
+
+_NO_ROWS = np.zeros(0, dtype=np.intp)
+
+
+def read_links(links: list, min_chunks: int = TABLE_MIN_CHUNKS) -> LinkReads:
+    """`poll` of every link of `links` at once, with the same frames and counts. When they
+    bring `min_chunks` chunks or more, they are split in one `FrameTable`, and a link whose
+    chunks are all whole there and whose parsers hold nothing takes its frames from it; any
+    other link (a chunk the table cannot take whole, a parser holding the start of a frame,
+    staged frames, a peer gone) is read by its parsers, as `poll` reads it. Links that are
+    not a `MavlinkLink` (a recording wrapper) are polled."""
+    polled: list[list[tuple[PeerId, bytes]] | None] = []
+    for link in links:
+        if type(link) is not MavlinkLink or link._staged:
+            polled.append(None)
+        else:
+            polled.append([] if link._idle() else link.transport.poll())
+    n_chunks = sum(len(p) for p in polled if p)
+    parsed: list[list[tuple[PeerId, Frame]]] = [[] for _ in links]
+    rows: list[slice | None] = [None] * len(links)
+    if n_chunks < min_chunks:
+        for k, (link, chunks) in enumerate(zip(links, polled)):
+            parsed[k] = link.poll() if chunks is None else link._read(chunks) if chunks else []
+        return LinkReads(None, rows, [], parsed, _NO_ROWS)
+    data: list[bytes] = []
+    peers: list[PeerId] = []
+    for chunks in polled:
+        if chunks:
+            for p, d in chunks:
+                peers.append(p)
+                data.append(d)
+    table = FrameTable(data)
+    bounds = np.searchsorted(table.chunk, np.arange(len(data) + 1)).tolist()
+    whole = table.whole.tolist()
+    from_table = [False] * len(data)
+    c1 = 0
+    for k, (link, chunks) in enumerate(zip(links, polled)):
+        if not chunks:
+            if chunks is None:
+                parsed[k] = link.poll()
+            continue
+        c0, c1 = c1, c1 + len(chunks)
+        parsers = link._parsers
+        ok = True
+        for c in range(c0, c1):
+            parser = parsers.get(peers[c])
+            if not whole[c] or (parser is not None and parser.buffered_bytes):
+                ok = False
+                break
+        if not ok:
+            parsed[k] = link._read(chunks)
+            continue
+        rows[k] = slice(bounds[c0], bounds[c1])
+        counters = link.counters
+        for c in range(c0, c1):
+            parser = parsers.get(peers[c])
+            if parser is None:
+                parser = parsers[peers[c]] = FrameParser()
+            size, count = len(data[c]), bounds[c + 1] - bounds[c]
+            parser.counters.bytes += size
+            parser.counters.frames += count
+            counters.bytes_in += size
+            counters.frames_in += count
+            from_table[c] = True
+    table_rows = np.flatnonzero(np.array(from_table, dtype=bool)[table.chunk])
+    return LinkReads(table, rows, peers, parsed, table_rows)
 
 
 class FrameSplitter:
