@@ -31,7 +31,7 @@ from bridge.endpoint import Endpoint, parse_endpoint
 from bridge.geodesy import LocalTangentPlane
 from bridge.loop import TickLoop
 from bridge.mavlink_codec import decode
-from bridge.mavlink_link import MavlinkLink
+from bridge.mavlink_link import MavlinkLink, read_links
 from bridge.net import TcpServerTransport, open_transport
 from bridge.rng import RngStreams
 from bridge.transport import Transport
@@ -168,8 +168,9 @@ class SitlHost(TickLoop):
             ready = sorted(dict(self._polled + self._woken).items())
             self._woken = []
         heard = []  # (link, port, boat, frames) of the boats that hear what came
-        for _order, (link, port, boat) in ready:
-            frames = link.poll()  # a stopped (or unpowered, or deaf) boat's input is drained and dropped
+        reads = read_links([link for _order, (link, _port, _boat) in ready])  # all links at once
+        for k, (_order, (link, port, boat)) in enumerate(ready):
+            frames = reads.frames(k)  # a stopped (or unpowered, or deaf) boat's input is drained and dropped
             if frames and boat.index not in failures and boat.powered and boat.radio_rx:
                 heard.append((link, port, boat, frames))
         heard = self._take_setpoints(heard, now)

@@ -145,7 +145,7 @@ def fleet(args) -> dict:
 
     def state(bench) -> bytes:
         dyn = bench.host.fleet.dyn
-        counts = np.array([(c.frames_in, c.frames_out) for c in bench.clients])
+        counts = np.array([(c.link.counters.frames_in, c.link.counters.frames_out) for c in bench.clients])
         return b"".join(a.tobytes() for a in (dyn.north_m, dyn.east_m, dyn.yaw_rad, dyn.surge_mps, counts))
     return {"case": f"fleet {args.boats} boats {args.sim_s:g} s", "old_s": round(times["old"], 3),
             "new_s": round(times["new"], 3), "new_over_old": round(times["new"] / times["old"], 3),

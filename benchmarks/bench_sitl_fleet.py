@@ -2,8 +2,9 @@
 
 Each boat streams HEARTBEAT at 1 Hz and GLOBAL_POSITION_INT, LOCAL_POSITION_NED and ATTITUDE
 at 10 Hz (other streams off); a client per boat sends a 10 Hz velocity setpoint and parses
-every frame it receives (CRC checked, fields decoded: in batches per message type across all
-links, as the planner's GCS links do). Reports real-time factor, microseconds per frame (all frames in both
+every frame it receives (CRC checked, fields decoded), all links at once as the planner's GCS
+links are read: split in one frame table (`mavlink_link.read_links`) and decoded in batches
+per message type. Reports real-time factor, microseconds per frame (all frames in both
 directions, encode and parse included), CPU per boat at 1x (ardurover SITL: about 3 % of a
 core), memory per boat (tracemalloc, Python heap), and pymavlink's pack + parse of the same
 frames measured in the same run.
@@ -20,6 +21,7 @@ import time
 import tracemalloc
 from types import SimpleNamespace
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 TARGETS_RTF = {20: 300.0, 1000: 10.0, 10000: 1.0}
@@ -35,31 +37,19 @@ def packages(prefix: str = "") -> SimpleNamespace:
     return SimpleNamespace(params=mod("autopilot_sim.params"), scenario=mod("autopilot_sim.scenario"),
                            sitl_host=mod("autopilot_sim.sitl_host"), clock=mod("bridge.clock"),
                            batch=mod("bridge.mavlink_batch"), codec=mod("bridge.mavlink_codec"),
-                           transport=mod("bridge.transport"))
+                           link=mod("bridge.mavlink_link"), transport=mod("bridge.transport"))
 
 
 class BenchClient:
-    """One planner-side link: encodes setpoints, parses everything the boat sends."""
+    """One planner-side link: encodes setpoints, and its link parses everything the boat sends."""
 
     def __init__(self, pkg: SimpleNamespace, transport, sysid: int) -> None:
-        self.t = transport
+        self.link = pkg.link.MavlinkLink(transport)
         self.target = sysid
         self.enc = pkg.codec.MavlinkEncoder(255, 190)
-        self.parser = pkg.codec.FrameParser()
-        self.frames_in = 0
-        self.frames_out = 0
 
     def send(self, msg) -> None:
-        self.t.send(self.enc.encode(msg))
-        self.frames_out += 1
-
-    def read(self) -> list:
-        """The frames this link brought (CRC checked), counted."""
-        frames = []
-        for _, data in self.t.poll():
-            frames.extend(self.parser.feed(data))
-        self.frames_in += len(frames)
-        return frames
+        self.link.send(self.enc.encode(msg))
 
 
 class FleetBench:
@@ -90,24 +80,42 @@ class FleetBench:
         self.receive(self.clients)
         self._woken: list[BenchClient] = []
         for c in self.clients:
-            c.t.on_input = lambda c=c: self._woken.append(c)
+            c.link.transport.on_input = lambda c=c: self._woken.append(c)
         self._ticks_per_setpoint = host.cfg.loop_rate_hz // 10
         self._k = 0
 
     def receive(self, clients: list[BenchClient]) -> None:
         """What every link brought this tick, decoded in batches across links (one batch per
-        message type, as the planner's `step_links` decodes its position reports)."""
-        batch = self.pkg.batch
+        message type, as the planner's `step_links` decodes its position reports): from the
+        frame table where the links were split in one (`read_links`; a revision without it
+        polls each link), the rest from their parsers' frames."""
+        pkg = self.pkg
+        links = [c.link for c in clients]
+        read_links = getattr(pkg.link, "read_links", None)
+        if read_links is None:
+            frames = [f for link in links for _, f in link.poll()]
+        else:
+            reads = read_links(links)
+            rows, table = reads.table_rows, reads.table
+            if len(rows):
+                ids = table.msgid[rows]
+                for msgid in np.unique(ids).tolist():
+                    these = rows[ids == msgid]
+                    if pkg.batch.batch_layout(msgid) is not None:
+                        table.columns(these)
+                    else:
+                        for frame in table.frames(these):
+                            pkg.codec.decode(frame)
+            frames = [f for k in range(len(links)) for _, f in reads.parsed(k)]
         by_msg: dict[int, list] = {}
-        for c in clients:
-            for frame in c.read():
-                by_msg.setdefault(frame.msgid, []).append(frame)
+        for frame in frames:
+            by_msg.setdefault(frame.msgid, []).append(frame)
         for msgid, group in by_msg.items():
-            if batch.batch_layout(msgid) is not None:
-                batch.decode_rows(group)
+            if pkg.batch.batch_layout(msgid) is not None:
+                pkg.batch.decode_rows(group)
             else:
                 for frame in group:
-                    self.pkg.codec.decode(frame)
+                    pkg.codec.decode(frame)
 
     def tick(self) -> None:
         """One host tick: a 10 Hz velocity setpoint from every client when due, the boats'
@@ -126,11 +134,13 @@ class FleetBench:
         self._woken.clear()
 
     def frames(self) -> int:
-        return sum(c.frames_in + c.frames_out for c in self.clients)
+        """Frames the clients' links have received and sent."""
+        return sum(c.link.counters.frames_in + c.link.counters.frames_out for c in self.clients)
 
 
 def run(n: int, sim_s: float) -> dict:
-    pkg = packages()  # imported before memory is traced: the boats' share only
+    pkg = packages()
+    FleetBench(2, pkg).host.close()  # modules imported, caches filled: memory traced is the boats'
     tracemalloc.start()
     bench = FleetBench(n, pkg)
     mem_bytes = tracemalloc.get_traced_memory()[0]
