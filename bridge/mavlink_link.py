@@ -54,6 +54,8 @@ class MavlinkLink:
         #: A transport that can tell it has nothing (in-process) spares an empty poll its
         #: reads; any other is read at every poll.
         self._idle = idle_test(transport)
+        #: A transport whose output never backs up (in-process) spares each send its checks.
+        self._never_backed_up = getattr(transport, "NEVER_BACKED_UP", False)
 
     def send(self, frame: bytes, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send to `peer` (None: every peer). A `droppable` frame (streamed telemetry, which
@@ -61,7 +63,7 @@ class MavlinkLink:
         counted in `stale_dropped`, so that peer's queue keeps room for heartbeats and
         command replies, and the host does no more work for a client that does not read."""
         transport = self.transport
-        if droppable:
+        if droppable and not self._never_backed_up:
             peers = transport.peers() if peer is None else (peer,)
             backed_up = [p for p in peers if transport.backlog_bytes(p) > 0]
             if backed_up:
@@ -81,6 +83,9 @@ class MavlinkLink:
         """Several frames to every peer as one chunk (one datagram, one write), counted frame
         by frame; a peer whose output is backed up gets only the frames not `droppable`
         (as `send`), the others counted in `stale_dropped`."""
+        if self._never_backed_up:
+            self._send_chunk(frames, None)
+            return
         transport = self.transport
         peers = transport.peers()
         backed_up = [p for p in peers if transport.backlog_bytes(p) > 0]

@@ -67,6 +67,9 @@ class InProcessTransport:
     """
 
     PEER: PeerId = 0
+    #: Nothing sent here ever waits in a queue (`backlog_bytes` is always 0): a link over it
+    #: need not ask before each send.
+    NEVER_BACKED_UP = True
 
     def __init__(self) -> None:
         self.counters = TransportCounters()
