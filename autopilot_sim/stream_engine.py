@@ -9,7 +9,9 @@ What is due is grouped by message: each message type is built for all its boats 
 frames in one go (`bridge.mavlink_batch`), with each port's own sequence numbers; a signed
 port's frames go through its encoder. Each port then sends its tick's frames as one chunk, in
 the order the messages are scheduled, so every link carries exactly the stream a per-boat
-loop would have sent.
+loop would have sent. When every message of the tick was encoded in one block for all its
+ports and no link can back up (in-process links), the chunks are laid end to end in one
+buffer by array operations and each port sends a slice of it; otherwise frame by frame.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from autopilot_sim import telemetry
 from autopilot_sim.port import NEVER_US
-from bridge.mavlink_batch import batch_layout, encode_rows
+from bridge.mavlink_batch import FrameBlock, batch_layout, encode_rows
 
 if TYPE_CHECKING:
     from autopilot_sim.autopilot import RoverAutopilot
@@ -94,8 +96,7 @@ class StreamEngine:
         self.next_any_us[sel] = np.where(on, t, NEVER_US).min(axis=1)
         rows_all = [entries[s] for s in slots]
         tick = _TickSeq([port for _, port in rows_all])
-        chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
-        order: list[int] = []  # positions in the order their first frame came (the send order)
+        built: list[tuple[int, np.ndarray, FrameBlock | list[bytes | None]]] = []  # (msgid, positions, frames)
         streamed = telemetry.STREAMED
         stopped = False  # a boat stopped this tick (a message it could not build): its frames stay home
         for j in np.flatnonzero(hit.any(axis=0)).tolist():
@@ -103,21 +104,31 @@ class StreamEngine:
             pos = np.flatnonzero(hit[:, j])
             rows = [rows_all[k] for k in pos.tolist()]
             try:
-                built = list(zip(pos.tolist(), rows, self._frames(msgid, rows, pos, tick, now_us)))
+                built.append((msgid, pos, self._frames(msgid, rows, pos, tick, now_us)))
             except Exception:  # find the boat(s) at fault, one by one
-                built = []
-                for k, row in zip(pos.tolist(), rows):
+                frames: list[bytes | None] = [None] * len(rows)
+                for i, (k, row) in enumerate(zip(pos.tolist(), rows)):
                     try:
-                        built.append((k, row, self._frames(msgid, [row], pos[pos == k], tick, now_us)[0]))
+                        frames[i] = _listed(self._frames(msgid, [row], pos[pos == k], tick, now_us))[0]
                     except Exception as exc:
                         mine = [m for m, (b, _) in enumerate(rows_all) if b is row[0]]
                         tick.settle(mine)  # what the boat sends while it is stopped follows on
                         on_error(row[0], f"building message {msgid}", exc)
                         tick.resume(mine)
                         stopped = True
+                built.append((msgid, pos, frames))
+        tick.settle(range(len(slots)))
+        links = [port.link for _, port in rows_all]
+        if not stopped and all(isinstance(f, FrameBlock) for _, _, f in built) \
+                and all(link.never_backed_up for link in links):
+            _send_laid_end_to_end(links, built)
+            return
+        chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
+        order: list[int] = []  # positions in the order their first frame came (the send order)
+        for msgid, pos, frames in built:
             droppable = msgid != telemetry.M.MAVLINK_MSG_ID_HEARTBEAT  # heartbeats always queue
-            for k, (boat, _), frame in built:
-                if frame is None or (stopped and not boat.transmitting):
+            for k, frame in zip(pos.tolist(), _listed(frames)):
+                if frame is None or (stopped and not rows_all[k][0].transmitting):
                     continue
                 chunk = chunks[k]
                 if chunk is None:
@@ -125,16 +136,16 @@ class StreamEngine:
                     order.append(k)
                 chunk[0].append(frame)
                 chunk[1].append(droppable)
-        tick.settle(range(len(slots)))
         for k in order:
             frames, droppable = chunks[k]
-            rows_all[k][1].link.send_frames(frames, droppable)
+            links[k].send_frames(frames, droppable)
 
     @staticmethod
     def _frames(msgid: int, rows: list[tuple[RoverAutopilot, Port]], pos: np.ndarray, tick: _TickSeq,
-                now_us: int) -> list[bytes | None]:
-        """Frames of one message for `rows` (the tick's due ports at `pos`); None where a
-        builder has nothing to say this time."""
+                now_us: int) -> FrameBlock | list[bytes | None]:
+        """Frames of one message for `rows` (the tick's due ports at `pos`): a block when
+        they are all built and encoded in one batch, else a list, None where a builder has
+        nothing to say this time."""
         boats = [b for b, _ in rows]
         row_builder = telemetry.ROW_BUILDERS.get(msgid)
         if row_builder is not None:
@@ -143,14 +154,14 @@ class StreamEngine:
         if all(m is not None for m in messages):
             return StreamEngine._frames_of(msgid, pos, tick, messages)
         keep = [k for k, m in enumerate(messages) if m is not None]
-        frames = StreamEngine._frames_of(msgid, pos[keep], tick, [messages[k] for k in keep])
+        frames = _listed(StreamEngine._frames_of(msgid, pos[keep], tick, [messages[k] for k in keep]))
         out: list[bytes | None] = [None] * len(rows)
         for k, f in zip(keep, frames):
             out[k] = f
         return out
 
     @staticmethod
-    def _frames_of(msgid: int, pos: np.ndarray, tick: _TickSeq, messages: list) -> list[bytes]:
+    def _frames_of(msgid: int, pos: np.ndarray, tick: _TickSeq, messages: list) -> FrameBlock | list[bytes]:
         layout = batch_layout(msgid)
         columns = None if layout is None or not messages else {
             name: np.array([getattr(m, name) for m in messages], dtype=layout.dtype[name])
@@ -159,12 +170,15 @@ class StreamEngine:
 
     @staticmethod
     def _encode(msgid: int, pos: np.ndarray, tick: _TickSeq, columns: dict | None,
-                messages: list | None) -> list[bytes]:
+                messages: list | None) -> FrameBlock | list[bytes]:
         """Frames of one message for the due ports at `pos`, each with its next sequence
-        number: unsigned ports in one batch, signed ones (and messages with no batched
-        layout) each through its encoder."""
-        frames: list[bytes | None] = [None] * len(pos)
+        number: unsigned ports in one batch (a block, when all are), signed ones (and
+        messages with no batched layout) each through its encoder."""
         seq = tick.seq(pos)
+        if columns is not None and not tick.signed[pos].any():
+            tick.sent[pos] += 1
+            return FrameBlock.encode(msgid, columns, seq, tick.sysid[pos], tick.compid[pos])
+        frames: list[bytes | None] = [None] * len(pos)
         if columns is not None:
             plain = np.flatnonzero(~tick.signed[pos])
             if plain.size:
@@ -181,6 +195,40 @@ class StreamEngine:
                 frames[k] = enc.encode(msg)
         tick.sent[pos] += 1
         return frames  # type: ignore[return-value]
+
+
+def _listed(frames: FrameBlock | list[bytes | None]) -> list[bytes | None]:
+    return frames.frames() if isinstance(frames, FrameBlock) else frames
+
+
+def _send_laid_end_to_end(links: list, built: list[tuple[int, np.ndarray, FrameBlock]]) -> None:
+    """Each due port's frames of the tick, message after message, as one chunk on its link:
+    every block's rows laid end to end per port in one buffer (a few array operations per
+    message), each port's chunk a slice of it. Ports send in the order their first frame
+    came, as the frame-by-frame assembly does. Only for links that never back up, where
+    no frame is ever dropped."""
+    n = len(links)
+    total = np.zeros(n, dtype=np.int64)
+    count = np.zeros(n, dtype=np.int64)
+    first = np.full(n, len(built), dtype=np.int64)
+    for j in range(len(built) - 1, -1, -1):
+        _, pos, block = built[j]
+        total[pos] += block.lengths
+        count[pos] += 1
+        first[pos] = j
+    start = np.cumsum(total) - total
+    out = np.empty(int(total.sum()), dtype=np.uint8)
+    cursor = start.copy()
+    for _, pos, block in built:
+        width = np.arange(block.data.shape[1])
+        inside = width < block.lengths[:, None]
+        out[(cursor[pos][:, None] + width)[inside]] = block.data[inside]
+        cursor[pos] += block.lengths
+    blob = out.tobytes()
+    sending = np.flatnonzero(count)
+    sending = sending[np.argsort(first[sending], kind="stable")]
+    for k, a, b, c in zip(sending.tolist(), start[sending].tolist(), cursor[sending].tolist(), count[sending].tolist()):
+        links[k].send_joined(blob[a:b], c)
 
 
 class _TickSeq:

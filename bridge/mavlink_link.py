@@ -55,7 +55,7 @@ class MavlinkLink:
         #: reads; any other is read at every poll.
         self._idle = idle_test(transport)
         #: A transport whose output never backs up (in-process) spares each send its checks.
-        self._never_backed_up = getattr(transport, "NEVER_BACKED_UP", False)
+        self.never_backed_up: bool = getattr(transport, "NEVER_BACKED_UP", False)
 
     def send(self, frame: bytes, peer: PeerId | None = None, droppable: bool = False) -> None:
         """Send to `peer` (None: every peer). A `droppable` frame (streamed telemetry, which
@@ -63,7 +63,7 @@ class MavlinkLink:
         counted in `stale_dropped`, so that peer's queue keeps room for heartbeats and
         command replies, and the host does no more work for a client that does not read."""
         transport = self.transport
-        if droppable and not self._never_backed_up:
+        if droppable and not self.never_backed_up:
             peers = transport.peers() if peer is None else (peer,)
             backed_up = [p for p in peers if transport.backlog_bytes(p) > 0]
             if backed_up:
@@ -83,7 +83,7 @@ class MavlinkLink:
         """Several frames to every peer as one chunk (one datagram, one write), counted frame
         by frame; a peer whose output is backed up gets only the frames not `droppable`
         (as `send`), the others counted in `stale_dropped`."""
-        if self._never_backed_up:
+        if self.never_backed_up:
             self._send_chunk(frames, None)
             return
         transport = self.transport
@@ -100,6 +100,13 @@ class MavlinkLink:
                     self._send_chunk(kept, p)
             else:
                 self._send_chunk(frames, p)
+
+    def send_joined(self, chunk: bytes, frames: int) -> None:
+        """A chunk of `frames` whole frames to every peer, on a link that never backs up
+        (`never_backed_up`), counted as `send_frames` counts them."""
+        self.transport.send(chunk, None)
+        self.counters.frames_out += frames
+        self.counters.bytes_out += len(chunk)
 
     def _send_chunk(self, frames: list[bytes], peer: PeerId | None) -> None:
         chunk = b"".join(frames)

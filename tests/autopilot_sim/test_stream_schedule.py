@@ -30,11 +30,13 @@ event = st.one_of(
 
 
 class Rig:
-    """Three boats, the third signing its frames; the first on two links (channels 0 and
-    1): four ports."""
+    """Three boats, the third signing its frames if `signed` (with none signing, every tick
+    is laid end to end in one buffer; with one, a tick where it sends goes frame by frame);
+    the first on two links (channels 0 and 1): four ports."""
 
-    def __init__(self) -> None:
-        boats = (BoatConfig(), BoatConfig(), BoatConfig(signing_key_hex="42" * 32))
+    def __init__(self, signed: bool) -> None:
+        self.signed = signed
+        boats = (BoatConfig(), BoatConfig(), BoatConfig(signing_key_hex="42" * 32 if signed else ""))
         self.host = SitlHost(FleetConfig(boats=boats), seed=3, clock=LockstepClock(), base_port=None)
         self.clients = []
         for index, channel in ((0, 0), (1, 0), (2, 0), (0, 1)):
@@ -50,7 +52,7 @@ class Rig:
         transport, parser, sysid = self.clients[k]
         frames = [f for _, data in transport.poll() for f in parser.feed(data)]
         for f in frames:
-            assert f.sysid == sysid and f.signed == (sysid == 3)
+            assert f.sysid == sysid and f.signed == (self.signed and sysid == 3)
             if self.last_seq[k] is not None:
                 assert f.seq == (self.last_seq[k] + 1) & 0xFF, (k, f.msgid)
             self.last_seq[k] = f.seq
@@ -82,9 +84,9 @@ def expected_sends(engine, now_us: int) -> tuple[list[list[int]], dict]:
 
 
 @settings(max_examples=12, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 149), event), max_size=25))
-def test_the_fleet_schedule_sends_what_the_per_port_rule_sends(events):
-    rig = Rig()
+@given(st.lists(st.tuples(st.integers(0, 149), event), max_size=25), st.booleans())
+def test_the_fleet_schedule_sends_what_the_per_port_rule_sends(events, signed):
+    rig = Rig(signed)
     host, engine = rig.host, rig.host.streams
     checks = []
     real_send_due = engine.send_due
