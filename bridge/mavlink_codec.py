@@ -45,6 +45,7 @@ SIGNING_NEW_STREAM_WINDOW = 6_000_000
 SIGNING_FUTURE_WINDOW = 360_000_000
 
 _crc16 = fastcrc.crc16.mcrf4xx
+_EXTRA_BYTE = [bytes((b,)) for b in range(256)]  # a CRC_EXTRA as the byte the CRC continues with
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _HEADER_V1 = struct.Struct("<BBBBBB")
 _CRC = struct.Struct("<H")
@@ -186,15 +187,17 @@ class MavlinkEncoder:
         while plen > 1 and payload[plen - 1] == 0:
             plen -= 1
         signing = self.signing
-        flags = IFLAG_SIGNED if signing is not None else 0
-        buf = bytearray(_HEADER_V2.pack(MAGIC_V2, plen, flags, 0, self.seq, self.sysid,
+        if signing is None:  # the usual frame: header and payload in one bytes, the CRC continued
+            body = _HEADER_V2.pack(MAGIC_V2, plen, 0, 0, self.seq, self.sysid, self.compid, msgid & 0xFFFF,
+                                   msgid >> 16) + payload[:plen]
+            self.seq = (self.seq + 1) & 0xFF
+            return body + _CRC.pack(_crc16(_EXTRA_BYTE[extra], _crc16(body[1:])))
+        buf = bytearray(_HEADER_V2.pack(MAGIC_V2, plen, IFLAG_SIGNED, 0, self.seq, self.sysid,
                                         self.compid, msgid & 0xFFFF, msgid >> 16))
         buf += payload[:plen]
         crc = _crc16(bytes(buf[1:]) + bytes((extra,)))
         buf += _CRC.pack(crc)
         self.seq = (self.seq + 1) & 0xFF
-        if signing is None:
-            return bytes(buf)
         ts = signing.timestamp + 1
         if self.timestamp_fn is not None:
             ts = max(ts, self.timestamp_fn())
