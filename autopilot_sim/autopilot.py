@@ -39,7 +39,6 @@ from autopilot_sim.services.timesync import TimeSync
 from autopilot_sim.services.vehicle import BoatCounters, Service
 from autopilot_sim.servo import SERVO_OUTPUTS, SETTABLE_FUNCTIONS, RepeatServo
 from bridge.geodesy import LocalTangentPlane
-from bridge.mavlink_batch import decode_rows
 from bridge.mavlink_codec import Frame, MavlinkEncoder
 from bridge.mavlink_link import MavlinkLink
 from bridge.transport import PeerId
@@ -597,22 +596,21 @@ class RoverAutopilot:
 SETPOINT_MSGID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 
 
-def receive_setpoints(boats: list[RoverAutopilot], frames: list[list[Frame]], now_us: int) -> list[bool]:
+def receive_setpoints(boats: list[RoverAutopilot], columns: dict[str, np.ndarray], counts: list[int],
+                      now_us: int) -> list[bool]:
     """The fleet's path for what planners stream every tick: boats whose frames of this tick
-    (`frames[k]` for `boats[k]`, every one SET_POSITION_TARGET_LOCAL_NED) are all plain
+    (`counts[k]` rows of the decoded `columns` for `boats[k]`, in order, every one
+    SET_POSITION_TARGET_LOCAL_NED) are all plain
     velocity setpoints for them (`guided.plain_velocity_rows`, addressed to the boat or to all,
     to the autopilot or to all), while in GUIDED with a position estimate and without
-    signing, take them here: all decoded in one batch, and each boat given the target its
+    signing, take them here: decoded in one batch, and each boat given the target its
     last one makes (`guided.velocity_courses`), on the fleet's arrays at once. Each setpoint
     would replace the one before it with a target of the same kind at the same time and
     change nothing else, so the last one is what `receive` of them all, in order, leaves,
     and no other boat can tell the order. Returns which boats were taken; the rest go
     message by message."""
-    rows = [f for fs in frames for f in fs]
-    if not rows:
+    if not sum(counts):
         return [False] * len(boats)
-    columns = decode_rows(rows)
-    counts = [len(fs) for fs in frames]
     owner = np.repeat(np.arange(len(boats)), counts)
     sysid = np.array([b.sysid for b in boats])[owner]
     plain = (plain_velocity_rows(columns)

@@ -31,7 +31,7 @@ from bridge.endpoint import Endpoint, parse_endpoint
 from bridge.geodesy import LocalTangentPlane
 from bridge.loop import TickLoop
 from bridge.mavlink_codec import decode
-from bridge.mavlink_link import MavlinkLink, read_links
+from bridge.mavlink_link import TABLE_MIN_CHUNKS, LinkReads, MavlinkLink, read_links
 from bridge.net import TcpServerTransport, open_transport
 from bridge.rng import RngStreams
 from bridge.transport import Transport
@@ -50,6 +50,9 @@ OUT_CHANNEL = 1
 
 class SitlHost(TickLoop):
     """The boats of `cfg`, their links and the loop that drives them."""
+
+    #: From this many chunks in a tick, the links are split in one frame table (`read_links`).
+    table_min_chunks = TABLE_MIN_CHUNKS
 
     def __init__(self, cfg: FleetConfig, seed: int, clock: LockstepClock | WallClock,
                  base_port: int | None = 5760, bind_host: str = "127.0.0.1",
@@ -167,15 +170,16 @@ class SitlHost(TickLoop):
         if self._woken:  # in attach order, each link once, as a loop over every link would go
             ready = sorted(dict(self._polled + self._woken).items())
             self._woken = []
-        heard = []  # (link, port, boat, frames) of the boats that hear what came
-        reads = read_links([link for _order, (link, _port, _boat) in ready])  # all links at once
+        # All links read at once; a stopped (or unpowered, or deaf) boat's input is drained and dropped.
+        reads = read_links([link for _order, (link, _port, _boat) in ready], self.table_min_chunks)
+        counts = reads.counts()
+        heard = []  # (k, link, port, boat) of the boats that hear what link k brought
         for k, (_order, (link, port, boat)) in enumerate(ready):
-            frames = reads.frames(k)  # a stopped (or unpowered, or deaf) boat's input is drained and dropped
-            if frames and boat.index not in failures and boat.powered and boat.radio_rx:
-                heard.append((link, port, boat, frames))
-        heard = self._take_setpoints(heard, now)
-        for link, port, boat, frames in heard:
-            for peer, frame in frames:
+            if counts[k] and boat.index not in failures and boat.powered and boat.radio_rx:
+                heard.append((k, link, port, boat))
+        heard = self._take_setpoints(heard, reads, now)
+        for k, link, port, boat in heard:
+            for peer, frame in reads.frames(k):
                 msg = self._decode(link, frame)
                 if msg is None:
                     continue
@@ -242,19 +246,27 @@ class SitlHost(TickLoop):
         return self.fleet.updates.due(now_us, self.fleet).tolist()
 
     @staticmethod
-    def _take_setpoints(heard: list, now_us: int) -> list:
+    def _take_setpoints(heard: list, reads: LinkReads, now_us: int) -> list:
         """The planners' setpoints in one batch (`receive_setpoints`), for the boats that
-        heard nothing else this tick (on any of their links, in link order); what is left
-        goes message by message."""
-        frames_of: dict[int, tuple[RoverAutopilot, list]] = {}  # boat index -> (boat, its frames in link order)
-        for _, _, boat, frames in heard:
-            frames_of.setdefault(boat.index, (boat, []))[1].extend(f for _, f in frames)
-        entries = [e for e in frames_of.values() if all(f.msgid == SETPOINT_MSGID for f in e[1])]
+        heard nothing else this tick (on any of their links, in link order), decoded
+        straight from the tick's frame table where it holds them; what is left goes message
+        by message."""
+        links_of: dict[int, tuple[RoverAutopilot, list[int]]] = {}  # boat index -> (boat, its links heard)
+        for k, _, _, boat in heard:
+            entry = links_of.get(boat.index)
+            if entry is None:
+                links_of[boat.index] = (boat, [k])
+            else:
+                entry[1].append(k)
+        only = reads.only(SETPOINT_MSGID)
+        entries = [e for e in links_of.values() if all(only[k] for k in e[1])]
         if not entries:
             return heard
-        taken = receive_setpoints([b for b, _ in entries], [fs for _, fs in entries], now_us)
+        counts = reads.counts()
+        taken = receive_setpoints([b for b, _ in entries], reads.columns([k for _, ks in entries for k in ks]),
+                                  [sum(counts[k] for k in ks) for _, ks in entries], now_us)
         done = {b.index for (b, _), ok in zip(entries, taken) if ok}
-        return [h for h in heard if h[2].index not in done] if done else heard
+        return [h for h in heard if h[3].index not in done] if done else heard
 
     def _contain(self, boat: RoverAutopilot, doing: str, exc: Exception) -> None:
         """Stop `boat` after an exception of its own, as a crashed autopilot stops.

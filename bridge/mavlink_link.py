@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridge.frame_table import FrameTable
+from bridge.mavlink_batch import decode_rows
 from bridge.mavlink_codec import Frame, FrameParser, ParserCounters
 from bridge.transport import PeerId, Transport, idle_test
 
@@ -202,6 +203,35 @@ class LinkReads:
             table, peers = self.table, self._peers
             self._built = list(zip([peers[c] for c in table.chunk.tolist()], table.frames(slice(None))))
         return self._built[rows]
+
+    def counts(self) -> list[int]:
+        """How many frames each link brought."""
+        return [len(self._parsed[k]) if rows is None else rows.stop - rows.start for k, rows in enumerate(self._rows)]
+
+    def only(self, msgid: int) -> list[bool]:
+        """Per link: it brought frames, every one of them `msgid`."""
+        if self.table is not None:
+            hits = np.concatenate([[0], np.cumsum(self.table.msgid == msgid)]).tolist()
+        out = []
+        for k, rows in enumerate(self._rows):
+            if rows is None:
+                frames = self._parsed[k]
+                out.append(bool(frames) and all(f.msgid == msgid for _, f in frames))
+            else:
+                out.append(rows.stop > rows.start and hits[rows.stop] - hits[rows.start] == rows.stop - rows.start)
+        return out
+
+    def columns(self, links: list[int]) -> dict[str, np.ndarray]:
+        """The fields of the frames of `links` (in that order, each link's in arrival
+        order), all of one message with a batched layout, as columns: straight from the
+        table when it holds them all, else `decode_rows` of their frames."""
+        if all(self._rows[k] is not None for k in links):
+            starts = np.array([self._rows[k].start for k in links], dtype=np.intp)
+            sizes = np.array([self._rows[k].stop - self._rows[k].start for k in links], dtype=np.intp)
+            ends = np.cumsum(sizes)
+            rows = np.repeat(starts - (ends - sizes), sizes) + np.arange(int(ends[-1]) if len(ends) else 0)
+            return self.table.columns(rows)
+        return decode_rows([f for k in links for _, f in self.frames(k)])
 
     def parsed(self, k: int) -> list[tuple[PeerId, Frame]]:
         """Link `k`'s frames that are not in `table_rows` (all of them for a link its parsers

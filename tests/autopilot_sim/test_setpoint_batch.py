@@ -1,7 +1,7 @@
 """The fleet's batched setpoint path gives every boat exactly what message-by-message handling
 gives: targets, timers, counters and every byte sent back, whatever mix of setpoints (of any
 mask, frame, address and value) and other messages arrives, on one link or two, in any mode,
-with or without a position fix."""
+with or without a position fix, its links read by their parsers or split in one frame table."""
 
 from __future__ import annotations
 
@@ -26,13 +26,15 @@ class MessageByMessage(SitlHost):
     """The reference: every frame through `RoverAutopilot.receive`, none batched."""
 
     @staticmethod
-    def _take_setpoints(heard, now_us):
+    def _take_setpoints(heard, reads, now_us):
         return heard
 
 
-def _rig(host_cls, second_link: bool):
+def _rig(host_cls, second_link: bool, table: bool = False):
     boats = tuple(BoatConfig(north_m=20.0 * i, east_m=0.0) for i in range(N_BOATS))
     host = host_cls(FleetConfig(boats=boats), seed=3, clock=LockstepClock(), base_port=None)
+    if table:  # every tick's links split in one frame table, however few
+        host.table_min_chunks = 0
     ends = []
     for i in range(N_BOATS):
         for channel in range(2 if second_link and i == 1 else 1):
@@ -79,9 +81,9 @@ def _state(host, ends):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(_tick, min_size=1, max_size=12), st.booleans())
-def test_batched_setpoints_leave_every_boat_as_message_by_message_handling(ticks, second_link):
-    rigs = [_rig(SitlHost, second_link), _rig(MessageByMessage, second_link)]
+@given(st.lists(_tick, min_size=1, max_size=12), st.booleans(), st.booleans())
+def test_batched_setpoints_leave_every_boat_as_message_by_message_handling(ticks, second_link, table):
+    rigs = [_rig(SitlHost, second_link, table), _rig(MessageByMessage, second_link)]
     encoders = [[MavlinkEncoder(255, 190) for _ in rig[1]] for rig in rigs]
     for host, ends in rigs:  # every boat in GUIDED and armed, but one boat (index 3) left in HOLD
         for k, e in enumerate(ends):

@@ -74,6 +74,13 @@ def test_read_links_gives_every_link_what_its_own_poll_gives(rounds, as_table):
         want = [link.poll() for link in polled]
         reads = read_links(batched, min_chunks=0 if as_table else 10**9)
         assert [reads.frames(k) for k in range(4)] == want
+        assert reads.counts() == [len(w) for w in want]
+        for msgid in (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
+            assert reads.only(msgid) == [bool(w) and all(f.msgid == msgid for _, f in w) for w in want]
+        of_gpi = [k for k, w in enumerate(want) if w and all(f.msgid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT for _, f in w)]
+        if of_gpi:
+            got, ref = reads.columns(of_gpi[::-1]), decode_rows([f for k in of_gpi[::-1] for _, f in want[k]])
+            assert all(np.array_equal(got[name], ref[name]) for name in ref)
         # the table's rows are the frames of the links it read, link by link; the rest were parsed
         table_frames = [] if reads.table is None else reads.table.frames(reads.table_rows)
         assert table_frames == [f for k in range(4) if not reads.parsed(k) for _, f in reads.frames(k)]
