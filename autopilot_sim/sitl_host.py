@@ -251,6 +251,8 @@ class SitlHost(TickLoop):
         heard nothing else this tick (on any of their links, in link order), decoded
         straight from the tick's frame table where it holds them; what is left goes message
         by message."""
+        if not heard:
+            return heard
         links_of: dict[int, tuple[RoverAutopilot, list[int]]] = {}  # boat index -> (boat, its links heard)
         for k, _, _, boat in heard:
             entry = links_of.get(boat.index)

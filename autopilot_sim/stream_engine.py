@@ -38,6 +38,10 @@ class StreamEngine:
     streamed) and `next_any_us` (each row's soonest due time), advanced for all due ports in
     a few array operations per tick."""
 
+    #: From this many ports due in a tick, their chunks are laid end to end in one buffer;
+    #: below it numpy's fixed cost per step outweighs joining a few frames per port.
+    laid_end_to_end_min_ports = 64
+
     def __init__(self) -> None:
         self.entries: list[tuple[RoverAutopilot, Port]] = []
         width = len(telemetry.STREAMED)
@@ -95,7 +99,9 @@ class StreamEngine:
         self.due_us[sel] = t
         self.next_any_us[sel] = np.where(on, t, NEVER_US).min(axis=1)
         rows_all = [entries[s] for s in slots]
-        tick = _TickSeq([port for _, port in rows_all])
+        links = [port.link for _, port in rows_all]
+        laid = len(slots) >= self.laid_end_to_end_min_ports and all(link.never_backed_up for link in links)
+        tick = _TickSeq([port for _, port in rows_all], laid)
         built: list[tuple[int, np.ndarray, FrameBlock | list[bytes | None]]] = []  # (msgid, positions, frames)
         streamed = telemetry.STREAMED
         stopped = False  # a boat stopped this tick (a message it could not build): its frames stay home
@@ -118,9 +124,7 @@ class StreamEngine:
                         stopped = True
                 built.append((msgid, pos, frames))
         tick.settle(range(len(slots)))
-        links = [port.link for _, port in rows_all]
-        if not stopped and all(isinstance(f, FrameBlock) for _, _, f in built) \
-                and all(link.never_backed_up for link in links):
+        if laid and not stopped and all(isinstance(f, FrameBlock) for _, _, f in built):
             _send_laid_end_to_end(links, built)
             return
         chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
@@ -172,10 +176,11 @@ class StreamEngine:
     def _encode(msgid: int, pos: np.ndarray, tick: _TickSeq, columns: dict | None,
                 messages: list | None) -> FrameBlock | list[bytes]:
         """Frames of one message for the due ports at `pos`, each with its next sequence
-        number: unsigned ports in one batch (a block, when all are), signed ones (and
-        messages with no batched layout) each through its encoder."""
+        number: unsigned ports in one batch (a block, when all are and the tick is laid end
+        to end), signed ones (and messages with no batched layout) each through its
+        encoder."""
         seq = tick.seq(pos)
-        if columns is not None and not tick.signed[pos].any():
+        if tick.blocks and columns is not None and not tick.signed[pos].any():
             tick.sent[pos] += 1
             return FrameBlock.encode(msgid, columns, seq, tick.sysid[pos], tick.compid[pos])
         frames: list[bytes | None] = [None] * len(pos)
@@ -238,7 +243,9 @@ class _TickSeq:
     sequence numbers back (at the tick's end, or before a stopped boat sends its report);
     `resume` reads them again after."""
 
-    def __init__(self, ports: list[Port]) -> None:
+    def __init__(self, ports: list[Port], blocks: bool) -> None:
+        #: Whether messages encoded in one batch come as a `FrameBlock` (to be laid end to end).
+        self.blocks = blocks
         encs = [p.encoder for p in ports]
         n = len(encs)
         self.encoders = encs

@@ -113,7 +113,18 @@ def encode_rows(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: 
                 compid: np.ndarray | int) -> list[bytes]:
     """Unsigned MAVLink 2 frames of message `msgid`, one per row: `columns` maps every field
     name to an array (or a scalar for all rows); `seq`, `sysid`, `compid` per row."""
-    return FrameBlock.encode(msgid, columns, seq, sysid, compid).frames()
+    frame, ends, extra = _unchecked(msgid, columns, seq, sysid, compid)
+    width = frame.shape[1]
+    if len(ends) >= VECTOR_CRC_MIN_ROWS:
+        blob = _checked(frame, ends, extra).tobytes()
+        return [blob[i * width:i * width + e + 2] for i, e in enumerate(ends.tolist())]
+    blob = memoryview(frame.tobytes())
+    extra_byte = bytes((extra,))
+    out = []
+    for i, e in enumerate(ends.tolist()):
+        body = blob[i * width:i * width + e]
+        out.append(body.tobytes() + _crc16(extra_byte, _crc16(body[1:])).to_bytes(2, "little"))
+    return out
 
 
 @dataclass(frozen=True)
@@ -135,40 +146,53 @@ class FrameBlock:
     def encode(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: np.ndarray,
                compid: np.ndarray | int) -> FrameBlock:
         """The unsigned MAVLink 2 frames of `encode_rows`, as a block."""
-        layout = batch_layout(msgid)
-        if layout is None:
-            raise ValueError(f"message {msgid} has array or string fields: no batched layout")
-        rows = len(seq)
-        payload = np.zeros(rows, dtype=layout.dtype)
-        for name in layout.field_names:
-            payload[name] = columns[name]
-        raw = payload.view(np.uint8).reshape(rows, layout.dtype.itemsize)
-        nonzero = raw != 0
-        last = layout.dtype.itemsize - np.argmax(nonzero[:, ::-1], axis=1)
-        plen = np.where(nonzero.any(axis=1), last, 1).astype(np.intp)
-        frame = np.zeros((rows, HEADER_LEN_V2 + layout.dtype.itemsize + 2), dtype=np.uint8)
-        frame[:, 0] = MAGIC_V2
-        frame[:, 1] = plen
-        frame[:, 4] = seq
-        frame[:, 5] = sysid
-        frame[:, 6] = compid
-        frame[:, 7] = msgid & 0xFF
-        frame[:, 8] = (msgid >> 8) & 0xFF
-        frame[:, 9] = msgid >> 16
-        frame[:, HEADER_LEN_V2:HEADER_LEN_V2 + layout.dtype.itemsize] = raw
-        ends = HEADER_LEN_V2 + plen
-        if rows < VECTOR_CRC_MIN_ROWS:
-            width = frame.shape[1]
-            blob = memoryview(frame.tobytes())
-            extra = bytes((layout.crc_extra,))
-            crc = np.array([_crc16(extra, _crc16(blob[i * width + 1:i * width + e]))
-                            for i, e in enumerate(ends.tolist())], dtype=np.int64)
-        else:
-            crc = crc_x25_rows(frame[:, 1:], plen + HEADER_LEN_V2 - 1, layout.crc_extra)
-        r = np.arange(rows)
-        frame[r, ends] = crc & 0xFF
-        frame[r, ends + 1] = crc >> 8
-        return FrameBlock(frame, ends + 2)
+        frame, ends, extra = _unchecked(msgid, columns, seq, sysid, compid)
+        return FrameBlock(_checked(frame, ends, extra), ends + 2)
+
+
+def _unchecked(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: np.ndarray,
+               compid: np.ndarray | int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The frames of `encode_rows` without their CRC, a row each (a row as wide as the
+    longest frame), each row's end of payload, and the message's CRC_EXTRA."""
+    layout = batch_layout(msgid)
+    if layout is None:
+        raise ValueError(f"message {msgid} has array or string fields: no batched layout")
+    rows = len(seq)
+    payload = np.zeros(rows, dtype=layout.dtype)
+    for name in layout.field_names:
+        payload[name] = columns[name]
+    raw = payload.view(np.uint8).reshape(rows, layout.dtype.itemsize)
+    nonzero = raw != 0
+    last = layout.dtype.itemsize - np.argmax(nonzero[:, ::-1], axis=1)
+    plen = np.where(nonzero.any(axis=1), last, 1).astype(np.intp)
+    frame = np.zeros((rows, HEADER_LEN_V2 + layout.dtype.itemsize + 2), dtype=np.uint8)
+    frame[:, 0] = MAGIC_V2
+    frame[:, 1] = plen
+    frame[:, 4] = seq
+    frame[:, 5] = sysid
+    frame[:, 6] = compid
+    frame[:, 7] = msgid & 0xFF
+    frame[:, 8] = (msgid >> 8) & 0xFF
+    frame[:, 9] = msgid >> 16
+    frame[:, HEADER_LEN_V2:HEADER_LEN_V2 + layout.dtype.itemsize] = raw
+    return frame, HEADER_LEN_V2 + plen, layout.crc_extra
+
+
+def _checked(frame: np.ndarray, ends: np.ndarray, extra: int) -> np.ndarray:
+    """`frame` (from `_unchecked`) with each row's CRC written after its payload: vectorised
+    for `VECTOR_CRC_MIN_ROWS` rows and more, one C call a row below."""
+    rows, width = frame.shape
+    if rows >= VECTOR_CRC_MIN_ROWS:
+        crc = crc_x25_rows(frame[:, 1:], ends - 1, extra).astype(np.int64)
+    else:
+        blob = memoryview(frame.tobytes())
+        extra_byte = bytes((extra,))
+        crc = np.array([_crc16(extra_byte, _crc16(blob[i * width + 1:i * width + e]))
+                        for i, e in enumerate(ends.tolist())], dtype=np.int64)
+    r = np.arange(rows)
+    frame[r, ends] = crc & 0xFF
+    frame[r, ends + 1] = crc >> 8
+    return frame
 
 
 def decode_rows(frames: list) -> dict[str, np.ndarray]:

@@ -175,8 +175,11 @@ def plain_velocity_rows(columns: dict[str, np.ndarray]) -> np.ndarray:
     position estimate, `_on_local_ned` makes each a heading-and-speed target and nothing
     else (no reply, no count): `velocity_courses`."""
     mask = columns["type_mask"].astype(np.int64)
-    return (((mask & (VELOCITY_ONLY | VEL_IGNORE)) == VELOCITY_ONLY)
-            & np.isin(columns["coordinate_frame"], UNTURNED_FRAMES)
+    frame = columns["coordinate_frame"]
+    unturned = frame == UNTURNED_FRAMES[0]
+    for other in UNTURNED_FRAMES[1:]:  # a compare each: np.isin costs tens of microseconds
+        unturned |= frame == other
+    return (((mask & (VELOCITY_ONLY | VEL_IGNORE)) == VELOCITY_ONLY) & unturned
             & np.isfinite(columns["vx"]) & np.isfinite(columns["vy"]))
 
 

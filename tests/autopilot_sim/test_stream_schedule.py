@@ -30,14 +30,16 @@ event = st.one_of(
 
 
 class Rig:
-    """Three boats, the third signing its frames if `signed` (with none signing, every tick
-    is laid end to end in one buffer; with one, a tick where it sends goes frame by frame);
-    the first on two links (channels 0 and 1): four ports."""
+    """Three boats, the third signing its frames if `signed`; the first on two links
+    (channels 0 and 1): four ports. Its telemetry is laid end to end in one buffer at every
+    tick where none of the due ports signs (the threshold in ports lowered to one); with a
+    signing port due, a tick goes frame by frame."""
 
     def __init__(self, signed: bool) -> None:
         self.signed = signed
         boats = (BoatConfig(), BoatConfig(), BoatConfig(signing_key_hex="42" * 32 if signed else ""))
         self.host = SitlHost(FleetConfig(boats=boats), seed=3, clock=LockstepClock(), base_port=None)
+        self.host.streams.laid_end_to_end_min_ports = 1
         self.clients = []
         for index, channel in ((0, 0), (1, 0), (2, 0), (0, 1)):
             boat_end, client_end = InProcessTransport.pair()
