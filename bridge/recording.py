@@ -68,6 +68,12 @@ class TlogWriter:
         self._f.write(TLOG_STAMP.pack(unix_us) + data)
         self.frames += 1
 
+    def write_many(self, unix_us: int, frames: list[bytes]) -> None:
+        """Frames received at one time, in order: one write for all."""
+        stamp = TLOG_STAMP.pack(unix_us)
+        self._f.write(b"".join(stamp + f for f in frames))
+        self.frames += len(frames)
+
     def close(self) -> None:
         if self._f.closed:
             return
@@ -134,9 +140,7 @@ class RecordingLink:
     def poll(self) -> list[tuple[PeerId, Frame]]:
         got = self.link.poll()
         if got:
-            now = self._unix_us()
-            for _peer, frame in got:
-                self.log.write(now, frame.raw)
+            self.log.write_many(self._unix_us(), [frame.raw for _peer, frame in got])
         return got
 
     def close(self) -> None:

@@ -49,3 +49,36 @@ def test_only_a_temporary_log_is_salvaged(tmp_path):
     (tmp_path / "boat1.tlog").write_bytes(b"")
     with pytest.raises(ValueError, match="not a temporary log"):
         salvage_tlog(tmp_path / "boat1.tlog")
+
+
+def test_a_recording_link_logs_each_frame_it_hears_and_sends_with_its_time(tmp_path):
+    from bridge.mavlink_link import MavlinkLink
+    from bridge.recording import RecordingLink, TlogWriter
+    from bridge.transport import InProcessTransport
+
+    boat, gcs = InProcessTransport.pair()
+    clock = {"us": 1_700_000_000_000_000}
+    link = RecordingLink(MavlinkLink(gcs), TlogWriter(tmp_path / "boat1.tlog"), lambda: clock["us"])
+    frames = _frames(5, signed=False)
+    boat.send(b"".join(frames[:3]))  # three frames heard in one poll, at one time
+    assert [f.raw for _, f in link.poll()] == frames[:3]
+    clock["us"] += 20_000
+    link.send(frames[3])
+    clock["us"] += 20_000
+    boat.send(frames[4])
+    link.poll()
+    link.close()
+    data = (tmp_path / "boat1.tlog").read_bytes()
+    stamps, at = [], 0
+    for f in frames:
+        stamps.append(TLOG_STAMP.unpack_from(data, at)[0])
+        assert data[at + TLOG_STAMP.size:at + TLOG_STAMP.size + len(f)] == f
+        at += TLOG_STAMP.size + len(f)
+    assert at == len(data) and link.log.frames == 5
+    t0 = 1_700_000_000_000_000
+    assert stamps == [t0, t0, t0, t0 + 20_000, t0 + 40_000]
+    back = mavutil.mavlink_connection(str(tmp_path / "boat1.tlog"))
+    got = []
+    while (m := back.recv_match()) is not None:
+        got.append(m.value)
+    assert got == [0.0, 1.0, 2.0, 3.0, 4.0]
