@@ -108,12 +108,15 @@ class Sensors:
             self.cov = np.diag([cfg.range_sigma_m ** 2, math.radians(cfg.bearing_sigma_deg) ** 2])
         self._sigma = np.sqrt(np.diag(self.cov))
 
-    def pd(self, i: int, range_m: np.ndarray) -> np.ndarray:
-        """Probability that boat i detects a target at `range_m` (0 beyond its radius)."""
+    def pd(self, i: int, range_m: float) -> float:
+        """Probability that boat i detects a target at `range_m` (0 beyond its radius, or for
+        a range that is no number). Python floats: it is asked once per boat and target in
+        range, every scan, where numpy's fixed cost per call would dominate."""
         c = self.cfg
-        r = np.asarray(range_m, dtype=float)
-        p = c.pd_at_zero_range + (c.pd_at_radius - c.pd_at_zero_range) * r / self.radius_m[i]
-        return np.where(r <= self.radius_m[i], p, 0.0)
+        radius = float(self.radius_m[i])
+        if not range_m <= radius:
+            return 0.0
+        return c.pd_at_zero_range + (c.pd_at_radius - c.pd_at_zero_range) * range_m / radius
 
     def _pair(self, i: int, j: int) -> np.random.Generator:
         key = (i, j)
@@ -160,7 +163,7 @@ class Sensors:
                  reported_ne: np.ndarray) -> np.ndarray | None:
         r = self._pair(i, j)
         u, n1, n2 = r.random(), r.normal(), r.normal()
-        if u >= float(self.pd(i, range_m)):
+        if u >= self.pd(i, float(range_m)):
             return None
         if self.model == MeasurementModel.POSITION_NE:
             return reported_ne + rel_ne + self._sigma * np.array([n1, n2])
