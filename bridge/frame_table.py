@@ -5,8 +5,9 @@ link. A `FrameParser` per link spends Python on every frame; here the chunks of 
 joined and walked together:
 
 - frame by frame in lock-step across the chunks (one numpy step per frame position, so a
-  chunk of three frames takes three), each header checked as the parser checks it: the
-  MAVLink 2 start marker, flags, a length that fits, an id the dialect knows;
+  chunk of three frames takes three, and one of more than `MAX_FRAMES_PER_CHUNK` is left to
+  its parser), each header checked as the parser checks it: the MAVLink 2 start marker,
+  flags, a length that fits, an id the dialect knows;
 - the CRC-16/MCRF4XX of every frame with its CRC_EXTRA, over all frames at once
   (`crc_x25_rows`), one C call a frame for the rare frames longer than `VECTOR_CRC_MAX_BYTES`.
 
@@ -39,6 +40,10 @@ from bridge.mavlink_codec import (
 #: Frames of up to this many checked bytes (header after the marker, payload, CRC_EXTRA) get
 #: the vectorised CRC; longer ones (parameter lists, FTP, text) one fastcrc call each.
 VECTOR_CRC_MAX_BYTES = 64
+#: A chunk of more frames than this is left to its parser: the walk takes one step per frame
+#: position, so a burst (a parameter list, a flood) in one chunk would cost a numpy step a
+#: frame here, several times a parser's cost.
+MAX_FRAMES_PER_CHUNK = 16
 #: Bytes past the joined chunks, so header and payload reads never run off the end.
 _PAD = bytes(HEADER_LEN_V2 + 256 + 2)
 _MAX_ID = max(MESSAGE_CLASSES)
@@ -66,7 +71,9 @@ class FrameTable:
         owner = np.flatnonzero(whole)
         pos = (ends - sizes)[owner]
         starts, owners, totals = [], [], []
-        while pos.size:  # the k-th frame of every chunk still going, at once
+        for _ in range(MAX_FRAMES_PER_CHUNK):  # the k-th frame of every chunk still going, at once
+            if not pos.size:
+                break
             plen = buf[pos + 1].astype(np.int64)
             flags = buf[pos + 2]
             total = HEADER_LEN_V2 + 2 + plen + np.where(flags == IFLAG_SIGNED, SIGNATURE_LEN, 0)
@@ -80,6 +87,7 @@ class FrameTable:
             pos = pos + total
             going = pos < ends[owner]
             pos, owner = pos[going], owner[going]
+        whole[owner] = False  # chunks of more frames than that: left to their parsers
         start = np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)
         chunk = np.concatenate(owners) if owners else np.zeros(0, dtype=np.int64)
         length = np.concatenate(totals) if totals else np.zeros(0, dtype=np.int64)

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.frame_table import FrameTable
+from bridge.frame_table import MAX_FRAMES_PER_CHUNK, FrameTable
 from bridge.mavlink_batch import batch_layout, decode_rows
 from bridge.mavlink_codec import FrameParser, MavlinkEncoder, SigningKey
 from bridge.mavlink_link import MavlinkLink, read_links
@@ -106,6 +106,12 @@ def test_links_of_whole_chunks_are_read_from_the_table_and_the_rest_by_their_par
     reads = read_links(links, min_chunks=0)  # a parser holding bytes reads its link's next chunk
     assert [len(reads.parsed(k)) for k in range(3)] == [0, 1, 0] and len(reads.table_rows) == 4
     assert read_links(links, min_chunks=0).frames(0) == []  # nothing new: idle
+    burst = [enc.encode(_MESSAGES[3]) for _ in range(MAX_FRAMES_PER_CHUNK + 1)]
+    pairs[0][0].send(b"".join(burst))  # more frames than the table walks: its parser reads them
+    pairs[2][0].send(telemetry)
+    reads = read_links(links, min_chunks=0)
+    assert [len(reads.parsed(k)) for k in range(3)] == [len(burst), 0, 0]
+    assert [f.raw for _, f in reads.frames(0)] == burst
 
 
 @settings(max_examples=60, deadline=None)
