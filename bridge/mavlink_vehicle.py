@@ -32,7 +32,7 @@ from bridge.config import bounds
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import decode_rows
 from bridge.mavlink_codec import MavlinkEncoder, decode, frame_source
-from bridge.mavlink_link import MavlinkLink
+from bridge.mavlink_link import TABLE_MIN_CHUNKS, MavlinkLink, read_links
 
 log = logging.getLogger("usv_swarm.gcs")
 
@@ -347,12 +347,13 @@ class GcsLink:
         self.link.close()
 
 
-def step_links(links: list[GcsLink], now_us: int) -> None:
+def step_links(links: list[GcsLink], now_us: int, table_min_chunks: int = TABLE_MIN_CHUNKS) -> None:
     """Step the links of one planner at `now_us`, each as `GcsLink.step` would, with what
-    they all received this tick read first: the position reports (most of the traffic) of
-    every link decoded in one batch and placed in the fleet frame in one call per plane, then
+    they all received this tick read first (`read_links`: many links split in one frame
+    table): the position reports (most of the traffic) of every link decoded in one batch and placed in the fleet frame in one call per plane, then
     each link's frames handled in arrival order, its heartbeat and its vehicles stepped."""
-    received = [[f for _peer, f in link.link.poll() if f.msgid in HANDLED] for link in links]
+    reads = read_links([link.link for link in links], table_min_chunks)  # many links: one frame table
+    received = [[f for _peer, f in reads.frames(k) if f.msgid in HANDLED] for k in range(len(links))]
     positions = [(k, f) for k, frames in enumerate(received) for f in frames if f.msgid == GLOBAL_POSITION_INT]
     reports: list = []
     if positions:

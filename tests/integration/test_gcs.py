@@ -13,7 +13,7 @@ from autopilot_sim.sitl_host import SERIAL0, SitlHost
 from bridge.clock import LockstepClock
 from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_codec import FrameParser, MavlinkEncoder, decode
-from bridge.mavlink_link import MavlinkLink
+from bridge.mavlink_link import TABLE_MIN_CHUNKS, MavlinkLink
 from bridge.mavlink_vehicle import (
     DEFAULT_GCS,
     GUIDED,
@@ -232,10 +232,12 @@ def test_a_dead_boats_next_heartbeat_is_looked_for_in_what_its_radio_has_in_flig
     assert plain.heartbeat_by_us(1, 300_000) is None  # heard the tick it is sent
 
 
-def test_links_stepped_together_see_what_each_sees_stepped_alone():
+@pytest.mark.parametrize("table", [False, True])
+def test_links_stepped_together_see_what_each_sees_stepped_alone(table):
     """`step_links` reads every link first and decodes all position reports in one batch
     (placed per plane): each vehicle ends each tick as it would with its link stepped alone,
-    here with the third link in a frame of its own origin."""
+    here with the third link in a frame of its own origin; with `table`, every tick's links
+    are split in one frame table, however few."""
     other = LocalTangentPlane(-35.30, 149.20)
 
     def rig():
@@ -248,7 +250,7 @@ def test_links_stepped_together_see_what_each_sees_stepped_alone():
     alone_host, alone = rig()
     together_host, together = rig()
     alone_host.tick_hooks.append(lambda now: [g.step(now) for g in alone])
-    together_host.tick_hooks.append(lambda now: step_links(together, now))
+    together_host.tick_hooks.append(lambda now: step_links(together, now, 0 if table else TABLE_MIN_CHUNKS))
 
     def state(links):
         return [(s, v.north_m, v.east_m, v.vn_mps, v.ve_mps, v.heading_rad, v.position_us, v.mode, v.armed,
