@@ -243,12 +243,15 @@ _NO_ROWS = np.zeros(0, dtype=np.intp)
 
 
 def read_links(links: list, min_chunks: int = TABLE_MIN_CHUNKS) -> LinkReads:
-    """`poll` of every link of `links` at once, with the same frames and counts. When they
-    bring `min_chunks` chunks or more, they are split in one `FrameTable`, and a link whose
+    """`poll` of every link of `links` at once, with the same frames and counts. When there
+    are `min_chunks` links or more and they bring that many chunks, they are split in one
+    `FrameTable`, and a link whose
     chunks are all whole there and whose parsers hold nothing takes its frames from it; any
     other link (a chunk the table cannot take whole, a parser holding the start of a frame,
     staged frames, a peer gone) is read by its parsers, as `poll` reads it. Links that are
     not a `MavlinkLink` (a recording wrapper) are polled."""
+    if len(links) < min_chunks:  # too few to fill a table: each link polled, at no extra cost
+        return LinkReads(None, [None] * len(links), [], [link.poll() for link in links], _NO_ROWS)
     polled: list[list[tuple[PeerId, bytes]] | None] = []
     for link in links:
         if type(link) is not MavlinkLink or link._staged:
