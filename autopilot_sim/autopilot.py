@@ -23,7 +23,7 @@ from autopilot_sim.battery import UNKNOWN_CAPACITY_MAH
 from autopilot_sim.control import TargetKind
 from autopilot_sim.fleet import Fleet
 from autopilot_sim.mission import Mission
-from autopilot_sim.modes import POSITION_MODES, SUPPORTED_MODES, RoverMode
+from autopilot_sim.modes import AUTOPILOT_MODES, POSITION_MODES, SUPPORTED_MODES, RoverMode
 from autopilot_sim.params import SIM_HULL_PARAMS, ParamTable, build_specs
 from autopilot_sim.port import Port
 from autopilot_sim.scenario import BoatConfig, FleetConfig
@@ -381,6 +381,8 @@ class RoverAutopilot:
         self.mode = mode
         self.guided_attitude_target = False
         self.nav_speed_mps = None
+        if mode in AUTOPILOT_MODES and mode != RoverMode.AUTO:  # `Mode::init_reversed_flag`: AUTO resumes its
+            self.set_reversed(False)                          # mission (MIS_RESTART 0) and keeps it
         self.apply_params()
         if mode in (RoverMode.MANUAL, RoverMode.HOLD):
             self._set_target(TargetKind.MOTORS_OFF)
@@ -441,10 +443,11 @@ class RoverAutopilot:
         self.fleet.ctl.speed_max_mps[self.index] = speed_mps
 
     def set_reversed(self, reversed_: bool) -> None:
-        """`Mode::set_reversed`: every mode's waypoint navigation (`AR_WPNav`) backs up, stern
-        first, or drives ahead again; a setting of the navigator, so it outlives mode changes
-        and lasts until the next or a boot. Velocity, heading and loiter targets are not
-        waypoint navigation and do not change."""
+        """`Mode::set_reversed`: waypoint navigation (`AR_WPNav`) backs up, stern first, or
+        drives ahead again. A setting of the navigator: entering an autopilot mode clears it
+        (`Mode::init_reversed_flag`), but for AUTO, which resumes its mission and keeps it;
+        MANUAL and HOLD keep it; a boot clears it. Velocity, heading and loiter targets are
+        not waypoint navigation and do not change."""
         self.fleet.ctl.reversed[self.index] = reversed_
 
     # GUIDED targets from the GCS, as `ModeGuided::set_desired_*`: a heading or turn rate with

@@ -72,7 +72,7 @@ class FleetController:
         self.speed_slewed_mps = np.zeros(n)
         self.speed_integral = np.zeros(n)
         self.arrived = np.zeros(n, dtype=bool)
-        #: Waypoint navigation drives backwards (DO_SET_REVERSE), until a boot or the next one.
+        #: Waypoint navigation drives backwards (DO_SET_REVERSE; `RoverAutopilot.set_reversed`).
         self.reversed = np.zeros(n, dtype=bool)
 
     def _turn_rate_for(self, error_rad: np.ndarray) -> np.ndarray:

@@ -250,7 +250,8 @@ def ekf_status_report(b: RoverAutopilot, now_us: int):
 def nav_controller_output(b: RoverAutopilot, now_us: int):
     """`GCS_MAVLINK_Rover::send_nav_controller_output`, sent only in the autopilot modes:
     nav_bearing = the heading the controller steers to, target_bearing = bearing to the
-    destination (deg, 0..359 as `AR_WPNav` wraps them), wp_dist (m), aspd_error = target speed
+    destination (deg, 0..359 as `AR_WPNav` wraps them; a boat backing to it, DO_SET_REVERSE,
+    reports the bearing for both, its bow pointing the other way), wp_dist (m), aspd_error = target speed
     - speed (m/s), xtrack_error = distance off the leg (m, + right of it); without a
     destination (`ModeGuided::nav_bearing`/`wp_bearing`) a heading target's nav_bearing is
     its heading (-180..180), everything else 0."""

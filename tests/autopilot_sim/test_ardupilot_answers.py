@@ -633,11 +633,16 @@ def test_repeat_servo_toggles_an_output_between_its_pwm_and_trim(rig):
 def test_set_reverse_backs_the_boat_stern_first_to_its_waypoints(rig):
     """DO_SET_REVERSE (`Mode::set_reversed` -> `AR_WPNav::set_reversed`): ACCEPTED in any mode;
     with param1 1 waypoint navigation backs up, the stern towards the point and the speed
-    negative, in every mode that navigates to waypoints, until param1 0 or a boot; velocity
-    setpoints are not waypoint navigation and drive ahead."""
+    negative, until param1 0, a boot or entering an autopilot mode other than AUTO
+    (`Mode::init_reversed_flag`); velocity setpoints are not waypoint navigation and drive
+    ahead."""
     pos = here(rig)
-    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 1).result == M.MAV_RESULT_ACCEPTED  # MANUAL: taken
-    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and arm(rig).result == M.MAV_RESULT_ACCEPTED
+    reversed_ = rig.host.fleet.ctl.reversed
+    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 1).result == M.MAV_RESULT_ACCEPTED  # MANUAL: taken, kept
+    assert bool(reversed_[0])
+    assert set_mode(rig, 15).result == M.MAV_RESULT_ACCEPTED and not reversed_[0]  # entering GUIDED clears it
+    assert arm(rig).result == M.MAV_RESULT_ACCEPTED
+    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 1).result == M.MAV_RESULT_ACCEPTED
     lat = pos.lat + 2000  # about 22 m north
     ack = command_int(rig, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, pos.lon, 0.0)
     assert ack.result == M.MAV_RESULT_ACCEPTED
@@ -657,7 +662,10 @@ def test_set_reverse_backs_the_boat_stern_first_to_its_waypoints(rig):
     for _ in range(30):  # a velocity setpoint drives ahead whatever the navigator's direction
         velocity(rig, 0.0, 1.5)
         rig.host.run_for(0.1)
-    assert dyn.surge_mps[0] > 0.5 and bool(rig.host.fleet.ctl.reversed[0])
+    assert dyn.surge_mps[0] > 0.5 and bool(reversed_[0])
+    assert set_mode(rig, 4).result == M.MAV_RESULT_ACCEPTED and bool(reversed_[0])  # HOLD keeps it
+    assert set_mode(rig, 11).result == M.MAV_RESULT_ACCEPTED and not reversed_[0]  # RTL clears it
+    assert command(rig, M.MAV_CMD_DO_SET_REVERSE, 1).result == M.MAV_RESULT_ACCEPTED
     boat.power_off()
     boat.boot(rig.host.now_us)
-    assert not rig.host.fleet.ctl.reversed[0]  # a boot drives ahead
+    assert not reversed_[0]  # a boot drives ahead

@@ -128,6 +128,9 @@ def test_mission_do_set_reverse_backs_to_the_next_waypoints(rig):
                      "Mission Complete" in texts(rig), 120.0)
     assert min(astern) < -1.0 and max(astern) < 0.3  # all the way astern
     assert [m.seq for m in c.of_type("MISSION_ITEM_REACHED")] == [2]
+    assert set_mode(rig, 4).result == M.MAV_RESULT_ACCEPTED  # HOLD, then AUTO again: it resumes, reversed
+    assert bool(rig.host.fleet.ctl.reversed[0])
+    assert set_mode(rig, 10).result == M.MAV_RESULT_ACCEPTED and bool(rig.host.fleet.ctl.reversed[0])
 
 
 def test_mission_upload_of_fence_is_refused_and_lists_are_empty(rig):
