@@ -51,7 +51,7 @@ OUT_CHANNEL = 1
 class SitlHost(TickLoop):
     """The boats of `cfg`, their links and the loop that drives them."""
 
-    #: From this many chunks in a tick, the links are split in one frame table (`read_links`).
+    #: From this many links and chunks in a tick, they are split in one frame table (`read_links`).
     table_min_chunks = TABLE_MIN_CHUNKS
 
     def __init__(self, cfg: FleetConfig, seed: int, clock: LockstepClock | WallClock,

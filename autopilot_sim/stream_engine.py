@@ -104,7 +104,10 @@ class StreamEngine:
         tick = _TickSeq([port for _, port in rows_all], laid)
         built: list[tuple[int, np.ndarray, FrameBlock | list[bytes | None]]] = []  # (msgid, positions, frames)
         streamed = telemetry.STREAMED
-        stopped = False  # a boat stopped this tick (a message it could not build): its frames stay home
+        #: Ports of boats stopped this tick (a message they could not build), by position: the
+        #: index in `built` of that message. Its frames from then on stay home; those built
+        #: before it go out.
+        stopped_at: dict[int, int] = {}
         for j in np.flatnonzero(hit.any(axis=0)).tolist():
             msgid = streamed[j]
             pos = np.flatnonzero(hit[:, j])
@@ -121,18 +124,19 @@ class StreamEngine:
                         tick.settle(mine)  # what the boat sends while it is stopped follows on
                         on_error(row[0], f"building message {msgid}", exc)
                         tick.resume(mine)
-                        stopped = True
+                        for m in mine:
+                            stopped_at.setdefault(m, len(built))
                 built.append((msgid, pos, frames))
         tick.settle(range(len(slots)))
-        if laid and not stopped and all(isinstance(f, FrameBlock) for _, _, f in built):
+        if laid and not stopped_at and all(isinstance(f, FrameBlock) for _, _, f in built):
             _send_laid_end_to_end(links, built)
             return
         chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
         order: list[int] = []  # positions in the order their first frame came (the send order)
-        for msgid, pos, frames in built:
+        for at, (msgid, pos, frames) in enumerate(built):
             droppable = msgid != telemetry.M.MAVLINK_MSG_ID_HEARTBEAT  # heartbeats always queue
             for k, frame in zip(pos.tolist(), _listed(frames)):
-                if frame is None or (stopped and not rows_all[k][0].transmitting):
+                if frame is None or stopped_at.get(k, at + 1) <= at:
                     continue
                 chunk = chunks[k]
                 if chunk is None:
@@ -181,8 +185,9 @@ class StreamEngine:
         encoder."""
         seq = tick.seq(pos)
         if tick.blocks and columns is not None and not tick.signed[pos].any():
+            block = FrameBlock.encode(msgid, columns, seq, tick.sysid[pos], tick.compid[pos])
             tick.sent[pos] += 1
-            return FrameBlock.encode(msgid, columns, seq, tick.sysid[pos], tick.compid[pos])
+            return block
         frames: list[bytes | None] = [None] * len(pos)
         if columns is not None:
             plain = np.flatnonzero(~tick.signed[pos])
@@ -203,6 +208,7 @@ class StreamEngine:
 
 
 def _listed(frames: FrameBlock | list[bytes | None]) -> list[bytes | None]:
+    """One message's frames as a list, a block's cut into bytes."""
     return frames.frames() if isinstance(frames, FrameBlock) else frames
 
 

@@ -132,6 +132,8 @@ def tracker(case: str, old: dict, new: dict) -> dict:
 def fleet(args) -> dict:
     import bench_sitl_fleet as bf
 
+    if args.sim_s < 1 or args.sim_s != int(args.sim_s):
+        raise SystemExit(f"--sim-s: a whole number of sim seconds, at least 1 (got {args.sim_s:g})")
     benches = {"old": bf.FleetBench(args.boats, bf.packages("old_")), "new": bf.FleetBench(args.boats)}
     times: dict[str, float] = {"old": 0.0, "new": 0.0}
     ticks_per_s = benches["new"].host.cfg.loop_rate_hz

@@ -125,6 +125,8 @@ class FrameTable:
         """The fields of `rows`, all of one message with a batched layout, as columns (row k
         is `rows[k]`): `decode_rows` of their frames, payloads zero-extended past their
         truncation and cut to the layout."""
+        if not len(rows):
+            raise ValueError("no rows to decode: columns need at least one (their message gives the layout)")
         msgid = int(self.msgid[rows[0]])
         layout = batch_layout(msgid)
         if layout is None or not np.all(self.msgid[rows] == msgid):

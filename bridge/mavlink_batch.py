@@ -46,8 +46,9 @@ def _byte_table() -> np.ndarray:
 _T1 = _byte_table()
 _crc16 = fastcrc.crc16.mcrf4xx
 #: From this many rows of one message the numpy CRC beats a C CRC call per row (fastcrc,
-#: pymavlink's own CRC library): about 500 rows of one length on this 2-core machine, against
-#: 250-300 us of numpy steps per length group at 20 rows, where fastcrc takes 21 us.
+#: pymavlink's own CRC library): a numpy step per byte pair costs a few microseconds whatever
+#: the rows, so it pays only for hundreds of them (about 500 measured on this 2-core machine,
+#: where fastcrc takes 21 us for 20 rows).
 VECTOR_CRC_MIN_ROWS = 512
 # Two bytes at once: for a 16-bit register, crc' = T2[crc ^ (b0 | b1 << 8)].
 _w = np.arange(65536, dtype=np.uint32)
@@ -56,7 +57,7 @@ _T2 = ((_step >> 8) ^ _T1[_step & 0xFF]).astype(np.uint32)
 del _w, _step
 
 
-def crc_x25_rows(data: np.ndarray, lengths: np.ndarray, extra) -> np.ndarray:
+def crc_x25_rows(data: np.ndarray, lengths: np.ndarray, extra: int | np.ndarray) -> np.ndarray:
     """CRC-16/MCRF4XX of `data[i, :lengths[i]]` followed by the byte `extra` (one for all
     rows, or one per row), for every row of `data` (uint8, rows x width); the MAVLink frame
     check. Rows are taken longest first, so each numpy step (a byte pair) runs over the rows
@@ -114,17 +115,12 @@ def encode_rows(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: 
     """Unsigned MAVLink 2 frames of message `msgid`, one per row: `columns` maps every field
     name to an array (or a scalar for all rows); `seq`, `sysid`, `compid` per row."""
     frame, ends, extra = _unchecked(msgid, columns, seq, sysid, compid)
-    width = frame.shape[1]
     if len(ends) >= VECTOR_CRC_MIN_ROWS:
-        blob = _checked(frame, ends, extra).tobytes()
-        return [blob[i * width:i * width + e + 2] for i, e in enumerate(ends.tolist())]
+        return FrameBlock(_checked(frame, ends, extra), ends + 2).frames()
+    width = frame.shape[1]  # few rows: each frame cut and its CRC appended, no array steps
     blob = memoryview(frame.tobytes())
-    extra_byte = bytes((extra,))
-    out = []
-    for i, e in enumerate(ends.tolist()):
-        body = blob[i * width:i * width + e]
-        out.append(body.tobytes() + _crc16(extra_byte, _crc16(body[1:])).to_bytes(2, "little"))
-    return out
+    return [blob[i * width:i * width + e].tobytes() + crc.to_bytes(2, "little")
+            for i, (e, crc) in enumerate(zip(ends.tolist(), _row_crcs(blob, width, ends, extra)))]
 
 
 @dataclass(frozen=True)
@@ -138,6 +134,7 @@ class FrameBlock:
     lengths: np.ndarray
 
     def frames(self) -> list[bytes]:
+        """Each row's frame as bytes."""
         blob = self.data.tobytes()
         width = self.data.shape[1]
         return [blob[i * width:i * width + n] for i, n in enumerate(self.lengths.tolist())]
@@ -185,14 +182,18 @@ def _checked(frame: np.ndarray, ends: np.ndarray, extra: int) -> np.ndarray:
     if rows >= VECTOR_CRC_MIN_ROWS:
         crc = crc_x25_rows(frame[:, 1:], ends - 1, extra).astype(np.int64)
     else:
-        blob = memoryview(frame.tobytes())
-        extra_byte = bytes((extra,))
-        crc = np.array([_crc16(extra_byte, _crc16(blob[i * width + 1:i * width + e]))
-                        for i, e in enumerate(ends.tolist())], dtype=np.int64)
+        crc = np.array(_row_crcs(memoryview(frame.tobytes()), width, ends, extra), dtype=np.int64)
     r = np.arange(rows)
     frame[r, ends] = crc & 0xFF
     frame[r, ends + 1] = crc >> 8
     return frame
+
+
+def _row_crcs(blob: memoryview, width: int, ends: np.ndarray, extra: int) -> list[int]:
+    """The frame check of each row of a `_unchecked` matrix's bytes (`width` a row), one C
+    call a row."""
+    extra_byte = bytes((extra,))
+    return [_crc16(extra_byte, _crc16(blob[i * width + 1:i * width + e])) for i, e in enumerate(ends.tolist())]
 
 
 def decode_rows(frames: list) -> dict[str, np.ndarray]:

@@ -195,7 +195,7 @@ class MavlinkEncoder:
         buf = bytearray(_HEADER_V2.pack(MAGIC_V2, plen, IFLAG_SIGNED, 0, self.seq, self.sysid,
                                         self.compid, msgid & 0xFFFF, msgid >> 16))
         buf += payload[:plen]
-        crc = _crc16(bytes(buf[1:]) + bytes((extra,)))
+        crc = _crc16(_EXTRA_BYTE[extra], _crc16(bytes(buf[1:])))
         buf += _CRC.pack(crc)
         self.seq = (self.seq + 1) & 0xFF
         ts = signing.timestamp + 1

@@ -223,8 +223,9 @@ class LinkReads:
 
     def columns(self, links: list[int]) -> dict[str, np.ndarray]:
         """The fields of the frames of `links` (in that order, each link's in arrival
-        order), all of one message with a batched layout, as columns: straight from the
-        table when it holds them all, else `decode_rows` of their frames."""
+        order; at least one frame), all of one message with a batched layout, as columns:
+        straight from the table when it holds them all, else `decode_rows` of their
+        frames."""
         if all(self._rows[k] is not None for k in links):
             starts = np.array([self._rows[k].start for k in links], dtype=np.intp)
             sizes = np.array([self._rows[k].stop - self._rows[k].start for k in links], dtype=np.intp)

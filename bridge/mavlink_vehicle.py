@@ -350,8 +350,9 @@ class GcsLink:
 def step_links(links: list[GcsLink], now_us: int, table_min_chunks: int = TABLE_MIN_CHUNKS) -> None:
     """Step the links of one planner at `now_us`, each as `GcsLink.step` would, with what
     they all received this tick read first (`read_links`: many links split in one frame
-    table): the position reports (most of the traffic) of every link decoded in one batch and placed in the fleet frame in one call per plane, then
-    each link's frames handled in arrival order, its heartbeat and its vehicles stepped."""
+    table): the position reports (most of the traffic) of every link decoded in one batch
+    and placed in the fleet frame in one call per plane, then each link's frames handled in
+    arrival order, its heartbeat and its vehicles stepped."""
     reads = read_links([link.link for link in links], table_min_chunks)  # many links: one frame table
     received = [[f for _peer, f in reads.frames(k) if f.msgid in HANDLED] for k in range(len(links))]
     positions = [(k, f) for k, frames in enumerate(received) for f in frames if f.msgid == GLOBAL_POSITION_INT]

@@ -123,11 +123,12 @@ def test_a_failing_boat_reports_critical_and_stops_while_the_others_go_on(where,
         assert host.failures[1].startswith(f"{doing}: ZeroDivisionError: planted fault")
         crit = [m for m in clients[1].of_type("STATUSTEXT") if m.severity == M.MAV_SEVERITY_CRITICAL]
         assert crit and crit[0].text.startswith("Internal Error: ZeroDivisionError")
-        if where == "telemetry":  # the tick's messages after the one it could not build stay home
-            run_until(host, clients, lambda: False, 0.1)
+        if where == "telemetry":  # the tick's messages after the one it could not build stay home,
+            run_until(host, clients, lambda: False, 0.1)  # those built before it follow its text
             after = clients[1].received[clients[1].received.index(crit[0]) + 1:]
             later = set(telemetry.STREAMED[telemetry.STREAMED.index(M.MAVLINK_MSG_ID_SYSTEM_TIME):])
             assert not [m.get_type() for m in after if m.get_srcSystem() == 2 and m.get_msgId() in later]
+            assert [m for m in after if m.get_srcSystem() == 2 and m.get_msgId() == M.MAVLINK_MSG_ID_HEARTBEAT]
         for c in clients:
             c.clear()
         frames_in = host.links()[1].snapshot().frames_in
