@@ -473,7 +473,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         return all(_covers(latest.get(n, {}), k, now_us, sync) for n in range(len(groups)))
 
     end = RunEnd()
-    k = waits = 0  # ticks stepped, and those that waited for the planners' acknowledgements
+    k = waits = syncs = 0  # ticks stepped, those that waited for the planners' acknowledgements, sync points
     try:
         supervisor.wait(lambda: collect() or len(latest) == len(groups), "the planner processes to start",
                         START_TIMEOUT_S * 2)
@@ -500,6 +500,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             settled = lookahead and boats.settled()
             sync = not (settled and was_settled) or host.now_us >= end_us  # the last tick: every report
             was_settled = settled
+            syncs += sync
             go = {"k": k, "now_us": host.now_us, "published": published, "sync": sync,
                   "frames": {str(s): host.own_link(i).counters.frames_out for i, s in enumerate(boats.sysids)}}
             if ranged:  # range models in the planner processes need where the boats are
@@ -539,7 +540,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         link_recs = [e for r in reports for e in r["links"]] + records(uplink.entries if uplink else [])
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
                                 {"never_ready": [], "links": class_totals(link_recs)},
-                                {"ticks": k, "ticks_waited": waits}, uplink.rows if uplink else None)
+                                {"ticks": k, "ticks_waited": waits, "ticks_synced": syncs}, uplink.rows if uplink else None)
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
         host.close()

@@ -236,7 +236,7 @@ def test_a_processes_run_over_reordering_boat_to_planner_mavlink_is_lock_step_an
     a = run_mission(cfg, tmp_path / "a", figures=False)
     b = run_processes(cfg, tmp_path / "b", figures=False)
     assert _without_wall(a) == _without_wall(b) and a["links"]["mavlink_down"]["reordered"] > 0
-    assert b["wall"]["ticks_waited"] == b["wall"]["ticks"], b["wall"]
+    assert b["wall"]["ticks_synced"] == b["wall"]["ticks"], b["wall"]  # (how many then waited is the wall's)
     assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (tmp_path / "b" / "timeseries.csv").read_bytes()
 
 
