@@ -192,6 +192,7 @@ class LinkReads:
         self._parsed = parsed
         self.table_rows = table_rows
         self._built: list[tuple[PeerId, Frame]] | None = None
+        self._counts: list[int] | None = None
 
     def frames(self, k: int) -> list[tuple[PeerId, Frame]]:
         """Link `k`'s frames, as its `poll` would have returned them (the table's built
@@ -205,8 +206,10 @@ class LinkReads:
         return self._built[rows]
 
     def counts(self) -> list[int]:
-        """How many frames each link brought."""
-        return [len(self._parsed[k]) if rows is None else rows.stop - rows.start for k, rows in enumerate(self._rows)]
+        """How many frames each link brought (counted at the first ask)."""
+        if self._counts is None:
+            self._counts = [len(self._parsed[k]) if r is None else r.stop - r.start for k, r in enumerate(self._rows)]
+        return self._counts
 
     def only(self, msgid: int) -> list[bool]:
         """Per link: it brought frames, every one of them `msgid`."""
@@ -246,11 +249,11 @@ _NO_ROWS = np.zeros(0, dtype=np.intp)
 def read_links(links: list, min_chunks: int = TABLE_MIN_CHUNKS) -> LinkReads:
     """`poll` of every link of `links` at once, with the same frames and counts. When there
     are `min_chunks` links or more and they bring that many chunks, they are split in one
-    `FrameTable`, and a link whose
-    chunks are all whole there and whose parsers hold nothing takes its frames from it; any
-    other link (a chunk the table cannot take whole, a parser holding the start of a frame,
-    staged frames, a peer gone) is read by its parsers, as `poll` reads it. Links that are
-    not a `MavlinkLink` (a recording wrapper) are polled."""
+    `FrameTable`, and a link whose chunks are all whole there and whose parsers hold
+    nothing takes its frames from it; any other link (a chunk the table cannot take whole,
+    a parser holding the start of a frame, staged frames, a peer gone) is read by its
+    parsers, as `poll` reads it. Links that are not a `MavlinkLink` (a recording wrapper)
+    are polled."""
     if len(links) < min_chunks:  # too few to fill a table: each link polled, at no extra cost
         return LinkReads(None, [None] * len(links), [], [link.poll() for link in links], _NO_ROWS)
     polled: list[list[tuple[PeerId, bytes]] | None] = []
@@ -286,13 +289,13 @@ def read_links(links: list, min_chunks: int = TABLE_MIN_CHUNKS) -> LinkReads:
         c0, c1 = c1, c1 + len(chunks)
         parsers = link._parsers
         ok = True
-        for c in range(c0, c1):
+        for c in range(c0, c1):  # plain loops: cheaper here than all()/any() over generators
             parser = parsers.get(peers[c])
             if not whole[c] or (parser is not None and parser.buffered_bytes):
                 ok = False
                 break
         if not ok:
-            parsed[k] = link._read(chunks)
+            parsed[k] = link._read(chunks)  # not all whole, or a parser holds the start of a frame
             continue
         rows[k] = slice(bounds[c0], bounds[c1])
         counters = link.counters

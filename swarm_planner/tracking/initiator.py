@@ -26,7 +26,7 @@ from swarm_planner.tracking.gating import (
     mahalanobis_sq,
     pair_mahalanobis_sq,
 )
-from swarm_planner.tracking.kalman import inverse
+from swarm_planner.tracking.kalman import information_sums, inverse
 from swarm_planner.tracking.measurement import Scan
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -91,11 +91,7 @@ class MOfNInitiator(Initiator):
         if label is None:  # every detection its own track: its fix is the detection
             pos, P_pos = z, R
         else:  # a group's detections fused: information sums
-            Rinv = inverse(R)
-            info = np.zeros((k, 2, 2))
-            vec = np.zeros((k, 2))
-            np.add.at(info, label, Rinv)
-            np.add.at(vec, label, np.einsum("kij,kj->ki", Rinv, z))
+            info, vec = information_sums(k, label, z, R)
             P_pos = inverse(info)
             pos = np.einsum("kij,kj->ki", P_pos, vec)
         x, P, extra = filt.prior(pos, P_pos, self.cfg.initial_speed_sigma_mps)

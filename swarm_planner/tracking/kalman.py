@@ -64,11 +64,7 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
         return x, P
     touched = np.bincount(track_of).nonzero()[0]
     if len(touched) < len(track_of):  # a track with several: fuse them
-        slot = np.searchsorted(touched, track_of)
-        Rinv = inverse(R)
-        info, vec = np.zeros((len(touched), 2, 2)), np.zeros((len(touched), 2))
-        np.add.at(info, slot, Rinv)
-        np.add.at(vec, slot, np.einsum("kij,kj->ki", Rinv, z))
+        info, vec = information_sums(len(touched), np.searchsorted(touched, track_of), z, R)
         R = inverse_2x2(info)[0]
         z, track_of = np.einsum("kij,kj->ki", R, vec), touched
     x, P = x.copy(), P.copy()
@@ -154,9 +150,22 @@ def reduce_mixture(n: int, of: np.ndarray, w: np.ndarray, x: np.ndarray,
     """Moment-matched Gaussian per group: components x (k, d), P (k, d, d) with weights w
     (k,) summing to one within each group `of` (k,) in [0, n):
     mean = sum w x, cov = sum w (P + (x - mean)(x - mean)^T)."""
-    mean = np.zeros((n, x.shape[1]))
-    np.add.at(mean, of, w[:, None] * x)
+    mean = group_sum(n, of, w[:, None] * x)
     dx = x - mean[of]
-    cov = np.zeros((n, x.shape[1], x.shape[1]))
-    np.add.at(cov, of, w[:, None, None] * (P + dx[:, :, None] * dx[:, None, :]))
+    cov = group_sum(n, of, w[:, None, None] * (P + dx[:, :, None] * dx[:, None, :]))
     return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def group_sum(n: int, group: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per group in [0, n), the sum of the rows of `values` (k, ...) whose `group` (k,) it
+    is, from zero (np.add.at: at a scan's sizes cheaper than a bincount, measured)."""
+    out = np.zeros((n, *values.shape[1:]))
+    np.add.at(out, group, values)
+    return out
+
+
+def information_sums(n: int, group: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per group in [0, n), its position measurements z (k, 2), R (k, 2, 2) in information
+    form: sum R_k^-1 (n, 2, 2) and sum R_k^-1 z_k (n, 2)."""
+    Rinv = inverse(R)
+    return group_sum(n, group, Rinv), group_sum(n, group, np.einsum("kij,kj->ki", Rinv, z))
