@@ -32,7 +32,7 @@ from bridge.geodesy import LocalTangentPlane
 from bridge.loop import TickLoop
 from bridge.mavlink_codec import decode
 from bridge.mavlink_link import TABLE_MIN_CHUNKS, LinkReads, MavlinkLink, read_links
-from bridge.net import TcpServerTransport, open_transport
+from bridge.net import TcpClientTransport, TcpReadiness, TcpServerTransport, open_transport
 from bridge.rng import RngStreams
 from bridge.transport import Transport
 
@@ -88,6 +88,8 @@ class SitlHost(TickLoop):
         #: Own links read every tick (sockets, serial), and in-process ones woken by input.
         self._polled: list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]] = []
         self._woken: list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]] = []
+        #: The polled links' bare TCP transports, asked in one system call which have work.
+        self._tcp = TcpReadiness()
         self.streams = StreamEngine()
         self.endpoints: list[tuple[int, str]] = []
         #: Called with the new sim time after every tick's physics and telemetry (world, data
@@ -123,6 +125,8 @@ class SitlHost(TickLoop):
             transport.on_input = lambda: self._woken.append((order, entry))
             self._woken.append((order, entry))
         else:
+            if type(transport) in (TcpServerTransport, TcpClientTransport):
+                self._tcp.add(transport)
             self._polled.append((len(self._own_links), entry))
         return link
 
@@ -170,6 +174,8 @@ class SitlHost(TickLoop):
         if self._woken:  # in attach order, each link once, as a loop over every link would go
             ready = sorted(dict(self._polled + self._woken).items())
             self._woken = []
+        if self._tcp.members:
+            ready = self._with_work(ready)
         # All links read at once; a stopped (or unpowered, or deaf) boat's input is drained and dropped.
         reads = read_links([link for _order, (link, _port, _boat) in ready], self.table_min_chunks)
         counts = reads.counts()
@@ -236,6 +242,14 @@ class SitlHost(TickLoop):
                     self._contain(boat, "sending parameters", exc)
         for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it
             hook(self.now_us)
+
+    def _with_work(self, entries: list) -> list:
+        """The links of `entries` whose poll now would bring or do something: a bare TCP
+        transport only if the kernel holds input for it or it owes a flush (`TcpReadiness`),
+        or its link holds prefetched frames; every other link."""
+        members, due = self._tcp.members, self._tcp.due()
+        return [e for e in entries
+                if (t := e[1][0].transport) not in members or t in due or e[1][0].holds_frames]
 
     def _note_listing(self, boat: RoverAutopilot) -> None:
         if boat.param_protocol.listing:
@@ -307,3 +321,4 @@ class SitlHost(TickLoop):
     def close(self) -> None:
         for link in self.links():
             link.close()
+        self._tcp.close()

@@ -4,7 +4,8 @@ All sockets are non-blocking; `poll()` drains what the kernel holds, except that
 reads at most `recv_budget_bytes` per connection per poll, so one flooding client cannot starve
 the others (fair service). TCP transports ask the kernel once per poll which sockets hold
 input (epoll) and read only those: a poll of an idle link is one system call, not a failed
-accept and a failed read per connection. A TCP peer that goes
+accept and a failed read per connection; a `TcpReadiness` asks it once for many transports,
+so an owner of a link per boat polls only those with work. A TCP peer that goes
 away, or a UDP send refused by the peer's kernel, is counted and dropped, never raised, so a
 vanishing client cannot disturb other links.
 """
@@ -114,6 +115,8 @@ class _TcpBase:
     def __init__(self, recv_budget_bytes: int | None = None) -> None:
         self.counters = TransportCounters()
         self._selector = selectors.DefaultSelector()
+        #: The `TcpReadiness` this transport's sockets are also registered with, if any.
+        self._group: TcpReadiness | None = None
         self._conns: dict[int, _TcpConnection] = {}
         self._next_id = 1
         self._gone: list[int] = []
@@ -129,14 +132,27 @@ class _TcpBase:
         self._next_id += 1
         self._conns[cid] = _TcpConnection(sock)
         self._selector.register(sock, selectors.EVENT_READ, cid)
+        if self._group is not None:
+            self._group.watch(sock, self)
         return cid
 
     def _drop(self, cid: int) -> None:
         conn = self._conns.pop(cid, None)
         if conn is not None:
             self._selector.unregister(conn.sock)
+            if self._group is not None:
+                self._group.unwatch(conn.sock)
             conn.sock.close()
             self._gone.append(cid)
+
+    def _sockets(self) -> list[socket.socket]:
+        """Every socket whose input a poll reads (the listener too, for a server)."""
+        return [c.sock for c in self._conns.values()]
+
+    def owes_poll(self) -> bool:
+        """Whether a poll has work besides input: a send backlog to flush, or a connection
+        gone to report (`TcpReadiness` polls such a transport whatever its sockets say)."""
+        return bool(self._gone) or any(c.backlog for c in self._conns.values())
 
     def _write(self, cid: int, conn: _TcpConnection, data: bytes) -> None:
         if conn.backlog:
@@ -234,6 +250,50 @@ class _TcpBase:
             self._drop(cid)
         self._gone.clear()
         self._selector.close()
+        if self._group is not None:
+            self._group.forget(self)
+
+
+class TcpReadiness:
+    """Which of many TCP transports a poll would find work for, asked of the kernel in one
+    system call (one epoll over all their sockets) instead of one per transport: a SITL host
+    serving a port per boat, or a planner reading a link per boat, polls only the transports
+    with input (data, a hang-up, a new client) or a backlog to flush (`owes_poll`). Skipping
+    the others changes nothing: their poll would have read nothing and done nothing."""
+
+    def __init__(self) -> None:
+        self._selector = selectors.DefaultSelector()
+        self.members: set[_TcpBase] = set()
+
+    def add(self, transport: _TcpBase) -> None:
+        if transport._group is not None:
+            raise ValueError("a TCP transport belongs to one readiness group at most")
+        transport._group = self
+        self.members.add(transport)
+        for sock in transport._sockets():
+            self.watch(sock, transport)
+
+    def watch(self, sock: socket.socket, transport: _TcpBase) -> None:
+        self._selector.register(sock, selectors.EVENT_READ, transport)
+
+    def unwatch(self, sock: socket.socket) -> None:
+        self._selector.unregister(sock)
+
+    def forget(self, transport: _TcpBase) -> None:
+        """A closed transport leaves the group (its sockets already have)."""
+        self.members.discard(transport)
+        transport._group = None
+
+    def due(self) -> set[_TcpBase]:
+        """The members a poll now would find work for."""
+        out = {key.data for key, _ in self._selector.select(0)}
+        for t in self.members:
+            if t.owes_poll():
+                out.add(t)
+        return out
+
+    def close(self) -> None:
+        self._selector.close()
 
 
 class TcpServerTransport(_TcpBase):
@@ -259,6 +319,9 @@ class TcpServerTransport(_TcpBase):
         self._listener.setblocking(False)
         self._selector.register(self._listener, selectors.EVENT_READ, _LISTENER)
         self.local_address = self._listener.getsockname()[:2]
+
+    def _sockets(self) -> list[socket.socket]:
+        return [self._listener, *super()._sockets()]
 
     def poll(self) -> list[tuple[PeerId, bytes]]:
         ready = self._ready()
@@ -292,6 +355,8 @@ class TcpServerTransport(_TcpBase):
         return [self._listener.fileno(), *super().wait_fds()]
 
     def close(self) -> None:
+        if self._group is not None:
+            self._group.unwatch(self._listener)
         super().close()
         self._listener.close()
 

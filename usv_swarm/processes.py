@@ -63,7 +63,7 @@ from bridge.endpoint import parse_endpoint
 from bridge.geodesy import LocalTangentPlane
 from bridge.link_accounting import LINK_CSV, IterationMeter, class_totals, link_rows, records
 from bridge.linkem import EmulatedTransport
-from bridge.net import TcpClientTransport
+from bridge.net import TcpClientTransport, TcpReadiness
 from bridge.pubsub import QoS
 from bridge.recording import salvage_tlog, write_atomic, write_csv
 from bridge.rng import RngStreams
@@ -306,6 +306,10 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     frames and samples, step, and acknowledge with what was sent and the new lookahead when
     the last one is reached or the tick is a sync point (between the two, nothing is sent)."""
     promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)])
+    tcp = TcpReadiness()  # which bare TCP links have input, in one system call per look
+    for t in transports:
+        if type(t) is TcpClientTransport:
+            tcp.add(t)
     while True:
         _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
         if clock.stopped:
@@ -323,8 +327,10 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         _admit(transports, mine, subs, frames, published)
 
         def ready(due=due, expected=expected):
-            for link in links:
-                link.link.prefetch()
+            with_work = tcp.due()
+            for link, t in zip(links, transports):
+                if t not in tcp.members or t in with_work:  # a bare TCP link with nothing is not read
+                    link.link.prefetch()
             for sub in subs:
                 sub.prefetch()
             return (all(_frames_in(lk.link) >= n for lk, n in due)

@@ -125,3 +125,32 @@ def test_parameter_lists_are_paced_per_link_and_every_client_gets_its_whole_list
         for c in clients:
             c.close()
         host.close()
+
+
+def test_the_host_reads_only_the_ports_with_work_and_frames_prefetched_onto_a_link():
+    """Three boats on TCP: a command to boat 2 is answered, also when a lock-step reader
+    has already prefetched it off the socket (its link holds it, the socket is idle)."""
+    host = make_host(count=3)
+    clients = {i: MavClient.tcp(_port(host, i)) for i in (1, 2)}
+    try:
+        run_until(host, clients.values(), lambda: all(c.of_type("HEARTBEAT") for c in clients.values()), 3.0)
+        for prefetch in (False, True):
+            c = clients[1]
+            c.clear()
+            c.send(c.mav.command_long_encode(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            link = host.own_link(1)
+            if prefetch:
+                frames_in = link.counters.frames_in
+                for _ in range(4000):
+                    link.prefetch()
+                    if link.counters.frames_in > frames_in:
+                        break
+                assert link.holds_frames
+            assert run_until(host, [c], lambda c=c: any(a.command == M.MAV_CMD_COMPONENT_ARM_DISARM
+                                                      for a in c.of_type("COMMAND_ACK")), 1.0)
+            assert not link.holds_frames
+        assert not clients[2].of_type("COMMAND_ACK")  # nothing asked of boat 3, nothing answered
+    finally:
+        for c in clients.values():
+            c.close()
+        host.close()

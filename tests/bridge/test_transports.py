@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import socket
+import time
 import tty
 
 import pytest
@@ -11,7 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bridge.endpoint import parse_endpoint
-from bridge.net import SerialTransport, TcpClientTransport, TcpServerTransport, UdpTransport
+from bridge.net import (
+    SerialTransport,
+    TcpClientTransport,
+    TcpReadiness,
+    TcpServerTransport,
+    UdpTransport,
+)
 from bridge.transport import InProcessTransport
 
 
@@ -177,3 +184,73 @@ def test_tcp_client_reports_refused_connection():
     probe.close()
     with pytest.raises(ConnectionError, match=f"127.0.0.1:{port}"):
         TcpClientTransport(parse_endpoint(f"tcp:127.0.0.1:{port}"), timeout_s=1)
+
+
+def _until(cond, rounds: int = 2000) -> bool:
+    """Poll `cond` (sockets on loopback settle within microseconds; bounded, never hangs)."""
+    for _ in range(rounds):
+        if cond():
+            return True
+        time.sleep(0.0005)
+    return False
+
+
+def test_tcp_readiness_names_the_transports_a_poll_would_find_work_for():
+    group = TcpReadiness()
+    servers = [TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0")) for _ in range(3)]
+    for s in servers:
+        group.add(s)
+    assert group.due() == set()  # no client, no input
+    client = socket.create_connection(("127.0.0.1", servers[1].local_address[1]))
+    assert _until(lambda: group.due() == {servers[1]})  # a client waiting to be accepted
+    servers[1].poll()  # accepts it: its connection joins the group
+    assert group.due() == set()
+    client.sendall(b"hello")
+    assert _until(lambda: group.due() == {servers[1]})
+    assert _collect(servers[1], 5) == b"hello"
+    assert group.due() == set()
+    client.close()  # a hang-up is input too: the poll reports the peer gone
+    assert _until(lambda: group.due() == {servers[1]})
+    assert any(d == b"" for _, d in servers[1].poll())
+    assert group.due() == set()
+    servers[2].close()  # a closed transport leaves the group
+    assert servers[2] not in group.members and len(group.members) == 2
+    for s in servers[:2]:
+        s.close()
+    group.close()
+
+
+def test_tcp_readiness_polls_a_transport_owing_a_flush_whatever_its_sockets_say():
+    group = TcpReadiness()
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"), send_buffer_bytes=4096)
+    group.add(server)
+    client = socket.create_connection(("127.0.0.1", server.local_address[1]))
+    client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    assert _until(lambda: server.poll() == [] and server.peers() != ())
+    peer = server.peers()[0]
+    for _ in range(200):  # the client reads nothing: the kernel's buffers fill, then the backlog
+        server.send(bytes(16384), peer)
+        if server.backlog_bytes(peer):
+            break
+    assert server.backlog_bytes(peer) > 0 and server.owes_poll()
+    assert group.due() == {server}  # no input, but its poll must flush
+    client.setblocking(False)
+    for _ in range(20000):  # the client reads at last: polls flush the backlog
+        server.poll()
+        if not server.owes_poll():
+            break
+        try:
+            client.recv(1 << 20)
+        except BlockingIOError:
+            time.sleep(0.0005)
+    assert not server.owes_poll() and group.due() == set()
+    client.close()
+    server.close()
+
+
+def test_a_transport_joins_one_readiness_group_at_most():
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    TcpReadiness().add(server)
+    with pytest.raises(ValueError, match="one readiness group"):
+        TcpReadiness().add(server)
+    server.close()
