@@ -469,11 +469,13 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         supervisor.add(f"planner process {n} ({_whose(own) if cfg.mode == 'per_boat' else 'central'})",
                        p, parent, child)
     latest: dict[int, dict] = {}
+    acks = [0]  # acknowledgements taken so far
 
     def collect():
         for sample in ack_sub.poll():
             n = int(sample.key.rsplit("/", 1)[1])
             latest[n] = json.loads(sample.payload)
+            acks[0] += 1
 
     def covered(k: int, now_us: int, sync: bool) -> bool:
         return all(_covers(latest.get(n, {}), k, now_us, sync) for n in range(len(groups)))
@@ -492,10 +494,13 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         told = 0
         record = RunRecord(boats.recorder.truth_rows, [], [], boats.recorder.rows, [],
                            {s: spec.radius_m for s, spec in boats.specs.items()})
+        awaited = -1  # the acknowledgements whose command frames every link was seen to hold
         while host.now_us < end_us:
             supervisor.check()
-            sent, published_by_planners = _reported(latest)
-            _await_commands(supervisor, host, boats.sysids, sent)
+            if awaited != acks[0]:  # links only gain frames: with no new report, they still hold them
+                awaited = acks[0]
+                sent, published_by_planners = _reported(latest)
+                _await_commands(supervisor, host, boats.sysids, sent)
             host.step()
             if observer is not None and len(boats.recorder.rows) > told:
                 told = len(boats.recorder.rows)
