@@ -88,7 +88,8 @@ class SitlHost(TickLoop):
         #: Own links read every tick (sockets, serial), and in-process ones woken by input.
         self._polled: list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]] = []
         self._woken: list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]] = []
-        #: The polled links' bare TCP transports, asked in one system call which have work.
+        #: The polled links' bare TCP transports, asked in one system call which have work
+        #: (an idle one's poll then costs no system call of its own).
         self._tcp = TcpReadiness()
         self.streams = StreamEngine()
         self.endpoints: list[tuple[int, str]] = []
@@ -174,8 +175,6 @@ class SitlHost(TickLoop):
         if self._woken:  # in attach order, each link once, as a loop over every link would go
             ready = sorted(dict(self._polled + self._woken).items())
             self._woken = []
-        if self._tcp.members:
-            ready = self._with_work(ready)
         # All links read at once; a stopped (or unpowered, or deaf) boat's input is drained and dropped.
         reads = read_links([link for _order, (link, _port, _boat) in ready], self.table_min_chunks)
         counts = reads.counts()
@@ -242,14 +241,6 @@ class SitlHost(TickLoop):
                     self._contain(boat, "sending parameters", exc)
         for hook in self.tick_hooks:  # after the tick's telemetry is out, as a peer process sees it
             hook(self.now_us)
-
-    def _with_work(self, entries: list) -> list:
-        """The links of `entries` whose poll now would bring or do something: a bare TCP
-        transport only if the kernel holds input for it or it owes a flush (`TcpReadiness`),
-        or its link holds prefetched frames; every other link."""
-        members, due = self._tcp.members, self._tcp.due()
-        return [e for e in entries
-                if (t := e[1][0].transport) not in members or t in due or e[1][0].holds_frames]
 
     def _note_listing(self, boat: RoverAutopilot) -> None:
         if boat.param_protocol.listing:

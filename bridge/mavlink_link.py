@@ -121,11 +121,6 @@ class MavlinkLink:
         consuming them early); `counters.frames_in` counts them at once."""
         self._staged.extend(self._read())
 
-    @property
-    def holds_frames(self) -> bool:
-        """Frames prefetched and not yet handed out by `poll`."""
-        return bool(self._staged)
-
     def poll(self) -> list[tuple[PeerId, Frame]]:
         if not self._staged and self._idle():
             return []

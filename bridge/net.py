@@ -149,6 +149,11 @@ class _TcpBase:
         """Every socket whose input a poll reads (the listener too, for a server)."""
         return [c.sock for c in self._conns.values()]
 
+    def idle(self) -> bool:
+        """A poll now would bring nothing, as far as this transport's readiness group saw
+        in its latest look (`TcpReadiness.idle_for`); never idle outside a group."""
+        return self._group is not None and self._group.idle_for(self)
+
     def owes_poll(self) -> bool:
         """Whether a poll has work besides input: a send backlog to flush, or a connection
         gone to report (`TcpReadiness` polls such a transport whatever its sockets say)."""
@@ -264,6 +269,8 @@ class TcpReadiness:
     def __init__(self) -> None:
         self._selector = selectors.DefaultSelector()
         self.members: set[_TcpBase] = set()
+        self._seen: set[_TcpBase] | None = None  # `due()` at the latest look (None: none yet)
+        self._asked: set[_TcpBase] = set()  # the members that asked `idle_for` since it
 
     def add(self, transport: _TcpBase) -> None:
         if transport._group is not None:
@@ -291,6 +298,18 @@ class TcpReadiness:
             if t.owes_poll():
                 out.add(t)
         return out
+
+    def idle_for(self, transport: _TcpBase) -> bool:
+        """Whether `transport` had no work at the group's latest look. A look serves one
+        round of questions, one per member: a member asking again starts a new round with a
+        new look. So a link polled once a tick costs its owner one system call a tick for
+        all its links, and a link polled in a loop gets a new look each time; input that
+        arrives after a look is read at that link's next poll."""
+        if self._seen is None or transport in self._asked:
+            self._seen = self.due()
+            self._asked = set()
+        self._asked.add(transport)
+        return transport not in self._seen
 
     def close(self) -> None:
         self._selector.close()

@@ -254,3 +254,25 @@ def test_a_transport_joins_one_readiness_group_at_most():
     with pytest.raises(ValueError, match="one readiness group"):
         TcpReadiness().add(server)
     server.close()
+
+
+def test_a_grouped_tcp_transport_is_idle_by_its_groups_latest_look_one_round_of_asks_a_look():
+    group = TcpReadiness()
+    a, b = (TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0")) for _ in range(2))
+    for t in (a, b):
+        group.add(t)
+    loner = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    assert not loner.idle()  # outside a group: read at every poll, as before
+    client = socket.create_connection(("127.0.0.1", a.local_address[1]))
+    assert _until(lambda: not a.idle())  # each ask by `a` alone is a new round: a new look
+    assert _until(lambda: a.poll() == [] and a.peers() != ())
+    assert a.idle() and b.idle()  # one round: `b`'s answer comes from the look `a` started
+    client.sendall(b"x")
+    assert _until(lambda: group.due() == {a})
+    assert b.idle()  # `b` asks again: a new round, whose look sees `a`'s input
+    assert not a.idle()  # `a`'s first ask of that round
+    assert _collect(a, 1) == b"x"
+    client.close()
+    for t in (a, b, loner):
+        t.close()
+    group.close()
