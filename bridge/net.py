@@ -312,6 +312,10 @@ class TcpReadiness:
         return transport not in self._seen
 
     def close(self) -> None:
+        """Stop watching: the members, still open, go back to asking the kernel themselves."""
+        for t in self.members:
+            t._group = None
+        self.members.clear()
         self._selector.close()
 
 

@@ -310,43 +310,46 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     for t in transports:
         if type(t) is TcpClientTransport:
             tcp.add(t)
-    while True:
-        _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
-        if clock.stopped:
-            break
-        go = clock.pending.pop(0)
-        frames, published = go["frames"], _by_stream(go["published"])
-        now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
-        if "positions" in go:
-            positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
+    try:
+        while True:
+            _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
+            if clock.stopped:
+                break
+            go = clock.pending.pop(0)
+            frames, published = go["frames"], _by_stream(go["published"])
+            now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
+            if "positions" in go:
+                positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
 
-        # what each link and subscription must have brought, fixed for the tick (not
-        # recounted at every poll of the wait)
-        due = [(lk, frames[str(s)]) for lk, s in zip(links, mine)]
-        expected = list(zip(subs, _expected(subs, published)))
-        _admit(transports, mine, subs, frames, published)
+            # what each link and subscription must have brought, fixed for the tick (not
+            # recounted at every poll of the wait)
+            due = [(lk, frames[str(s)]) for lk, s in zip(links, mine)]
+            expected = list(zip(subs, _expected(subs, published)))
+            _admit(transports, mine, subs, frames, published)
 
-        def ready(due=due, expected=expected):
-            with_work = tcp.due()
-            for link, t in zip(links, transports):
-                if t not in tcp.members or t in with_work:  # a bare TCP link with nothing is not read
-                    link.link.prefetch()
-            for sub in subs:
-                sub.prefetch()
-            return (all(_frames_in(lk.link) >= n for lk, n in due)
-                    and all(_received(sub) >= n for sub, n in expected))
+            def ready(due=due, expected=expected):
+                with_work = tcp.due()
+                for link, t in zip(links, transports):
+                    if t not in tcp.members or t in with_work:  # a bare TCP link with nothing is not read
+                        link.link.prefetch()
+                for sub in subs:
+                    sub.prefetch()
+                return (all(_frames_in(lk.link) >= n for lk, n in due)
+                        and all(_received(sub) >= n for sub, n in expected))
 
-        # a stop while waiting (another participant was lost): report what we have
-        _wait(lambda: ready() or (clock.poll() and clock.stopped), f"tick {go['k']} data", SILENT_COORDINATOR_S)
-        if clock.stopped:
-            break
-        side.step(go["now_us"])
-        sent = ({str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)},
-                {k: p.sent for k, p in pubs.items()}, [lk.link.counters.frames_out for lk in links])
-        if promise.kept(go["now_us"], go["sync"], sent):
-            continue
-        ack.put(json.dumps({"k": go["k"], "frames": sent[0], "published": sent[1],
-                            "quiet_until_us": promise.until_us}).encode())
+            # a stop while waiting (another participant was lost): report what we have
+            _wait(lambda: ready() or (clock.poll() and clock.stopped), f"tick {go['k']} data", SILENT_COORDINATOR_S)
+            if clock.stopped:
+                break
+            side.step(go["now_us"])
+            sent = ({str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)},
+                    {k: p.sent for k, p in pubs.items()}, [lk.link.counters.frames_out for lk in links])
+            if promise.kept(go["now_us"], go["sync"], sent):
+                continue
+            ack.put(json.dumps({"k": go["k"], "frames": sent[0], "published": sent[1],
+                                "quiet_until_us": promise.until_us}).encode())
+    finally:
+        tcp.close()
 
 
 class LookaheadPromise:
@@ -469,13 +472,14 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         supervisor.add(f"planner process {n} ({_whose(own) if cfg.mode == 'per_boat' else 'central'})",
                        p, parent, child)
     latest: dict[int, dict] = {}
-    acks = [0]  # acknowledgements taken so far
+    acks = 0  # acknowledgements taken so far
 
     def collect():
+        nonlocal acks
         for sample in ack_sub.poll():
             n = int(sample.key.rsplit("/", 1)[1])
             latest[n] = json.loads(sample.payload)
-            acks[0] += 1
+            acks += 1
 
     def covered(k: int, now_us: int, sync: bool) -> bool:
         return all(_covers(latest.get(n, {}), k, now_us, sync) for n in range(len(groups)))
@@ -497,8 +501,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         awaited = -1  # the acknowledgements whose command frames every link was seen to hold
         while host.now_us < end_us:
             supervisor.check()
-            if awaited != acks[0]:  # links only gain frames: with no new report, they still hold them
-                awaited = acks[0]
+            if awaited != acks:  # links only gain frames: with no new report, they still hold them
+                awaited = acks
                 sent, published_by_planners = _reported(latest)
                 _await_commands(supervisor, host, boats.sysids, sent)
             host.step()

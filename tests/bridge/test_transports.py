@@ -248,12 +248,19 @@ def test_tcp_readiness_polls_a_transport_owing_a_flush_whatever_its_sockets_say(
     server.close()
 
 
-def test_a_transport_joins_one_readiness_group_at_most():
+def test_a_transport_joins_one_readiness_group_at_most_and_outlives_it():
     server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
-    TcpReadiness().add(server)
+    group = TcpReadiness()
+    group.add(server)
     with pytest.raises(ValueError, match="one readiness group"):
         TcpReadiness().add(server)
-    server.close()
+    group.close()
+    assert not server.idle()  # back to asking the kernel itself, at every poll
+    client = socket.create_connection(("127.0.0.1", server.local_address[1]))
+    client.sendall(b"still served")
+    assert _collect(server, 12) == b"still served"
+    client.close()
+    server.close()  # its sockets leave no closed group behind: nothing raises
 
 
 def test_a_grouped_tcp_transport_is_idle_by_its_groups_latest_look_one_round_of_asks_a_look():
