@@ -101,6 +101,10 @@ class PulledQueue:
             if self._waiting:
                 self._ready.set()
 
+    def empty(self) -> bool:
+        """Nothing to poll: a poll now would return []."""
+        return not self._items
+
     def poll(self) -> list:
         items = self._items
         out = []

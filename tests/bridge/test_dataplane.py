@@ -281,3 +281,21 @@ def test_a_flood_past_its_admission_is_held_only_up_to_a_bound_and_then_counted(
     assert sub.poll() == []  # the rest still wait
     sub.admit_until({3: 51 + MAX_WAITING})
     assert [m.time_us for m in sub.poll()] == list(range(51, MAX_WAITING + 50))
+
+
+def test_prefetched_and_held_back_samples_are_handed_out_by_later_polls():
+    """What a poll hands out does not depend on whether the queue had anything new: samples
+    prefetched, or held back by `before_us`, come out of later polls of an empty queue."""
+    bus = InProcessBus()
+    rx, tx = DataPlane(bus.session(), "f"), DataPlane(bus.session(), "f")
+    sub = rx.subscribe("state")
+    pub = tx.publisher("state", 3)
+    assert sub.poll() == []
+    pub.put(_state(3, 10))
+    sub.prefetch()
+    assert [m.time_us for m in sub.poll()] == [10]  # the queue is empty by now
+    pub.put(_state(3, 20))
+    pub.put(_state(3, 30))
+    assert [m.time_us for m in sub.poll(before_us=25)] == [20]
+    assert [m.time_us for m in sub.poll(before_us=35)] == [30]  # held back, the queue empty
+    assert sub.poll() == [] and rx.snapshot()["state"]["received"] == 3
