@@ -89,8 +89,8 @@ class SitlHost(TickLoop):
         self._polled: list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]] = []
         self._woken: list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]] = []
         #: The polled links' bare TCP transports, asked in one system call which have work
-        #: (an idle one's poll then costs no system call of its own).
-        self._tcp = TcpReadiness()
+        #: (an idle one's poll then costs no system call of its own); opened with the first.
+        self._tcp: TcpReadiness | None = None
         self.streams = StreamEngine()
         self.endpoints: list[tuple[int, str]] = []
         #: Called with the new sim time after every tick's physics and telemetry (world, data
@@ -127,6 +127,8 @@ class SitlHost(TickLoop):
             self._woken.append((order, entry))
         else:
             if type(transport) in (TcpServerTransport, TcpClientTransport):
+                if self._tcp is None:
+                    self._tcp = TcpReadiness()
                 self._tcp.add(transport)
             self._polled.append((len(self._own_links), entry))
         return link
@@ -312,4 +314,5 @@ class SitlHost(TickLoop):
     def close(self) -> None:
         for link in self.links():
             link.close()
-        self._tcp.close()
+        if self._tcp is not None:
+            self._tcp.close()

@@ -176,10 +176,11 @@ class StreamSubscription:
         self.source = source
         self._type = STREAM_TYPE[stream]
         self._sub = plane.pubsub.subscribe(keyexpr)
-        #: The subscription's test that a poll would bring nothing, where it has one (an
-        #: in-process queue; a Zenoh subscription is read to know).
-        self._empty = getattr(self._sub, "empty", None)
         self._links = plane.links.for_stream(stream) if plane.links is not None else None
+        #: The subscription's test that a poll would bring nothing, where it has one and no
+        #: emulated link can release a sample (an in-process queue; a Zenoh subscription is
+        #: read to know).
+        self._empty = getattr(self._sub, "empty", None) if self._links is None else None
         self._staged: list = []
         #: Messages received per source sysid (decoded, kept).
         self.received_from: dict[int, int] = {}
@@ -204,11 +205,10 @@ class StreamSubscription:
         """Messages that arrived, in arrival order. With `before_us`, only those stamped
         earlier; the rest wait for a later poll (lock-step consumers read what was said in
         earlier ticks, whatever the delivery timing). `received` counts what is handed out."""
-        if (not self._staged and self._empty is not None and self._links is None and not self._waiting
-                and self._empty()):  # most polls of most ticks: nothing came, nothing to do
-            return []
+        if not self._staged and not self._waiting and self._empty is not None and self._empty():
+            return []  # most polls of most ticks: nothing came, nothing is held
         staged = self._staged + self._read()
-        if not staged:  # most polls of most ticks
+        if not staged:
             return []
         if before_us is None:
             out, self._staged = staged, []
@@ -243,15 +243,6 @@ class StreamSubscription:
         waiting, then what arrived since the last read (counted in `arrived_from`), each
         source's in order up to its admission."""
         arrived, admit, admitted = self.arrived_from, self._admit, self._admitted_from
-        if admit is None and not self._waiting:  # in lock-step, every sample is taken as it comes
-            taken = []
-            for sample in self._sub.poll():
-                parsed = parse_boat_key(sample.key)
-                src = parsed[1] if parsed is not None else 0
-                arrived[src] = arrived.get(src, 0) + 1
-                admitted[src] = admitted.get(src, 0) + 1
-                taken.append((src, parsed is not None, sample))
-            return taken
         entries, self._waiting = self._waiting, []
         for sample in self._sub.poll():
             parsed = parse_boat_key(sample.key)

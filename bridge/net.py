@@ -150,13 +150,15 @@ class _TcpBase:
         return [c.sock for c in self._conns.values()]
 
     def idle(self) -> bool:
-        """A poll now would bring nothing, as far as this transport's readiness group saw
-        in its latest look (`TcpReadiness.idle_for`); never idle outside a group."""
-        return self._group is not None and self._group.idle_for(self)
+        """A poll now would bring nothing and do nothing: no input at this transport's
+        readiness group's latest look (`TcpReadiness.idle_for`, which may take a new look),
+        and no backlog to flush or lost connection to report now. Never idle outside a
+        group."""
+        return self._group is not None and self._group.idle_for(self) and not self.owes_poll()
 
     def owes_poll(self) -> bool:
         """Whether a poll has work besides input: a send backlog to flush, or a connection
-        gone to report (`TcpReadiness` polls such a transport whatever its sockets say)."""
+        gone to report (`TcpReadiness.due` names such a transport whatever its sockets say)."""
         return bool(self._gone) or any(c.backlog for c in self._conns.values())
 
     def _write(self, cid: int, conn: _TcpConnection, data: bytes) -> None:
@@ -263,8 +265,10 @@ class TcpReadiness:
     """Which of many TCP transports a poll would find work for, asked of the kernel in one
     system call (one epoll over all their sockets) instead of one per transport: a SITL host
     serving a port per boat, or a planner reading a link per boat, polls only the transports
-    with input (data, a hang-up, a new client) or a backlog to flush (`owes_poll`). Skipping
-    the others changes nothing: their poll would have read nothing and done nothing."""
+    with input (data, a hang-up, a new client) or a backlog to flush (`owes_poll`). A poll
+    skipped for another would have read nothing and done nothing at the look; input that
+    lands after a look is read at that transport's next poll, as if it had come a moment
+    later."""
 
     def __init__(self) -> None:
         self._selector = selectors.DefaultSelector()
@@ -275,10 +279,10 @@ class TcpReadiness:
     def add(self, transport: _TcpBase) -> None:
         if transport._group is not None:
             raise ValueError("a TCP transport belongs to one readiness group at most")
-        transport._group = self
-        self.members.add(transport)
         for sock in transport._sockets():
             self.watch(sock, transport)
+        transport._group = self
+        self.members.add(transport)
 
     def watch(self, sock: socket.socket, transport: _TcpBase) -> None:
         self._selector.register(sock, selectors.EVENT_READ, transport)
@@ -289,6 +293,9 @@ class TcpReadiness:
     def forget(self, transport: _TcpBase) -> None:
         """A closed transport leaves the group (its sockets already have)."""
         self.members.discard(transport)
+        self._asked.discard(transport)
+        if self._seen is not None:
+            self._seen.discard(transport)
         transport._group = None
 
     def due(self) -> set[_TcpBase]:
@@ -316,6 +323,7 @@ class TcpReadiness:
         for t in self.members:
             t._group = None
         self.members.clear()
+        self._seen, self._asked = None, set()
         self._selector.close()
 
 

@@ -307,10 +307,11 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     the last one is reached or the tick is a sync point (between the two, nothing is sent)."""
     promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)])
     tcp = TcpReadiness()  # which bare TCP links have input, in one system call per look
-    for t in transports:
-        if type(t) is TcpClientTransport:
-            tcp.add(t)
     try:
+        grouped = [type(t) is TcpClientTransport for t in transports]
+        for t, g in zip(transports, grouped):
+            if g:
+                tcp.add(t)
         while True:
             _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
             if clock.stopped:
@@ -328,9 +329,9 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             _admit(transports, mine, subs, frames, published)
 
             def ready(due=due, expected=expected):
-                with_work = tcp.due()
-                for link, t in zip(links, transports):
-                    if t not in tcp.members or t in with_work:  # a bare TCP link with nothing is not read
+                with_work = tcp.due() if tcp.members else ()
+                for link, t, g in zip(links, transports, grouped):
+                    if not g or t in with_work:  # a bare TCP link with nothing is not read
                         link.link.prefetch()
                 for sub in subs:
                     sub.prefetch()
@@ -499,6 +500,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         record = RunRecord(boats.recorder.truth_rows, [], [], boats.recorder.rows, [],
                            {s: spec.radius_m for s, spec in boats.specs.items()})
         awaited = -1  # the acknowledgements whose command frames every link was seen to hold
+        published_by_planners: dict[str, int] = {}
         while host.now_us < end_us:
             supervisor.check()
             if awaited != acks:  # links only gain frames: with no new report, they still hold them

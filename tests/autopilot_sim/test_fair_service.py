@@ -145,6 +145,7 @@ def test_the_host_reads_frames_prefetched_onto_a_link_whose_socket_is_idle():
                     link.prefetch()
                     if link.counters.frames_in > frames_in:
                         break
+                assert link.counters.frames_in > frames_in  # the command is on the link, off the socket
             assert run_until(host, [c], lambda c=c: any(a.command == M.MAV_CMD_COMPONENT_ARM_DISARM
                                                       for a in c.of_type("COMMAND_ACK")), 1.0)
         assert not clients[2].of_type("COMMAND_ACK")  # nothing asked of boat 3, nothing answered

@@ -283,3 +283,29 @@ def test_a_grouped_tcp_transport_is_idle_by_its_groups_latest_look_one_round_of_
     for t in (a, b, loner):
         t.close()
     group.close()
+
+
+def test_a_backlog_that_builds_after_a_look_makes_the_transport_not_idle_at_once():
+    """A round's look can be older than a send: a member that owes a flush is not idle,
+    whatever the look said, so its poll flushes the backlog in time."""
+    group = TcpReadiness()
+    a = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    b = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"), send_buffer_bytes=4096)
+    for t in (a, b):
+        group.add(t)
+    client = socket.create_connection(("127.0.0.1", b.local_address[1]))
+    client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    assert _until(lambda: b.poll() == [] and b.peers() != ())
+    assert a.idle() and b.idle()  # one round, one look: nothing anywhere
+    assert a.idle()  # `a` asks again: a new round and its look, before b's sends
+    peer = b.peers()[0]
+    for _ in range(200):  # the client reads nothing: b's output backs up
+        b.send(bytes(16384), peer)
+        if b.backlog_bytes(peer):
+            break
+    assert b.backlog_bytes(peer) > 0
+    assert not b.idle()  # the round's look saw no work for b; the backlog says otherwise
+    client.close()
+    for t in (a, b):
+        t.close()
+    group.close()
