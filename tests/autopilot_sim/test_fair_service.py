@@ -6,6 +6,7 @@ Wall-time figures (heartbeat gaps, reply latency at speedup 1) come from
 
 from __future__ import annotations
 
+import select
 import socket
 import threading
 
@@ -141,7 +142,8 @@ def test_the_host_reads_frames_prefetched_onto_a_link_whose_socket_is_idle():
             link = host.own_link(1)
             if prefetch:
                 frames_in = link.counters.frames_in
-                for _ in range(4000):
+                for _ in range(100):  # each look waits in the kernel for the command's bytes
+                    select.select(link.transport.wait_fds(), [], [], 2.0)
                     link.prefetch()
                     if link.counters.frames_in > frames_in:
                         break

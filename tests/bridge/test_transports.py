@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import os
+import select
 import socket
-import time
 import tty
 
 import pytest
@@ -186,13 +186,17 @@ def test_tcp_client_reports_refused_connection():
         TcpClientTransport(parse_endpoint(f"tcp:127.0.0.1:{port}"), timeout_s=1)
 
 
-def _until(cond, rounds: int = 2000) -> bool:
-    """Poll `cond` (sockets on loopback settle within microseconds; bounded, never hangs)."""
-    for _ in range(rounds):
-        if cond():
-            return True
-        time.sleep(0.0005)
-    return False
+def _input_on(t, timeout_s: float = 2.0) -> None:
+    """Block until the kernel holds input for one of `t`'s sockets (a client to accept, data,
+    a hang-up): select's own wait on the condition, bounded."""
+    readable, _, _ = select.select(t.wait_fds(), [], [], timeout_s)
+    assert readable, f"no input on {t} within {timeout_s} s"
+
+
+def _accepted(t) -> None:
+    """`t` (a TCP server a client just connected to) has accepted it."""
+    _input_on(t)
+    assert t.poll() == [] and t.peers() != ()
 
 
 def test_tcp_readiness_names_the_transports_a_poll_would_find_work_for():
@@ -202,15 +206,18 @@ def test_tcp_readiness_names_the_transports_a_poll_would_find_work_for():
         group.add(s)
     assert group.due() == set()  # no client, no input
     client = socket.create_connection(("127.0.0.1", servers[1].local_address[1]))
-    assert _until(lambda: group.due() == {servers[1]})  # a client waiting to be accepted
+    _input_on(servers[1])
+    assert group.due() == {servers[1]}  # a client waiting to be accepted
     servers[1].poll()  # accepts it: its connection joins the group
     assert group.due() == set()
     client.sendall(b"hello")
-    assert _until(lambda: group.due() == {servers[1]})
+    _input_on(servers[1])
+    assert group.due() == {servers[1]}
     assert _collect(servers[1], 5) == b"hello"
     assert group.due() == set()
     client.close()  # a hang-up is input too: the poll reports the peer gone
-    assert _until(lambda: group.due() == {servers[1]})
+    _input_on(servers[1])
+    assert group.due() == {servers[1]}
     assert any(d == b"" for _, d in servers[1].poll())
     assert group.due() == set()
     servers[2].close()  # a closed transport leaves the group
@@ -226,7 +233,7 @@ def test_tcp_readiness_polls_a_transport_owing_a_flush_whatever_its_sockets_say(
     group.add(server)
     client = socket.create_connection(("127.0.0.1", server.local_address[1]))
     client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    assert _until(lambda: server.poll() == [] and server.peers() != ())
+    _accepted(server)
     peer = server.peers()[0]
     for _ in range(200):  # the client reads nothing: the kernel's buffers fill, then the backlog
         server.send(bytes(16384), peer)
@@ -234,15 +241,12 @@ def test_tcp_readiness_polls_a_transport_owing_a_flush_whatever_its_sockets_say(
             break
     assert server.backlog_bytes(peer) > 0 and server.owes_poll()
     assert group.due() == {server}  # no input, but its poll must flush
-    client.setblocking(False)
+    client.settimeout(2.0)
     for _ in range(20000):  # the client reads at last: polls flush the backlog
         server.poll()
         if not server.owes_poll():
             break
-        try:
-            client.recv(1 << 20)
-        except BlockingIOError:
-            time.sleep(0.0005)
+        client.recv(1 << 20)  # what is owed is in the kernel's buffers or the backlog: never blocks long
     assert not server.owes_poll() and group.due() == set()
     client.close()
     server.close()
@@ -271,11 +275,13 @@ def test_a_grouped_tcp_transport_is_idle_by_its_groups_latest_look_one_round_of_
     loner = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
     assert not loner.idle()  # outside a group: read at every poll, as before
     client = socket.create_connection(("127.0.0.1", a.local_address[1]))
-    assert _until(lambda: not a.idle())  # each ask by `a` alone is a new round: a new look
-    assert _until(lambda: a.poll() == [] and a.peers() != ())
+    _input_on(a)
+    assert not a.idle()  # the first ask takes a look: a client waits
+    _accepted(a)
     assert a.idle() and b.idle()  # one round: `b`'s answer comes from the look `a` started
     client.sendall(b"x")
-    assert _until(lambda: group.due() == {a})
+    _input_on(a)
+    assert group.due() == {a}
     assert b.idle()  # `b` asks again: a new round, whose look sees `a`'s input
     assert not a.idle()  # `a`'s first ask of that round
     assert _collect(a, 1) == b"x"
@@ -295,7 +301,7 @@ def test_a_backlog_that_builds_after_a_look_makes_the_transport_not_idle_at_once
         group.add(t)
     client = socket.create_connection(("127.0.0.1", b.local_address[1]))
     client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    assert _until(lambda: b.poll() == [] and b.peers() != ())
+    _accepted(b)
     assert a.idle() and b.idle()  # one round, one look: nothing anywhere
     assert a.idle()  # `a` asks again: a new round and its look, before b's sends
     peer = b.peers()[0]
