@@ -120,6 +120,9 @@ class _TcpBase:
         self._conns: dict[int, _TcpConnection] = {}
         self._next_id = 1
         self._gone: list[int] = []
+        #: The connections whose send backlog is not empty (`owes_poll` is asked of every
+        #: link every tick: a set answers it without a look at each connection).
+        self._owing: set[int] = set()
         #: Bytes read per connection per poll (None: everything the kernel holds).
         self.recv_budget_bytes = recv_budget_bytes
 
@@ -138,6 +141,7 @@ class _TcpBase:
 
     def _drop(self, cid: int) -> None:
         conn = self._conns.pop(cid, None)
+        self._owing.discard(cid)
         if conn is not None:
             self._selector.unregister(conn.sock)
             if self._group is not None:
@@ -159,7 +163,7 @@ class _TcpBase:
     def owes_poll(self) -> bool:
         """Whether a poll has work besides input: a send backlog to flush, or a connection
         gone to report (`TcpReadiness.due` names such a transport whatever its sockets say)."""
-        return bool(self._gone) or any(c.backlog for c in self._conns.values())
+        return bool(self._gone or self._owing)
 
     def _write(self, cid: int, conn: _TcpConnection, data: bytes) -> None:
         if conn.backlog:
@@ -181,6 +185,7 @@ class _TcpBase:
         self.counters.bytes_out += sent
         if sent < len(data):
             conn.backlog += data[sent:]
+            self._owing.add(cid)
 
     def _flush(self, cid: int, conn: _TcpConnection) -> None:
         try:
@@ -193,6 +198,8 @@ class _TcpBase:
             return
         self.counters.bytes_out += sent
         del conn.backlog[:sent]
+        if not conn.backlog:
+            self._owing.discard(cid)
 
     def send(self, data: bytes, peer: PeerId | None = None) -> None:
         if peer is None:
