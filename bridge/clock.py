@@ -96,14 +96,25 @@ class Stopwatch:
 IDLE_SLEEP_S = 0.001
 
 
-def poll_until(cond: Callable[[], bool], timeout_s: float, between: Callable[[], None] = lambda: None) -> bool:
+#: With a `wake` to block on, `poll_until` polls again at least this often (for `between`).
+WOKEN_CHECK_S = 0.05
+
+
+def poll_until(cond: Callable[[], bool], timeout_s: float, between: Callable[[], None] = lambda: None,
+               wake: Callable[[float], object] | None = None) -> bool:
     """Poll `cond()` until it holds (True) or `timeout_s` of wall time has passed (False),
     sleeping `IDLE_SLEEP_S` between polls, so a waiting process leaves the CPU to the one it
-    waits for. `between()` runs after each failed poll (it may raise)."""
+    waits for. `between()` runs after each failed poll (it may raise). `wake(s)`, if given,
+    blocks up to s seconds until what `cond` waits for may have come (a message queued):
+    the poll then follows its arrival at once instead of a sleep later, and between
+    arrivals takes no CPU."""
     watch = Stopwatch()
     while not cond():
         between()
         if watch.elapsed_s > timeout_s:
             return False
-        time.sleep(IDLE_SLEEP_S)
+        if wake is None:
+            time.sleep(IDLE_SLEEP_S)
+        else:
+            wake(WOKEN_CHECK_S)
     return True

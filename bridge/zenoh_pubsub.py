@@ -191,6 +191,27 @@ class _ZenohSubscription:
             self._sub.undeclare()
 
 
+class _ZenohWokenSubscription(PulledQueue):
+    """Samples handed over by a thread of its own that blocks in Zenoh's channel (the GIL
+    released while it waits), so that `wait` returns the moment a sample comes. For the few
+    low-rate subscriptions a process blocks on, such as a co-simulation's clock: polled in
+    sleeps, each exchange would wait for the sleep to end, which in lock-step is most of a
+    millisecond per tick and side. Every sample goes through the thread, so they stay in
+    order; the thread ends when the subscriber is undeclared."""
+
+    def __init__(self, session, keyexpr: zenoh.KeyExpr, capacity: int) -> None:
+        super().__init__(self._undeclare)
+        self._sub = session.declare_subscriber(keyexpr, zenoh.handlers.RingChannel(capacity))
+        threading.Thread(target=self._pump, name=f"zenoh-woken {keyexpr}", daemon=True).start()
+
+    def _pump(self) -> None:
+        for s in self._sub:  # blocks in the channel; ends with the subscriber
+            self.push(Sample(str(s.key_expr), s.payload.to_bytes()))
+
+    def _undeclare(self, _self) -> None:
+        self._sub.undeclare()
+
+
 class ZenohPubSub:
     """A participant's real Zenoh session."""
 
@@ -232,8 +253,11 @@ class ZenohPubSub:
         self._keep.append(pub)
         return _ZenohPublisher(pub)
 
-    def subscribe(self, keyexpr: str) -> _ZenohSubscription:
-        sub = _ZenohSubscription(self.session, key_expr(keyexpr), self.queue_capacity)
+    def subscribe(self, keyexpr: str, woken: bool = False) -> _ZenohSubscription | _ZenohWokenSubscription:
+        """Samples on `keyexpr`, pulled by `poll`; `woken`: handed over by a thread, so that
+        `wait` wakes at once (`_ZenohWokenSubscription`: for a low-rate key a process blocks on)."""
+        kind = _ZenohWokenSubscription if woken else _ZenohSubscription
+        sub = kind(self.session, key_expr(keyexpr), self.queue_capacity)
         self._subs.append(sub)
         return sub
 

@@ -90,10 +90,11 @@ def _keys(fleet: str) -> tuple[str, str]:
     return f"usv/{fleet}/clock/go", f"usv/{fleet}/clock/ack"
 
 
-def _wait(cond, what: str, timeout_s: float = 60.0) -> None:
+def _wait(cond, what: str, timeout_s: float = 60.0, wake=None) -> None:
     """Poll until `cond()` (`poll_until`: a planner that has caught up leaves the CPU to the
-    boats' side it waits for); a participant that stays silent for `timeout_s` is an error."""
-    if not poll_until(cond, timeout_s):
+    boats' side it waits for; `wake` blocks until a message may have come); a participant
+    that stays silent for `timeout_s` is an error."""
+    if not poll_until(cond, timeout_s, wake=wake):
         raise TimeoutError(f"processes deployment: timed out waiting for {what}")
 
 
@@ -283,7 +284,7 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
                        link_columns=meter.columns)
     clock_session = factory.open().pubsub
     go_key, ack_key = _keys(cfg.dataplane.fleet)
-    clock = _Clock(clock_session.subscribe(go_key))
+    clock = _Clock(clock_session.subscribe(go_key, woken=True))  # a go wakes its waiting planner at once
     ack = clock_session.publisher(f"{ack_key}/{index}", CLOCK_QOS)
     subs = side.subscriptions()
     pubs = {f"state/{p.sysid}": p.state_pub for p in side.boat_planners}
@@ -313,7 +314,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             if g:
                 tcp.add(t)
         while True:
-            _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S)
+            _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S, clock.sub.wait)
             if clock.stopped:
                 break
             go = clock.pending.pop(0)
@@ -460,7 +461,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         else [list(boats.sysids)]
     clock = factory.open_local().pubsub
     go_key, ack_key = _keys(cfg.dataplane.fleet)
-    ack_sub = clock.subscribe(f"{ack_key}/*")
+    ack_sub = clock.subscribe(f"{ack_key}/*", woken=True)  # an acknowledgement wakes the waiting coordinator
     go_pub = clock.publisher(go_key, CLOCK_QOS)
     ctx = mp.get_context("spawn")
     supervisor = Supervisor(should_stop)
@@ -527,7 +528,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             if not covered(k, host.now_us, sync):
                 waits += 1
                 supervisor.wait(lambda k=k, now_us=host.now_us, sync=sync: collect() or covered(k, now_us, sync),
-                                f"tick {k} acknowledgements", SILENT_PLANNER_S)
+                                f"tick {k} acknowledgements", SILENT_PLANNER_S, ack_sub.wait)
             k += 1
             if progress is not None and k % 50 == 0:
                 progress(host.now_us / 1e6, cfg.duration_s, host.now_us / 1e6 / max(watch.elapsed_s, 1e-9))

@@ -101,10 +101,11 @@ class Supervisor:
             if process.sentinel in ready:
                 raise self._lost(name, process, conn)
 
-    def wait(self, cond: Callable[[], bool], what: str, timeout_s: float) -> None:
-        """Poll until `cond()` (`poll_until`); raises `Interrupted`, `ParticipantLost`, or
-        `Silent` after `timeout_s` of wall time."""
-        if not poll_until(cond, timeout_s, self.check):
+    def wait(self, cond: Callable[[], bool], what: str, timeout_s: float,
+             wake: Callable[[float], object] | None = None) -> None:
+        """Poll until `cond()` (`poll_until`, woken by `wake` if given); raises
+        `Interrupted`, `ParticipantLost`, or `Silent` after `timeout_s` of wall time."""
+        if not poll_until(cond, timeout_s, self.check, wake):
             raise Silent(f"nothing from the planner processes for {timeout_s:g} s while waiting for {what}")
 
     def collect(self, timeout_s: float, started: set[str] | None = None) -> tuple[dict[str, object], list[str]]:

@@ -44,3 +44,22 @@ def test_adding_streams_leaves_others_unchanged():
 def test_bad_seed_is_rejected(bad):
     with pytest.raises(ValueError, match="seed"):
         RngStreams(bad)
+
+
+def test_poll_until_with_a_wake_blocks_on_it_instead_of_sleeping(monkeypatch):
+    """A wait given `wake` blocks in it between polls (bounded so `between` still runs) and
+    never sleeps; one without sleeps `IDLE_SLEEP_S`; a deadline already passed ends it."""
+    import bridge.clock as clock
+
+    naps: list[float] = []
+    monkeypatch.setattr(clock.time, "sleep", naps.append)
+    woken: list[float] = []
+    checks: list[int] = []
+    polls = iter([False, False, False, True])
+    assert clock.poll_until(lambda: next(polls), 60.0, lambda: checks.append(1), wake=woken.append)
+    assert woken == [clock.WOKEN_CHECK_S] * 3 and len(checks) == 3 and naps == []
+    polls = iter([False, True])
+    assert clock.poll_until(lambda: next(polls), 60.0)
+    assert naps == [clock.IDLE_SLEEP_S]
+    assert not clock.poll_until(lambda: False, -1.0, wake=woken.append)
+    assert len(woken) == 3

@@ -101,3 +101,34 @@ def test_a_waiting_subscription_wakes_on_a_push_from_another_thread_and_sleeps_w
         assert time.monotonic() - t0 < 2.0
         timer.join()
         assert q.poll() == ["b"]
+
+
+def test_a_woken_subscription_keeps_order_wakes_its_waiter_and_stops_with_close(open_session):
+    """`subscribe(..., woken=True)` (what a lock-step clock waits on): samples in order, a
+    `wait` that wakes when one comes from another session while it waits and times out
+    once drained, and, over Zenoh, a handing-over thread that ends with `close`, after
+    which nothing more is delivered."""
+    import threading
+
+    a, b = open_session(), open_session()
+    before = {t for t in threading.enumerate() if t.name.startswith("zenoh-woken")}
+    sub = b.subscribe("usv/f/clock/go", woken=True)
+    pub = a.publisher("usv/f/clock/go", QoS(congestion="block"))
+    assert pub.wait_matched(WAIT_S)
+    for i in range(50):
+        pub.put(bytes([i]))
+    assert [s.payload for s in collect(sub, 50)] == [bytes([i]) for i in range(50)]
+    assert not sub.wait(0.05)
+    timer = threading.Timer(0.05, pub.put, args=(b"late",))
+    timer.start()
+    assert sub.wait(WAIT_S)
+    timer.join()
+    assert sub.poll() == [Sample("usv/f/clock/go", b"late")]
+    pumps = {t for t in threading.enumerate() if t.name.startswith("zenoh-woken")} - before
+    assert len(pumps) == (0 if open_session.kind == "inprocess" else 1)
+    sub.close()
+    for t in pumps:
+        t.join(WAIT_S)
+        assert not t.is_alive()
+    pub.put(b"after close")
+    assert not sub.wait(0.05) and sub.poll() == []
