@@ -10,11 +10,13 @@ control) is Zenoh's own, configured in `security` (`bridge/zenoh_security.py`).
 
 from __future__ import annotations
 
+import atexit
 import json
 import re
 import socket
 import threading
 import time
+import weakref
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -197,19 +199,44 @@ class _ZenohWokenSubscription(PulledQueue):
     low-rate subscriptions a process blocks on, such as a co-simulation's clock: polled in
     sleeps, each exchange would wait for the sleep to end, which in lock-step is most of a
     millisecond per tick and side. Every sample goes through the thread, so they stay in
-    order; the thread ends when the subscriber is undeclared."""
+    order.
+
+    The thread ends when the subscriber is undeclared, and `close` waits for it: a thread
+    still in Zenoh's call when the interpreter finalises is stopped by unwinding through
+    that call, which aborts the process (a run that was stopping cleanly would end with
+    SIGABRT). Subscriptions nobody closed are closed at exit (`_close_woken`)."""
+
+    JOIN_S = 2.0
 
     def __init__(self, session, keyexpr: zenoh.KeyExpr, capacity: int) -> None:
         super().__init__(self._undeclare)
         self._sub = session.declare_subscriber(keyexpr, zenoh.handlers.RingChannel(capacity))
-        threading.Thread(target=self._pump, name=f"zenoh-woken {keyexpr}", daemon=True).start()
+        self._pump_thread = threading.Thread(target=self._pump, name=f"zenoh-woken {keyexpr}", daemon=True)
+        self._pump_thread.start()
+        _WOKEN.add(self)
 
     def _pump(self) -> None:
         for s in self._sub:  # blocks in the channel; ends with the subscriber
             self.push(Sample(str(s.key_expr), s.payload.to_bytes()))
 
     def _undeclare(self, _self) -> None:
-        self._sub.undeclare()
+        try:
+            self._sub.undeclare()
+        except zenoh.ZError:  # its session was closed first, which ended the channel too
+            pass
+        self._pump_thread.join(self.JOIN_S)
+        _WOKEN.discard(self)
+
+
+_WOKEN: weakref.WeakSet[_ZenohWokenSubscription] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_woken() -> None:
+    """Close the woken subscriptions still open at exit, so their threads have left Zenoh
+    before the interpreter finalises (`_ZenohWokenSubscription`)."""
+    for sub in list(_WOKEN):
+        sub.close()
 
 
 class ZenohPubSub:

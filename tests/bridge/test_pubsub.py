@@ -132,3 +132,34 @@ def test_a_woken_subscription_keeps_order_wakes_its_waiter_and_stops_with_close(
         assert not t.is_alive()
     pub.put(b"after close")
     assert not sub.wait(0.05) and sub.poll() == []
+
+
+_EXIT_WHILE_WOKEN = """
+import sys, threading
+from bridge.zenoh_pubsub import ZenohPubSub
+ps = ZenohPubSub([], mode="peer")  # no endpoints: a session alone, its own puts come back
+subs = [ps.subscribe("usv/f/clock/go", woken=True) for _ in range(4)]
+pub = ps.publisher("usv/f/clock/go")
+for i in range(200):
+    pub.put(bytes([i % 256]))
+assert subs[0].wait(5.0)
+if sys.argv[1] == "close":
+    ps.close()
+"""
+
+
+@pytest.mark.parametrize("how", ["close", "exit"])
+def test_a_process_with_woken_subscriptions_exits_cleanly_closed_or_not(how):
+    """A woken subscription's thread must have left Zenoh before the interpreter finalises:
+    one still in Zenoh's call then is stopped by unwinding through it, which aborts the
+    process (a run stopped by SIGTERM ended with SIGABRT instead of its exit status). Both
+    a closed session and one left open at exit end with status 0, several times over."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    for _ in range(3):
+        done = subprocess.run([sys.executable, "-c", _EXIT_WHILE_WOKEN, how], cwd=root, capture_output=True,
+                              text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
