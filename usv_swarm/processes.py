@@ -51,6 +51,7 @@ import multiprocessing as mp
 import os
 import signal
 from collections.abc import Sequence
+from multiprocessing import forkserver
 from pathlib import Path
 
 import yaml
@@ -411,6 +412,18 @@ def _split(sysids: list[int], n: int) -> list[list[int]]:
     return groups
 
 
+def _planner_context():
+    """Where planner processes come from: forked from a server process that has imported
+    this module once, so that each starts with its imports done instead of spending most of
+    a CPU second on them (a run with a planner process a boat spawned 20), the server
+    started now, importing while the boats' side is built. Like spawn, and unlike a fork of
+    the coordinator, a child holds none of the coordinator's sessions, sockets or threads."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload([__name__])
+    forkserver.ensure_running()
+    return ctx
+
+
 def _whose(own: list[int]) -> str:
     return f"boat {own[0]}" if len(own) == 1 else f"boats {own[0]}-{own[-1]}"
 
@@ -438,6 +451,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     out = Path(out)
     (out / "mavlink").mkdir(parents=True, exist_ok=True)
     watch = Stopwatch()
+    ctx = _planner_context()
     zcfg = dataclasses.replace(cfg, dataplane=dataclasses.replace(cfg.dataplane, transport="zenoh"))
     factory = DataPlaneFactory(zcfg.dataplane)
     radio_positions = RadioPositions(cfg.link_sections()[1].station_ne_m)
@@ -463,7 +477,6 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     go_key, ack_key = _keys(cfg.dataplane.fleet)
     ack_sub = clock.subscribe(f"{ack_key}/*", woken=True)  # an acknowledgement wakes the waiting coordinator
     go_pub = clock.publisher(go_key, CLOCK_QOS)
-    ctx = mp.get_context("spawn")
     supervisor = Supervisor(should_stop)
     for n, own in enumerate(groups):
         parent, child = ctx.Pipe()

@@ -6,9 +6,9 @@ Two sides:
   is ready) or its pipe reached EOF, naming the child, its pid and how it ended. Waits on the
   children run through `Supervisor.wait`, which also stops on a stop request (SIGINT/SIGTERM)
   and on a wall-clock deadline, so a silent child is an error too.
-- a child calls `exit_with_parent(parent_pid)` first thing: it exits when its parent process
-  is gone (reparented, `os.getppid()` changes, polled by a daemon thread), so killing the
-  parent with SIGKILL leaves no orphan running.
+- a child calls `exit_with_parent(parent_pid)` first thing: it exits as soon as that
+  process is gone (a daemon thread blocks on its pidfd), so killing the parent with SIGKILL
+  leaves no orphan running, whether the child is the parent's own or a fork server's.
 
 The parent closes its copy of the child's pipe end after `start`, so the child's death is
 EOF on the parent's end (otherwise the parent's own copy keeps the pipe open forever).
@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import multiprocessing.connection as mpc
 import os
+import select
 import signal
 import threading
 from collections.abc import Callable
 
 from bridge.clock import Stopwatch, poll_until
 
-PARENT_POLL_S = 0.2  # how often a child checks that its parent lives
 CHECK_EVERY_S = 0.05  # how often a wait looks at the children (a select call per look)
 
 
@@ -145,13 +145,18 @@ class Supervisor:
             conn.close()
 
 
-def exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> threading.Thread:
-    """Exit this process (status 1, no cleanup) within `poll_s` of its parent's death: a
-    daemon thread polls `os.getppid()`, which changes when the parent dies and the process
-    is reparented. Call first thing in a child; returns the thread."""
+def exit_with_parent(parent_pid: int) -> threading.Thread:
+    """Exit this process (status 1, no cleanup) as soon as process `parent_pid` has ended:
+    a daemon thread blocks on a pidfd of it, which becomes readable when that process
+    exits. The process watched need not be this one's parent (a planner forked by a fork
+    server watches its coordinator). Call first thing in a child; returns the thread."""
+    try:
+        fd = os.pidfd_open(parent_pid)
+    except ProcessLookupError:  # already gone
+        os._exit(1)
+
     def watch() -> None:
-        while os.getppid() == parent_pid:
-            threading.Event().wait(poll_s)
+        select.select([fd], [], [])
         os._exit(1)
 
     thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)

@@ -104,10 +104,18 @@ def _start(tmp_path: Path, scenario: Path, *extra: str) -> tuple[subprocess.Pope
     return proc, out
 
 
+def _fork_servers(proc: subprocess.Popen) -> list[psutil.Process]:
+    """The process's fork servers (`multiprocessing.forkserver`, which forks the planners)."""
+    return [c for c in psutil.Process(proc.pid).children() if "multiprocessing.forkserver" in " ".join(c.cmdline())]
+
+
 def _planners(proc: subprocess.Popen) -> list[psutil.Process]:
-    """The coordinator's planner processes (spawned Pythons running `multiprocessing`)."""
-    return [c for c in psutil.Process(proc.pid).children()
-            if "multiprocessing" in " ".join(c.cmdline()) and "resource_tracker" not in " ".join(c.cmdline())]
+    """The coordinator's planner processes (forked by its fork server), or a sweep's
+    workers (spawned Pythons running `multiprocessing`)."""
+    forked = [c for server in _fork_servers(proc) for c in server.children()]
+    spawned = [c for c in psutil.Process(proc.pid).children()
+               if "multiprocessing.spawn" in " ".join(c.cmdline())]
+    return forked + spawned
 
 
 def _wait_for(cond, what: str, proc: subprocess.Popen, timeout_s: float = 120.0):
@@ -201,6 +209,7 @@ def test_killing_the_coordinator_leaves_no_planner_alive_after_5_s(tmp_path):
     proc, out = _start(tmp_path, _scenario(tmp_path, mode="per_boat", fleet=THREE), "--deploy", "processes")
     try:
         planners = _wait_for(lambda: len(p := _planners(proc)) == 3 and p, "the planner processes", proc)
+        planners += _fork_servers(proc)  # which must not outlive the coordinator either
         _wait_for(_flying(out, 2.0), "2 s of flight", proc)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
@@ -210,7 +219,8 @@ def test_killing_the_coordinator_leaves_no_planner_alive_after_5_s(tmp_path):
         for p in planners:
             if not _gone([p]):
                 p.kill()
-    print(f"coordinator SIGKILL: planners gone in {orphaned_s:.2f} s")
+    assert len(planners) == 4
+    print(f"coordinator SIGKILL: planners and their fork server gone in {orphaned_s:.2f} s")
 
 
 def test_killing_a_sweep_ends_its_workers(tmp_path):
