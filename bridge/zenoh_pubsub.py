@@ -95,9 +95,16 @@ def _free_tcp_port(host: str) -> int:
 
 
 class EmbeddedRouter:
-    """A Zenoh router inside this process; `endpoint` is where clients connect."""
+    """A Zenoh router inside this process; `endpoint` is where clients connect.
+
+    It opens without Zenoh's scouting delay (`scouting/delay`, by default half a second in
+    which a new router or peer waits to discover others before it returns): this router
+    connects to nobody and scouts for nobody (multicast off), so the wait bought nothing
+    and every run with Zenoh paid it at start."""
 
     ATTEMPTS = 5
+    #: config entries of the embedded router besides its endpoint and `settings`
+    OWN_SETTINGS = {"scouting/delay": "0"}
 
     def __init__(self, listen: str = "tcp/127.0.0.1:0", settings: dict[str, str] | None = None) -> None:
         """`settings`: further config entries (TLS, credentials, access control)."""
@@ -108,7 +115,8 @@ class EmbeddedRouter:
             chosen = port or _free_tcp_port(host.strip("[]"))
             endpoint = f"{proto}/{host}:{chosen}"
             try:
-                self.session = zenoh.open(_config("router", listen=[endpoint], settings=settings))
+                self.session = zenoh.open(_config("router", listen=[endpoint],
+                                                  settings={**(settings or {}), **self.OWN_SETTINGS}))
             except zenoh.ZError as exc:  # the free port was taken in between: try another
                 last = exc
                 continue
