@@ -16,7 +16,6 @@ import re
 import socket
 import threading
 import time
-import weakref
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -103,8 +102,6 @@ class EmbeddedRouter:
     and every run with Zenoh paid it at start."""
 
     ATTEMPTS = 5
-    #: config entries of the embedded router besides its endpoint and `settings`
-    OWN_SETTINGS = {"scouting/delay": "0"}
 
     def __init__(self, listen: str = "tcp/127.0.0.1:0", settings: dict[str, str] | None = None) -> None:
         """`settings`: further config entries (TLS, credentials, access control)."""
@@ -116,7 +113,7 @@ class EmbeddedRouter:
             endpoint = f"{proto}/{host}:{chosen}"
             try:
                 self.session = zenoh.open(_config("router", listen=[endpoint],
-                                                  settings={**(settings or {}), **self.OWN_SETTINGS}))
+                                                  settings={**(settings or {}), "scouting/delay": "0"}))
             except zenoh.ZError as exc:  # the free port was taken in between: try another
                 last = exc
                 continue
@@ -236,7 +233,8 @@ class _ZenohWokenSubscription(PulledQueue):
         _WOKEN.discard(self)
 
 
-_WOKEN: weakref.WeakSet[_ZenohWokenSubscription] = weakref.WeakSet()
+#: the open ones (each thread holds its subscription, so a weak set would keep them all too)
+_WOKEN: set[_ZenohWokenSubscription] = set()
 
 
 @atexit.register

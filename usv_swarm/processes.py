@@ -76,7 +76,7 @@ from usv_swarm.mission_config import MissionConfig
 from usv_swarm.planner_side import PlannerSide
 from usv_swarm.results import RunEnd, failed_by, write_results
 from usv_swarm.run_observer import RunObserver, RunRecord
-from usv_swarm.supervise import RunStopped, Supervisor, exit_with_parent
+from usv_swarm.supervise import RunStopped, Supervisor, exit_with
 
 CLOCK_QOS = QoS(congestion="block", priority="real_time")  # batched: an express put costs 10x the CPU
 START_TIMEOUT_S = 30.0
@@ -243,7 +243,7 @@ def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs
                   index: int, conn, coordinator_pid: int) -> None:
     """A planner process: exits with the coordinator, leaves Ctrl-C (sent to the whole
     process group) to it, and sends its report - or its error - over `conn`."""
-    exit_with_parent(coordinator_pid)
+    exit_with(coordinator_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         _plan(cfg_data, router, urls, own, specs, record_dir, index, conn.send)

@@ -6,9 +6,10 @@ Two sides:
   is ready) or its pipe reached EOF, naming the child, its pid and how it ended. Waits on the
   children run through `Supervisor.wait`, which also stops on a stop request (SIGINT/SIGTERM)
   and on a wall-clock deadline, so a silent child is an error too.
-- a child calls `exit_with_parent(parent_pid)` first thing: it exits as soon as that
-  process is gone (a daemon thread blocks on its pidfd), so killing the parent with SIGKILL
-  leaves no orphan running, whether the child is the parent's own or a fork server's.
+- a child calls `exit_with(pid)` first thing, with the pid of the process that started it:
+  it exits as soon as that process is gone (a daemon thread blocks on its pidfd), so
+  killing it with SIGKILL leaves no orphan running, whether the child is its own or a fork
+  server's.
 
 The parent closes its copy of the child's pipe end after `start`, so the child's death is
 EOF on the parent's end (otherwise the parent's own copy keeps the pipe open forever).
@@ -145,13 +146,13 @@ class Supervisor:
             conn.close()
 
 
-def exit_with_parent(parent_pid: int) -> threading.Thread:
-    """Exit this process (status 1, no cleanup) as soon as process `parent_pid` has ended:
+def exit_with(pid: int) -> threading.Thread:
+    """Exit this process (status 1, no cleanup) as soon as process `pid` has ended:
     a daemon thread blocks on a pidfd of it, which becomes readable when that process
     exits. The process watched need not be this one's parent (a planner forked by a fork
     server watches its coordinator). Call first thing in a child; returns the thread."""
     try:
-        fd = os.pidfd_open(parent_pid)
+        fd = os.pidfd_open(pid)
     except ProcessLookupError:  # already gone
         os._exit(1)
 

@@ -51,7 +51,7 @@ from usv_swarm.inprocess import run_mission
 from usv_swarm.mission_config import MissionConfig
 from usv_swarm.scenario_library import resolve
 from usv_swarm.stats import mean_ci
-from usv_swarm.supervise import exit_with_parent
+from usv_swarm.supervise import exit_with
 
 DEFAULT_METRICS = ("coverage_final", "gospa_mean_m", "mean_distance_m", "mean_distance_last_quarter_m",
                    "convergence_time_s", "targets_never_tracked", "exploitation_mean", "link_delivery_ratio")
@@ -202,7 +202,7 @@ def _worker_init(sweep_pid: int) -> None:
     """Worker processes leave Ctrl-C to the sweep, which lets running runs finish, and exit
     if the sweep process dies (even by SIGKILL): no orphan keeps running."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    exit_with_parent(sweep_pid)
+    exit_with(sweep_pid)
 
 
 def sweep(spec: Sweep, out: Path, workers: int = 1, cluster: str | None = None, should_stop=lambda: False,
