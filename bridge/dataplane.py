@@ -177,10 +177,9 @@ class StreamSubscription:
         self._type = STREAM_TYPE[stream]
         self._sub = plane.pubsub.subscribe(keyexpr)
         self._links = plane.links.for_stream(stream) if plane.links is not None else None
-        #: The subscription's test that a poll would bring nothing, where it has one and no
-        #: emulated link can release a sample (an in-process queue; a Zenoh subscription is
-        #: read to know).
-        self._empty = getattr(self._sub, "empty", None) if self._links is None else None
+        #: The subscription's test that nothing has arrived, where it has one (an in-process
+        #: queue; a Zenoh subscription is read to know).
+        self._empty = getattr(self._sub, "empty", None)
         self._staged: list = []
         #: Messages received per source sysid (decoded, kept).
         self.received_from: dict[int, int] = {}
@@ -205,8 +204,9 @@ class StreamSubscription:
         """Messages that arrived, in arrival order. With `before_us`, only those stamped
         earlier; the rest wait for a later poll (lock-step consumers read what was said in
         earlier ticks, whatever the delivery timing). `received` counts what is handed out."""
-        if not self._staged and not self._waiting and self._empty is not None and self._empty():
-            return []  # most polls of most ticks: nothing came, nothing is held
+        if not self._staged and not self._waiting and self._empty is not None and self._empty() and (
+                self._links is None or self._links.idle(self._plane.links.now_us())):
+            return []  # most polls of most ticks: nothing came, nothing is held or due
         staged = self._staged + self._read()
         if not staged:
             return []
@@ -266,12 +266,13 @@ class StreamSubscription:
     def _read(self) -> list:
         out: list = []
         links = self._links
+        now_us = self._plane.links.now_us() if links is not None else 0
         for src, boat, sample in self._admitted():
-            if links is not None and boat and links.offer(src, sample.key, sample.payload):
+            if links is not None and boat and links.offer(src, sample.key, sample.payload, now_us):
                 continue
             self._take(sample.key, sample.payload, out)
         if links is not None:
-            for key, payload, intact in links.due():
+            for key, payload, intact in links.due(now_us):
                 if intact:
                     self._take(key, payload, out)
                 else:  # the radio's frame check fails: dropped, as a MAVLink CRC error

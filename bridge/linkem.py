@@ -144,7 +144,11 @@ class LinkEmulator:
                 if self.rng.random() < p:
                     c.lost += 1
                     return
-        if m.loss != "none" and self._lose():
+        if m.loss == "bernoulli":  # the common case, without a call
+            if self.rng.random() < m.loss_prob:
+                c.lost += 1
+                return
+        elif m.loss == "gilbert_elliott" and self._lose_bursty():
             c.lost += 1
             return
         start_us = now_us
@@ -187,23 +191,20 @@ class LinkEmulator:
         heapq.heappush(self._heap, (due_us, self._order, seq, data, sent_us, tag))
         self._order += 1
 
-    def _lose(self) -> bool:
+    def _lose_bursty(self) -> bool:
+        """Gilbert-Elliott: the state flips first, then the packet is lost at its rate."""
         m = self.model
-        if m.loss == "bernoulli":
-            return self.rng.random() < m.loss_prob
-        if m.loss == "gilbert_elliott":
-            flip = m.ge_bad_to_good if self._bad else m.ge_good_to_bad
-            if self.rng.random() < flip:
-                self._bad = not self._bad
-            return self.rng.random() < (m.ge_loss_bad if self._bad else m.ge_loss_good)
-        return False
+        flip = m.ge_bad_to_good if self._bad else m.ge_good_to_bad
+        if self.rng.random() < flip:
+            self._bad = not self._bad
+        return self.rng.random() < (m.ge_loss_bad if self._bad else m.ge_loss_good)
 
     def _jitter(self) -> float:
         m = self.model
         if m.jitter_s == 0:
             return 0.0
-        if m.jitter == "normal":
-            fresh = self.rng.normal(0.0, m.jitter_s)
+        if m.jitter == "normal":  # the same draw as normal(0, jitter_s), at two thirds of its cost
+            fresh = m.jitter_s * self.rng.standard_normal()
         elif m.jitter == "uniform":
             fresh = self.rng.uniform(-m.jitter_s, m.jitter_s)
         else:  # Pareto: heavy right tail, scale jitter_s (netem's "pareto" is similar in spirit)
@@ -218,18 +219,23 @@ class LinkEmulator:
         """(tag, data) of the packets whose delivery time has come, in delivery order."""
         out = []
         heap = self._heap
+        if not heap or heap[0][0] > now_us:
+            return out
+        c, latencies, newest = self.counters, self.latencies_us, self._max_delivered_seq
         while heap and heap[0][0] <= now_us:
             due, _, seq, data, sent_us, tag = heapq.heappop(heap)
-            if seq < self._max_delivered_seq:
-                self.counters.reordered += 1
-            self._max_delivered_seq = max(self._max_delivered_seq, seq)
-            self.counters.delivered += 1
+            if seq < newest:
+                c.reordered += 1
+            elif seq > newest:
+                newest = seq
             self._in_flight_bytes -= len(data) + PACKET_OVERHEAD_BYTES
-            self.latencies_us.append(due - sent_us)
+            latencies.append(due - sent_us)
             out.append((tag, data))
+        self._max_delivered_seq = newest
+        c.delivered += len(out)
         window = self._latency_window
-        if window is not None and len(self.latencies_us) > 2 * window:  # amortised: trim by halves
-            del self.latencies_us[:len(self.latencies_us) - window]
+        if window is not None and len(latencies) > 2 * window:  # amortised: trim by halves
+            del latencies[:len(latencies) - window]
         return out
 
     def due_by(self, now_us: int) -> bool:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import struct
 from collections.abc import Callable
 
 import numpy as np
@@ -37,6 +38,10 @@ STAMPED_AT_SEND = ("state", "tracks")
 #: A stamp older than this (or newer than now) is not believed: the sample enters at once.
 MAX_STAMP_AGE_US = 1_000_000
 NO_ENTRY_US = 1 << 62
+_UNOPENED = object()  # a sender whose link is not opened yet (None: an ideal link)
+#: The envelope's send stamp alone (`bridge.payload.ENVELOPE`'s last field).
+_STAMP = struct.Struct("<q")
+_STAMP_OFFSET = ENVELOPE.size - _STAMP.size
 
 
 class RadioPositions:
@@ -112,30 +117,32 @@ class StreamReceiver:
         self._entry_us: dict[int, int] = {}
 
     def _emulator(self, sender: int) -> LinkEmulator | None:
-        if sender not in self._by_sender:
-            links = self.links
-            model = links.cfg.model(self.stream, sender, links.receiver)
-            em = None
-            if model is not None:
-                to = "station" if links.receiver is None else links.receiver
-                em = LinkEmulator(model, links.rng.stream(f"link/{self.stream}/{sender}->{to}"))
-                links.emulators.append((self.stream, sender, links.receiver, em))
-            self._by_sender[sender] = em
-        return self._by_sender[sender]
+        """Open the link from `sender` (None: ideal) on its first sample."""
+        links = self.links
+        model = links.cfg.model(self.stream, sender, links.receiver)
+        em = None
+        if model is not None:
+            to = "station" if links.receiver is None else links.receiver
+            em = LinkEmulator(model, links.rng.stream(f"link/{self.stream}/{sender}->{to}"))
+            links.emulators.append((self.stream, sender, links.receiver, em))
+        self._by_sender[sender] = em
+        return em
 
-    def offer(self, sender: int, key: str, payload: bytes) -> bool:
-        """Put a received sample on its link; False if the link is ideal (deliver it now)."""
-        em = self._emulator(sender)
+    def offer(self, sender: int, key: str, payload: bytes, now_us: int) -> bool:
+        """Put a sample received at `now_us` on its link; False if the link is ideal
+        (deliver it now)."""
+        em = self._by_sender.get(sender, _UNOPENED)
+        if em is _UNOPENED:
+            em = self._emulator(sender)
         if em is None:
             return False
-        now = self.links.now_us()
-        sent_us = now
+        sent_us = now_us
         if self._stamped and len(payload) >= ENVELOPE.size:
-            stamp = ENVELOPE.unpack_from(payload)[4]
-            if stamp == now:  # sent this tick: enters at the next
+            stamp = _STAMP.unpack_from(payload, _STAMP_OFFSET)[0]
+            if stamp == now_us:  # sent this tick: enters at the next
                 self._held.append((em, sender, stamp, key, payload))
                 return True
-            if now - MAX_STAMP_AGE_US <= stamp < now:
+            if now_us - MAX_STAMP_AGE_US <= stamp < now_us:
                 sent_us = stamp
         self._submit(em, sender, sent_us, key, payload)
         return True
@@ -149,31 +156,36 @@ class StreamReceiver:
             heapq.heappush(self._due, (due_us, sender))
             self._entry_us[sender] = due_us
 
-    def due(self) -> list[tuple[str, bytes, bool]]:
-        """(key, payload, intact) of the samples whose delivery time has come, sender by
-        sender in sysid order (deterministic whatever the arrival order)."""
-        now = self.links.now_us()
-        if self._held and self._held[0][2] < now:
+    def idle(self, now_us: int) -> bool:
+        """Whether `due(now_us)` would do nothing: no sample held for a later tick that may
+        enter now, and no link with something due."""
+        held, heap = self._held, self._due
+        return not (held and held[0][2] < now_us) and not (heap and heap[0][0] <= now_us)
+
+    def due(self, now_us: int) -> list[tuple[str, bytes, bool]]:
+        """(key, payload, intact) of the samples whose delivery time has come by `now_us`,
+        sender by sender in sysid order (deterministic whatever the arrival order)."""
+        if self._held and self._held[0][2] < now_us:
             held, self._held = self._held, []
             for entry in held:
-                if entry[2] < now:
+                if entry[2] < now_us:
                     self._submit(*entry)
                 else:
                     self._held.append(entry)
         out: list[tuple[str, bytes, bool]] = []
         heap = self._due
-        if not heap or heap[0][0] > now:  # most ticks: nothing due on any link
+        if not heap or heap[0][0] > now_us:  # most ticks: nothing due on any link
             return out
-        ready = set()
-        while heap and heap[0][0] <= now:
-            ready.add(heapq.heappop(heap)[1])
-        entry_us = self._entry_us
-        for sender in sorted(ready):
-            em = self._by_sender[sender]
+        ready = [heapq.heappop(heap)[1]]
+        while heap and heap[0][0] <= now_us:
+            ready.append(heapq.heappop(heap)[1])
+        if len(ready) > 1:
+            ready = sorted(set(ready))
+        entry_us, by_sender = self._entry_us, self._by_sender
+        for sender in ready:
+            em = by_sender[sender]
+            out.extend([(key, data, data == sent) for (key, sent), data in em.due(now_us)])
             due_us = em.next_due_us
-            if due_us is not None and due_us <= now:
-                out.extend((key, data, data == sent) for (key, sent), data in em.due(now))
-                due_us = em.next_due_us
             if due_us is not None:
                 heapq.heappush(heap, (due_us, sender))
                 entry_us[sender] = due_us
