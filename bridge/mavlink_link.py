@@ -52,6 +52,11 @@ class MavlinkLink:
         self._parsers: dict[PeerId, FrameParser] = {}
         self._retired = ParserCounters()
         self._staged: list[tuple[PeerId, Frame]] = []
+        #: How many frames `poll` may hand out in all (None: every one): a lock-step reader
+        #: behind its peer in sim time takes what the peer had sent by the tick it steps,
+        #: and later frames stay staged for a later poll.
+        self.admit_frames: int | None = None
+        self._handed_out = 0
         #: A transport that can tell it has nothing (in-process) spares an empty poll its
         #: reads; any other is read at every poll.
         self._idle = idle_test(transport)
@@ -126,6 +131,11 @@ class MavlinkLink:
             return []
         out, self._staged = self._staged, []
         out.extend(self._read())
+        cap = self.admit_frames
+        if cap is not None and self._handed_out + len(out) > cap:
+            keep = max(0, cap - self._handed_out)
+            out, self._staged = out[:keep], out[keep:]
+        self._handed_out += len(out)
         return out
 
     def _read(self, chunks: list[tuple[PeerId, bytes]] | None = None) -> list[tuple[PeerId, Frame]]:
@@ -252,13 +262,13 @@ def read_links(links: list, min_chunks: int = TABLE_MIN_CHUNKS) -> LinkReads:
     `FrameTable`, and a link whose chunks are all whole there and whose parsers hold
     nothing takes its frames from it; any other link (a chunk the table cannot take whole,
     a parser holding the start of a frame, staged frames, a peer gone) is read by its
-    parsers, as `poll` reads it. Links that are not a `MavlinkLink` (a recording wrapper)
-    are polled."""
+    parsers, as `poll` reads it. Links that are not a `MavlinkLink` (a recording wrapper),
+    and links with an admission cap (`admit_frames`), are polled."""
     if len(links) < min_chunks:  # too few to fill a table: each link polled, at no extra cost
         return LinkReads(None, [None] * len(links), [], [link.poll() for link in links], _NO_ROWS)
     polled: list[list[tuple[PeerId, bytes]] | None] = []
     for link in links:
-        if type(link) is not MavlinkLink or link._staged:
+        if type(link) is not MavlinkLink or link._staged or link.admit_frames is not None:
             polled.append(None)
         else:
             polled.append([] if link._idle() else link.transport.poll())

@@ -137,16 +137,20 @@ class PlannerSide:
         if self.faults is not None:  # for the next tick: both deployments read this tick alike
             self.faults.apply(now_us)
 
-    def quiet_until_us(self, now_us: int) -> int:
+    def quiet_until_us(self, now_us: int, samples: bool = True) -> int:
         """The earliest sim time after `now_us` at which this side may send anything (MAVLink
-        to its boats, samples on the data plane), if what it hears until then is what settled
-        boats send (`BoatsSide.settled`): its lookahead, up to which the boats' side may run
-        ahead in the processes deployment. Scheduled faults and killed boats give none (the
-        next microsecond)."""
+        to its boats, and with `samples` its boats' state and shared tracks on the data
+        plane), if what it hears until then is what settled boats send
+        (`BoatsSide.settled`): its lookahead, up to which the boats' side may run ahead in
+        the processes deployment. Without `samples`, only what the boats' side hears counts:
+        the boats' planners announce to each other, so a planner process that holds every
+        boat's planner owes nobody else its samples. Scheduled faults and killed boats give
+        none (the next microsecond)."""
         if self.faults is not None or self.killed:
             return now_us + 1
-        times = [p.quiet_until_us(now_us) for p in self.boat_planners]
-        times += [pic.quiet_until_us(now_us) for key, pic in self.pictures.items() if key is not None]
+        times = [p.quiet_until_us(now_us, samples) for p in self.boat_planners]
+        if samples:
+            times += [pic.quiet_until_us(now_us) for key, pic in self.pictures.items() if key is not None]
         if self.central is not None:
             times.append(self.central.quiet_until_us(now_us))
         return min(times)

@@ -26,11 +26,16 @@ lookahead it announced fails the run rather than let it differ.
 
 A planner process steps behind the boats, so its sockets may already hold what the boats
 sent in later ticks. Each `go` therefore also caps what the planner takes in that tick: the
-frames of each emulated boat link and the samples of each source up to the counts the `go`
-gives (`EmulatedTransport.admit_in`, `StreamSubscription.admit_until`); the rest wait for
-their own tick, so they enter an emulated link, or reach a planner, when they would in
-process. A plain TCP link is read ahead: its frames are positions and heartbeats of settled
-boats, which leave the planner's next sends where they were.
+frames of each boat link and the samples of each source up to the counts the `go` gives
+(`EmulatedTransport.admit_in` before an emulated inbound radio, `MavlinkLink.admit_frames`
+on a plain link, `StreamSubscription.admit_until`); the rest wait for their own tick, so
+they enter an emulated link, or reach a planner, when they would in process. So a boat's
+state a planner announces between its lookaheads holds the position of its own tick.
+
+A planner process that holds every boat's planner (per boat, `planner_processes: 1`) is the
+only one to hear its boats' announcements and shared tracks: it counts what its own
+subscriptions must have received from them itself, so they bind no lookahead and only its
+MAVLink does (about half as many acknowledgements per run on paper_20_targets).
 
 Emulated links run in the planner processes, on the tick's sim time: the waits count what
 reached a link (frames before the inbound emulator, samples before the stream links) and
@@ -106,6 +111,11 @@ def _received(sub) -> int:
     return sub.arrived_from.get(sub.source, 0)
 
 
+def _mavlink_link(link):
+    """The `MavlinkLink` of one end of a boat's link (inside its recording, if any)."""
+    return getattr(link, "link", link)
+
+
 def _frames_in(link) -> int:
     """MAVLink frames that have reached one end of a boat's link (a `MavlinkLink` or its
     recording), before its inbound emulator, if any."""
@@ -130,12 +140,17 @@ def _by_stream(published: dict[str, int]) -> dict[str, dict[int, int]]:
     return out
 
 
-def _admit(transports, mine: list[int], subs, frames: dict[str, int], published: dict[str, dict[int, int]]) -> None:
-    """Cap what the planner takes in a tick at what the boats and the other planners had
-    sent by it (`go`'s `frames`, and `published` by stream): later frames and samples wait."""
-    for t, s in zip(transports, mine):
+def _admit(transports, links, mine: list[int], subs, frames: dict[str, int],
+           published: dict[str, dict[int, int]]) -> None:
+    """Cap what the planner takes in a tick at what the boats and the planners had sent by
+    it (`go`'s `frames`, and `published` by stream): later frames and samples wait. The
+    count caps the frames that enter an emulated inbound radio, or on a plain link (which
+    loses nothing) the frames handed to the planner (`MavlinkLink.admit_frames`)."""
+    for t, lk, s in zip(transports, links, mine):
         if isinstance(t, EmulatedTransport) and t.inbound is not None:
             t.admit_in = frames[str(s)]
+        else:
+            _mavlink_link(lk.link).admit_frames = frames[str(s)]
     for sub in subs:
         sub.admit_until(published.get(sub.stream, {}))
 
@@ -293,7 +308,8 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
     ack.wait_matched(START_TIMEOUT_S)
     ack.put(json.dumps({"k": -1, "published": {k: 0 for k in pubs}}).encode())  # its sources, none sent yet
     try:
-        _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions)
+        _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions,
+                           heard_elsewhere=set(own) != set(sysids))
         report = {**side.report(), "links": records(link_entries())}
     finally:
         side.close()
@@ -303,11 +319,17 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
         factory.close()
 
 
-def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions) -> None:
+def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions,
+                       heard_elsewhere: bool = True) -> None:
     """Step the planner side on each `go` until the coordinator's stop: wait for the tick's
     frames and samples, step, and acknowledge with what was sent and the new lookahead when
-    the last one is reached or the tick is a sync point (between the two, nothing is sent)."""
-    promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)])
+    the last one is reached or the tick is a sync point (between the two, nothing is sent).
+
+    What this process's own publishers have sent, its subscriptions wait for as counted here
+    (a `go` can only repeat what an acknowledgement said). Unless other planner processes
+    hear them (`heard_elsewhere`), its samples then bind no lookahead: only its MAVLink does."""
+    promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)], heard_elsewhere)
+    own_sources = [(key.rpartition("/")[0], int(key.rpartition("/")[2]), pub) for key, pub in pubs.items()]
     tcp = TcpReadiness()  # which bare TCP links have input, in one system call per look
     try:
         grouped = [type(t) is TcpClientTransport for t in transports]
@@ -320,6 +342,8 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
                 break
             go = clock.pending.pop(0)
             frames, published = go["frames"], _by_stream(go["published"])
+            for stream, source, pub in own_sources:  # all it sent by the last tick
+                published.setdefault(stream, {})[source] = pub.sent
             now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
             if "positions" in go:
                 positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
@@ -328,7 +352,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             # recounted at every poll of the wait)
             due = [(lk, frames[str(s)]) for lk, s in zip(links, mine)]
             expected = list(zip(subs, _expected(subs, published)))
-            _admit(transports, mine, subs, frames, published)
+            _admit(transports, links, mine, subs, frames, published)
 
             def ready(due=due, expected=expected):
                 with_work = tcp.due() if tcp.members else ()
@@ -345,11 +369,13 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             if clock.stopped:
                 break
             side.step(go["now_us"])
-            sent = ({str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)},
-                    {k: p.sent for k, p in pubs.items()}, [lk.link.counters.frames_out for lk in links])
+            frames_sent = {str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)}
+            published_sent = {k: p.sent for k, p in pubs.items()}
+            sent = (frames_sent, [lk.link.counters.frames_out for lk in links]) + (
+                (published_sent,) if heard_elsewhere else ())  # what the promise covers
             if promise.kept(go["now_us"], go["sync"], sent):
                 continue
-            ack.put(json.dumps({"k": go["k"], "frames": sent[0], "published": sent[1],
+            ack.put(json.dumps({"k": go["k"], "frames": frames_sent, "published": published_sent,
                                 "quiet_until_us": promise.until_us}).encode())
     finally:
         tcp.close()
@@ -363,9 +389,12 @@ class LookaheadPromise:
     lookahead is reached it takes a new promise (`PlannerSide.quiet_until_us`, and no later
     than a frame its emulated links still hold is due on the wire) and is False: acknowledge."""
 
-    def __init__(self, side: PlannerSide, emulated: Sequence[EmulatedTransport] = ()) -> None:
+    def __init__(self, side: PlannerSide, emulated: Sequence[EmulatedTransport] = (), samples: bool = True) -> None:
+        """`samples`: whether the side's data-plane samples are promised too (someone in
+        another process hears them; `PlannerSide.quiet_until_us`)."""
         self.side = side
         self.emulated = list(emulated)
+        self.samples = samples
         self.until_us = 0
         self._said = None  # what the side had sent when it promised
 
@@ -376,7 +405,7 @@ class LookaheadPromise:
                                    f"before the lookahead it announced ({self.until_us} us)")
             return True
         releases = [t.next_release_us for t in self.emulated]
-        self.until_us = min([self.side.quiet_until_us(now_us)] + [r for r in releases if r is not None])
+        self.until_us = min([self.side.quiet_until_us(now_us, self.samples)] + [r for r in releases if r is not None])
         self._said = sent
         return False
 

@@ -5,6 +5,8 @@ peers gone; and batched decoding from the table equals `decode_rows` of the fram
 
 from __future__ import annotations
 
+import select
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -127,3 +129,41 @@ def test_a_table_of_whole_chunks_holds_their_frames_and_decodes_them_as_decode_r
         rows = np.flatnonzero(table.msgid == msgid)
         got, want = table.columns(rows), decode_rows([parsed[r] for r in rows])
         assert got.keys() == want.keys() and all(np.array_equal(got[k], want[k]) for k in got)
+
+
+def test_an_admission_cap_hands_out_frames_up_to_its_count_and_keeps_the_rest_for_later_polls():
+    """A lock-step reader behind its peer (a planner process) reads ahead over TCP, and
+    takes only what the peer had sent by the tick it steps (`admit_frames`), whether it
+    polls the link or reads many links at once."""
+    from bridge.clock import poll_until
+    from bridge.endpoint import parse_endpoint
+    from bridge.net import TcpClientTransport, TcpServerTransport
+
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    clients = [TcpClientTransport(parse_endpoint(f"tcp:127.0.0.1:{server.local_address[1]}")) for _ in range(2)]
+    try:
+        links = [MavlinkLink(c) for c in clients]
+        assert poll_until(lambda: server.poll() == [] and len(server.peers()) == 2, 5.0)
+        enc = MavlinkEncoder(3, 1)
+        frames = [enc.encode(m) for m in _MESSAGES[:5]]
+        server.send(b"".join(frames))  # five frames to each reader
+        for link in links:
+            assert poll_until(lambda link=link: link.prefetch() or link.counters.frames_in == 5, 5.0)
+        polled, batched = links
+        for link in links:
+            link.admit_frames = 2
+        assert [f.raw for _, f in polled.poll()] == frames[:2]
+        assert [f.raw for _, f in read_links([batched], min_chunks=0).frames(0)] == frames[:2]
+        assert polled.poll() == [] and read_links([batched], min_chunks=0).frames(0) == []  # still 2
+        for link in links:
+            link.admit_frames = 5
+        assert [f.raw for _, f in polled.poll()] == frames[2:]
+        assert [f.raw for _, f in read_links([batched], min_chunks=0).frames(0)] == frames[2:]
+        server.send(frames[0])
+        assert select.select(batched.transport.wait_fds(), [], [], 5.0)[0]  # unread: the cap still holds it
+        assert read_links([batched], min_chunks=0).frames(0) == [] and batched.counters.frames_in == 6
+        batched.admit_frames = None  # no cap: everything that came
+        assert [f.raw for _, f in read_links([batched], min_chunks=0).frames(0)] == frames[:1]
+    finally:
+        for t in (server, *clients):
+            t.close()

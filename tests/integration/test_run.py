@@ -186,11 +186,13 @@ LOSSY_RADIO = {"delay_s": 0.15, "jitter": "uniform", "jitter_s": 0.05, "loss": "
 
 @pytest.mark.parametrize("mode, radio, groups", [("central", None, None), ("per_boat", None, None),
                                                  ("central", LOSSY_RADIO, None), ("per_boat", LOSSY_RADIO, None),
-                                                 ("per_boat", LOSSY_RADIO, 3)])
+                                                 ("per_boat", LOSSY_RADIO, 3), ("per_boat", None, 1),
+                                                 ("per_boat", LOSSY_RADIO, 1)])
 def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups):
-    """Every output the same, with one planner process per boat or the boats' planners
+    """Every output the same, with one planner process per boat, the boats' planners
     shared unevenly between fewer processes (3 for 4 boats: the per-iteration means are
-    recomputed from each planner's own values, not averaged per process)."""
+    recomputed from each planner's own values, not averaged per process), or all in one
+    (whose samples bind no lookahead: nobody else hears them)."""
     from usv_swarm.processes import run_processes
 
     cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20, "radio": radio}, source="test")
@@ -258,13 +260,16 @@ def test_the_planner_side_sends_nothing_before_its_lookahead(mode, radio):
     emulated = [lk.link.transport for lk in side.links if isinstance(lk.link.transport, EmulatedTransport)]
     assert bool(emulated) == (radio is not None and mode == "central")  # per boat, the radio is the data plane's
     promise = LookaheadPromise(side, emulated)  # raises at a tick that breaks it
-    seen = {"was_settled": False, "checked": 0, "ticks": 0}
+    # ... and the promise of MAVLink alone (a planner process holding every boat's planner)
+    mavlink_only = LookaheadPromise(side, emulated, samples=False)
+    seen = {"was_settled": False, "checked": 0, "ticks": 0, "mavlink_only_checked": 0}
 
     def audit(now_us: int) -> None:
-        sent = ([lk.link.counters.frames_out for lk in side.links], [p.sent for p in pubs],
-                [t.released_out for t in emulated])
+        frames = ([lk.link.counters.frames_out for lk in side.links], [t.released_out for t in emulated])
         settled = m.boats.settled()
-        seen["checked"] += promise.kept(now_us, not (settled and seen["was_settled"]), sent)
+        sync = not (settled and seen["was_settled"])
+        seen["checked"] += promise.kept(now_us, sync, (*frames, [p.sent for p in pubs]))
+        seen["mavlink_only_checked"] += mavlink_only.kept(now_us, sync, frames)
         seen["was_settled"] = settled
         seen["ticks"] += 1
 
@@ -274,6 +279,10 @@ def test_the_planner_side_sends_nothing_before_its_lookahead(mode, radio):
     finally:
         m.close()
     assert seen["checked"] > (0.25 if emulated else 0.6) * seen["ticks"], seen  # see the test above
+    if mode == "per_boat":  # the boats' announcements to each other bound the lookahead about half the time
+        assert seen["ticks"] - seen["mavlink_only_checked"] < 0.7 * (seen["ticks"] - seen["checked"]), seen
+    else:  # the central planner announces nothing
+        assert seen["mavlink_only_checked"] == seen["checked"], seen
 
 
 def test_the_cli_runs_the_processes_deployment(tmp_path):
