@@ -31,10 +31,16 @@ from bridge import payload as codec
 from bridge.config import bounds
 from bridge.keyspace import boat_key, check_fleet, parse_boat_key, truth_key
 from bridge.payload import PayloadLimits
-from bridge.pubsub import InProcessBus, PubSub, QoS
+from bridge.pubsub import FanOut, FanOutConsumer, InProcessBus, PubSub, QoS
 from bridge.stream_links import StreamLinks
 from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, ZenohPubSub, open_zenoh
-from bridge.zenoh_security import SIM, generate_credentials, read_credentials, router_settings
+from bridge.zenoh_security import (
+    SIM,
+    generate_credentials,
+    read_credentials,
+    reads_boat_keys_only,
+    router_settings,
+)
 
 Stream = Literal["state", "detections", "tracks", "truth"]
 STREAM_QOS: dict[str, QoS] = {
@@ -175,7 +181,7 @@ class StreamSubscription:
         self.stream = stream
         self.source = source
         self._type = STREAM_TYPE[stream]
-        self._sub = plane.pubsub.subscribe(keyexpr)
+        self._sub = plane.raw_subscription(keyexpr)
         self._links = plane.links.for_stream(stream) if plane.links is not None else None
         #: The subscription's test that nothing has arrived, where it has one (an in-process
         #: queue; a Zenoh subscription is read to know).
@@ -362,6 +368,23 @@ class SharedDecoder:
         return got
 
 
+class SharedReads:
+    """Zenoh subscriptions shared by the planes of one process that may read the same keys
+    (boats' and the station's identities): one `FanOut` per key expression, declared on the
+    session of the first plane that subscribes, which its factory closes with the others.
+    Twenty boats' planners in one process each hear every neighbour's state: one
+    subscription brings each sample over the router once, not twenty times."""
+
+    def __init__(self) -> None:
+        self._fans: dict[str, FanOut] = {}
+
+    def subscribe(self, keyexpr: str, pubsub: PubSub) -> FanOutConsumer:
+        fan = self._fans.get(keyexpr)
+        if fan is None:
+            fan = self._fans[keyexpr] = FanOut(pubsub.subscribe(keyexpr), getattr(pubsub, "queue_capacity", 65536))
+        return fan.consumer()
+
+
 _UNASKED = object()  # a canonical key not looked up yet (None is an answer)
 
 
@@ -369,8 +392,10 @@ class DataPlane:
     """One participant's typed access to the fleet's streams."""
 
     def __init__(self, pubsub: PubSub, fleet: str = "fleet", links: StreamLinks | None = None,
-                 decoder: SharedDecoder | None = None) -> None:
+                 decoder: SharedDecoder | None = None, shared: SharedReads | None = None) -> None:
         self.pubsub = pubsub
+        #: Where this plane's stream subscriptions come from when shared with other planes.
+        self.shared = shared
         self.fleet = check_fleet(fleet)
         #: How this plane decodes what arrives, and within which limits (shared by the planes
         #: of a factory; default limits for a plane of its own).
@@ -398,6 +423,11 @@ class DataPlane:
                 key = boat_key(self.fleet, sysid, stream) if 0 < sysid <= 0xFFFF else None
             self._canonical[(stream, sysid)] = key
         return key
+
+    def raw_subscription(self, keyexpr: str):
+        """The session's subscription to `keyexpr` that a stream subscription reads (one
+        shared with the other planes of the process, with `shared`)."""
+        return self.shared.subscribe(keyexpr, self.pubsub) if self.shared is not None else self.pubsub.subscribe(keyexpr)
 
     def publisher(self, stream: Stream, sysid: int = 0) -> StreamPublisher:
         """Publisher of boat `sysid`'s `stream` (the truth stream has no sysid)."""
@@ -446,6 +476,7 @@ class DataPlaneFactory:
         self._generated: str | None = None
         self._opened: list[DataPlane] = []
         self._decoder = SharedDecoder(cfg.limits)  # one per process: every plane opened here
+        self._shared = SharedReads()  # the boats' and station's Zenoh planes of this factory
 
     @property
     def router_endpoint(self) -> str | None:
@@ -484,8 +515,10 @@ class DataPlaneFactory:
             endpoint = self.router_endpoint
             if self._credentials is None and self.credentials_file is not None:
                 self._credentials = read_credentials(self.credentials_file)
+            # planes that may read the same keys share their subscriptions (the simulation's
+            # identity may read more: its planes keep their own)
             plane = DataPlane(open_zenoh(self.cfg.zenoh, endpoint, identity, self._credentials), self.cfg.fleet,
-                              links, self._decoder)
+                              links, self._decoder, self._shared if reads_boat_keys_only(identity) else None)
         self._opened.append(plane)
         return plane
 

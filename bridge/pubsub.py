@@ -133,6 +133,67 @@ class PulledQueue:
                 self._on_close(self)
 
 
+class FanOut:
+    """One pulled subscription read by many consumers of one process (`consumer()`): any
+    consumer's poll drains it and queues what came for every consumer, in arrival order. A
+    sample that reaches many participants of a process (each boat's planner hears every
+    neighbour) then crosses the transport, and becomes a Python object, once instead of
+    once per participant. Each consumer holds at most `capacity` samples, the oldest
+    dropped beyond (as a Zenoh ring channel drops them); a consumer sees only what came
+    after it joined. The subscription closes with its last consumer."""
+
+    def __init__(self, sub: Subscription, capacity: int) -> None:
+        self._sub = sub
+        self._capacity = capacity
+        self._queues: list[deque] = []
+
+    def consumer(self) -> FanOutConsumer:
+        self.drain()  # what came before it joined is the others'
+        queue: deque = deque(maxlen=self._capacity)
+        self._queues.append(queue)
+        return FanOutConsumer(self, queue)
+
+    def drain(self) -> None:
+        got = self._sub.poll()
+        if got:
+            for queue in self._queues:
+                queue.extend(got)
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._sub.wait(timeout_s)
+
+    def leave(self, queue: deque) -> None:
+        self._queues = [q for q in self._queues if q is not queue]
+        if not self._queues:
+            self._sub.close()
+
+
+class FanOutConsumer:
+    """One consumer's pulled view of a `FanOut` (the `Subscription` contract)."""
+
+    def __init__(self, fan: FanOut, queue: deque) -> None:
+        self._fan = fan
+        self._queue = queue
+        self.closed = False
+
+    def poll(self) -> list:
+        if not self.closed:
+            self._fan.drain()
+        out = list(self._queue)
+        self._queue.clear()
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        """Up to `timeout_s` until something is there to poll (for this consumer or, not yet
+        drained, for all)."""
+        return bool(self._queue) or (not self.closed and self._fan.wait(timeout_s))
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._fan.leave(self._queue)
+
+
 class InProcessBus:
     """The shared medium of in-process sessions (`bus.session()`)."""
 

@@ -50,6 +50,12 @@ def boat_identity(sysid: int) -> str:
     return f"boat-{sysid}"
 
 
+def reads_boat_keys_only(identity: str) -> bool:
+    """Whether `identity` may read the boats' keys and nothing else (a boat, the station):
+    such sessions may share what they read (`bridge.dataplane.SharedReads`)."""
+    return identity == STATION or identity.startswith("boat-")
+
+
 def _readable(path: str, what: str) -> str:
     if not path:
         return path

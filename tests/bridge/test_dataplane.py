@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bridge import payload as codec
+from bridge.clock import poll_until
 from bridge.config import ConfigError, from_dict
 from bridge.dataplane import PLANE_REASONS, DataPlane, DataPlaneConfig, DataPlaneFactory
 from bridge.pubsub import InProcessBus
@@ -183,6 +184,39 @@ def test_other_fleets_are_not_heard(open_session):
     probe.put(_state(2))
     assert [m.sysid for m in collect(sub, 1)] == [2]
     assert sub.poll() == []
+
+
+def test_the_boats_planes_of_a_factory_share_one_zenoh_subscription_a_key_and_count_alike():
+    """Every boat's planner of a process hears every neighbour: their planes (and the
+    station's) read through one subscription per key expression, each plane still its own
+    subscriber with its own counts; the simulation's planes, which may read more, do not."""
+    from bridge.pubsub import FanOutConsumer
+    from bridge.zenoh_security import SIM, STATION, boat_identity
+
+    cfg = from_dict(DataPlaneConfig, {"transport": "zenoh", "fleet": "f"}, source="t")
+    factory = DataPlaneFactory(cfg)
+    try:
+        planes = [factory.open(identity=boat_identity(s)) for s in (1, 2, 3)] + [factory.open(identity=STATION)]
+        sim = factory.open(identity=SIM)
+        assert all(isinstance(p.raw_subscription("usv/f/*/tracks"), FanOutConsumer) for p in planes)
+        assert not isinstance(sim.raw_subscription("usv/f/*/tracks"), FanOutConsumer)
+        subs = [p.subscribe("state") for p in (*planes, sim)]
+        pubs = [planes[s - 1].publisher("state", s) for s in (1, 2, 3)]
+        assert all(p.wait_matched(WAIT_S) for p in pubs)
+        for pub, s in zip(pubs, (1, 2, 3)):
+            pub.put(_state(s))
+        planes[0].pubsub.publisher("usv/f/1/state").put(codec.encode(_state(2), 0))  # sysid 2 on boat 1's key
+        for sub in subs:  # (three sessions: arrival order between them is the router's)
+            assert sorted(m.sysid for m in collect(sub, 3)) == [1, 2, 3]
+
+        def forgery_rejected_by_each() -> bool:
+            for sub in subs:
+                sub.poll()
+            return all(p.counters["state"].rejected.get("key_mismatch") == 1 for p in (*planes, sim))
+        assert poll_until(forgery_rejected_by_each, WAIT_S)
+        assert all(p.counters["state"].received == 3 for p in (*planes, sim))
+    finally:
+        factory.close()
 
 
 def test_factory_starts_an_embedded_router_and_connects_participants():

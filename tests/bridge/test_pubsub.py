@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bridge.pubsub import LivelinessEvent, QoS, Sample
+from bridge.pubsub import FanOut, InProcessBus, LivelinessEvent, QoS, Sample
 from tests.pubsub_helpers import WAIT_S, collect
 
 
@@ -163,3 +163,42 @@ def test_a_process_with_woken_subscriptions_exits_cleanly_closed_or_not(how):
         done = subprocess.run([sys.executable, "-c", _EXIT_WHILE_WOKEN, how], cwd=root, capture_output=True,
                               text=True, timeout=60)
         assert done.returncode == 0, done.stderr
+
+
+def test_a_fan_out_gives_each_consumer_every_sample_after_it_joined_in_order(open_session):
+    """One subscription read by many consumers of a process: each gets every sample that
+    came after it joined, once and in order, whichever consumer polls; the subscription
+    closes with its last consumer."""
+    a, b = open_session(), open_session()
+    raw = b.subscribe("usv/f/*/state")
+    fan = FanOut(raw, capacity=1000)
+    first = fan.consumer()
+    pub = a.publisher("usv/f/1/state", QoS(congestion="block"))
+    assert pub.wait_matched(WAIT_S)
+    pub.put(b"early")
+    assert fan.wait(WAIT_S)  # it has come, not yet drained: the next consumer is too late for it
+    second = fan.consumer()
+    for i in range(20):
+        pub.put(bytes([i]))
+    got_second = collect(second, 20)
+    assert [s.payload for s in got_second] == [bytes([i]) for i in range(20)]
+    assert [s.payload for s in collect(first, 21)] == [b"early"] + [bytes([i]) for i in range(20)]
+    assert first.poll() == [] and second.poll() == []
+    second.close()
+    assert not raw.closed
+    pub.put(b"late")
+    assert [s.payload for s in collect(first, 1)] == [b"late"] and second.poll() == []
+    first.close()
+    assert raw.closed
+
+
+def test_a_fan_out_consumer_that_does_not_poll_keeps_only_the_newest_samples():
+    bus = InProcessBus()
+    a, b = bus.session(), bus.session()
+    fan = FanOut(b.subscribe("usv/f/*/state"), capacity=5)
+    busy, idle = fan.consumer(), fan.consumer()
+    pub = a.publisher("usv/f/1/state")
+    for i in range(12):
+        pub.put(bytes([i]))
+        assert [s.payload for s in busy.poll()] == [bytes([i])]  # a busy consumer loses nothing
+    assert [s.payload for s in idle.poll()] == [bytes([i]) for i in range(7, 12)]  # as a ring drops them
