@@ -20,8 +20,10 @@ and batching adds only tens of microseconds.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -31,7 +33,7 @@ from bridge import payload as codec
 from bridge.config import bounds
 from bridge.keyspace import boat_key, check_fleet, parse_boat_key, truth_key
 from bridge.payload import PayloadLimits
-from bridge.pubsub import FanOut, FanOutConsumer, InProcessBus, PubSub, QoS
+from bridge.pubsub import FanOut, FanOutConsumer, InProcessBus, PubSub, QoS, Subscription
 from bridge.stream_links import StreamLinks
 from bridge.zenoh_pubsub import EmbeddedRouter, ZenohConfig, ZenohPubSub, open_zenoh
 from bridge.zenoh_security import (
@@ -370,19 +372,31 @@ class SharedDecoder:
 
 class SharedReads:
     """Zenoh subscriptions shared by the planes of one process that may read the same keys
-    (boats' and the station's identities): one `FanOut` per key expression, declared on the
-    session of the first plane that subscribes, which its factory closes with the others.
-    Twenty boats' planners in one process each hear every neighbour's state: one
-    subscription brings each sample over the router once, not twenty times."""
+    (boats' and the station's identities): one `FanOut` per key expression, over a session
+    of its own (opened by `open_session` as the first plane that subscribes), so a plane
+    that closes leaves the others hearing. Twenty boats' planners in one process each hear
+    every neighbour's state: one subscription brings each sample over the router once, not
+    twenty times."""
 
-    def __init__(self) -> None:
+    def __init__(self, open_session: Callable[[str], ZenohPubSub]) -> None:
+        self._open_session = open_session
+        self._session: ZenohPubSub | None = None
         self._fans: dict[str, FanOut] = {}
 
-    def subscribe(self, keyexpr: str, pubsub: PubSub) -> FanOutConsumer:
+    def subscribe(self, keyexpr: str, identity: str) -> FanOutConsumer:
+        """A consumer of the shared subscription to `keyexpr`, for a plane opened as `identity`."""
+        if self._session is None:
+            self._session = self._open_session(identity)
         fan = self._fans.get(keyexpr)
-        if fan is None:
-            fan = self._fans[keyexpr] = FanOut(pubsub.subscribe(keyexpr), getattr(pubsub, "queue_capacity", 65536))
+        if fan is None or fan.closed:
+            fan = self._fans[keyexpr] = FanOut(self._session.subscribe(keyexpr), self._session.queue_capacity)
         return fan.consumer()
+
+    def close(self) -> None:
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        self._fans.clear()
 
 
 _UNASKED = object()  # a canonical key not looked up yet (None is an answer)
@@ -392,10 +406,12 @@ class DataPlane:
     """One participant's typed access to the fleet's streams."""
 
     def __init__(self, pubsub: PubSub, fleet: str = "fleet", links: StreamLinks | None = None,
-                 decoder: SharedDecoder | None = None, shared: SharedReads | None = None) -> None:
+                 decoder: SharedDecoder | None = None, shared: Callable[[str], FanOutConsumer] | None = None) -> None:
         self.pubsub = pubsub
-        #: Where this plane's stream subscriptions come from when shared with other planes.
-        self.shared = shared
+        #: How this plane's stream subscriptions subscribe when they share other planes'
+        #: (`SharedReads.subscribe` for its identity); None: on its own session.
+        self._shared = shared
+        self._consumers: list[FanOutConsumer] = []
         self.fleet = check_fleet(fleet)
         #: How this plane decodes what arrives, and within which limits (shared by the planes
         #: of a factory; default limits for a plane of its own).
@@ -424,10 +440,14 @@ class DataPlane:
             self._canonical[(stream, sysid)] = key
         return key
 
-    def raw_subscription(self, keyexpr: str):
-        """The session's subscription to `keyexpr` that a stream subscription reads (one
-        shared with the other planes of the process, with `shared`)."""
-        return self.shared.subscribe(keyexpr, self.pubsub) if self.shared is not None else self.pubsub.subscribe(keyexpr)
+    def raw_subscription(self, keyexpr: str) -> Subscription:
+        """The subscription to `keyexpr` that a stream subscription reads: on this plane's
+        session, or a consumer of one shared with the process's other planes."""
+        if self._shared is None:
+            return self.pubsub.subscribe(keyexpr)
+        consumer = self._shared(keyexpr)
+        self._consumers.append(consumer)
+        return consumer
 
     def publisher(self, stream: Stream, sysid: int = 0) -> StreamPublisher:
         """Publisher of boat `sysid`'s `stream` (the truth stream has no sysid)."""
@@ -454,6 +474,8 @@ class DataPlane:
         return out
 
     def close(self) -> None:
+        for consumer in self._consumers:
+            consumer.close()
         self.pubsub.close()
 
 
@@ -476,7 +498,9 @@ class DataPlaneFactory:
         self._generated: str | None = None
         self._opened: list[DataPlane] = []
         self._decoder = SharedDecoder(cfg.limits)  # one per process: every plane opened here
-        self._shared = SharedReads()  # the boats' and station's Zenoh planes of this factory
+        # the boats' and the station's Zenoh planes of this factory read through one session
+        self._shared = SharedReads(lambda identity: open_zenoh(self.cfg.zenoh, self.router_endpoint, identity,
+                                                               self._credentials))
 
     @property
     def router_endpoint(self) -> str | None:
@@ -517,8 +541,10 @@ class DataPlaneFactory:
                 self._credentials = read_credentials(self.credentials_file)
             # planes that may read the same keys share their subscriptions (the simulation's
             # identity may read more: its planes keep their own)
+            shared = functools.partial(self._shared.subscribe, identity=identity) \
+                if reads_boat_keys_only(identity) else None
             plane = DataPlane(open_zenoh(self.cfg.zenoh, endpoint, identity, self._credentials), self.cfg.fleet,
-                              links, self._decoder, self._shared if reads_boat_keys_only(identity) else None)
+                              links, self._decoder, shared)
         self._opened.append(plane)
         return plane
 
@@ -536,6 +562,7 @@ class DataPlaneFactory:
         for plane in self._opened:
             plane.close()
         self._opened.clear()
+        self._shared.close()
         if self.router is not None:
             self.router.close()
             self.router = None

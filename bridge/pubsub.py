@@ -140,15 +140,20 @@ class FanOut:
     neighbour) then crosses the transport, and becomes a Python object, once instead of
     once per participant. Each consumer holds at most `capacity` samples, the oldest
     dropped beyond (as a Zenoh ring channel drops them); a consumer sees only what came
-    after it joined. The subscription closes with its last consumer."""
+    after it joined (the first, what came since the subscription). The subscription closes
+    with its last consumer (`closed`: a fan-out to make anew)."""
 
     def __init__(self, sub: Subscription, capacity: int) -> None:
         self._sub = sub
         self._capacity = capacity
         self._queues: list[deque] = []
+        self.closed = False
 
     def consumer(self) -> FanOutConsumer:
-        self.drain()  # what came before it joined is the others'
+        if self.closed:
+            raise RuntimeError("fan-out: its subscription closed with its last consumer")
+        if self._queues:
+            self.drain()  # what came before it joined is the others'
         queue: deque = deque(maxlen=self._capacity)
         self._queues.append(queue)
         return FanOutConsumer(self, queue)
@@ -166,6 +171,7 @@ class FanOut:
         self._queues = [q for q in self._queues if q is not queue]
         if not self._queues:
             self._sub.close()
+            self.closed = True
 
 
 class FanOutConsumer:
@@ -175,6 +181,11 @@ class FanOutConsumer:
         self._fan = fan
         self._queue = queue
         self.closed = False
+
+    @property
+    def fan(self) -> FanOut:
+        """The fan-out this consumer reads (shared with its other consumers)."""
+        return self._fan
 
     def poll(self) -> list:
         if not self.closed:

@@ -84,11 +84,11 @@ class BoatPlanner:
         that the pictures of the boats planning together can be fused together)."""
         return _in_swarm(self.vehicle, now_us) and now_us >= self._next_us
 
-    def quiet_until_us(self, now_us: int, announcing: bool = True) -> int:
+    def quiet_until_us(self, now_us: int, samples: bool = True) -> int:
         """The earliest sim time after `now_us` at which this planner may send: its next
-        iteration or (`announcing`, when its state announcements count) state announcement,
-        or its link's own send."""
-        next_us = min(self._next_us, self._next_state_us) if announcing else self._next_us
+        iteration or (with `samples`: its data-plane samples count) state announcement, or
+        its link's own send."""
+        next_us = min(self._next_us, self._next_state_us) if samples else self._next_us
         return min(max(now_us + 1, next_us), self.link.quiet_until_us(now_us))
 
     def _iterate(self, v, now_us: int) -> None:

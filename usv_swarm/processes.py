@@ -10,9 +10,10 @@ side has sent so far - MAVLink frames per boat link, data-plane samples per stre
 (plus what the planners reported publishing) - and the boats' true positions (the range of
 emulated links). Each planner waits until its links and subscriptions hold all of that,
 steps, and acknowledges with what it sent and its lookahead: the earliest sim time at which
-it may next send anything (its next planner iteration, setpoint refresh, heartbeat, state
-or track share; `PlannerSide.quiet_until_us`). Until then it sends nothing, so the
-coordinator steps the boats on without waiting, and the planner acknowledges again only
+it may next send anything others wait for (its next planner iteration, setpoint refresh,
+heartbeat, and, if another planner process hears them, state or track share;
+`PlannerSide.quiet_until_us`). Until then it sends none of that, so the coordinator steps
+the boats on without waiting, and the planner acknowledges again only
 when its lookahead is reached or a `go` says `sync`. The two sides then run side by side,
 the planners a few ticks behind, and a run is still the same run as in process: the same
 seed gives the same summary.json and timeseries.csv.
@@ -323,7 +324,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
                        heard_elsewhere: bool = True) -> None:
     """Step the planner side on each `go` until the coordinator's stop: wait for the tick's
     frames and samples, step, and acknowledge with what was sent and the new lookahead when
-    the last one is reached or the tick is a sync point (between the two, nothing is sent).
+    the last one is reached or the tick is a sync point (between the two, nothing promised is sent).
 
     What this process's own publishers have sent, its subscriptions wait for as counted here
     (a `go` can only repeat what an acknowledgement said). Unless other planner processes
@@ -371,8 +372,9 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             side.step(go["now_us"])
             frames_sent = {str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)}
             published_sent = {k: p.sent for k, p in pubs.items()}
-            sent = (frames_sent, [lk.link.counters.frames_out for lk in links]) + (
-                (published_sent,) if heard_elsewhere else ())  # what the promise covers
+            sent = [frames_sent, [lk.link.counters.frames_out for lk in links]]  # what the promise covers
+            if heard_elsewhere:
+                sent.append(published_sent)
             if promise.kept(go["now_us"], go["sync"], sent):
                 continue
             ack.put(json.dumps({"k": go["k"], "frames": frames_sent, "published": published_sent,
@@ -382,10 +384,11 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
 
 
 class LookaheadPromise:
-    """A planner side's promise to send nothing before its lookahead, tick by tick. `kept`
-    is True for a tick inside the last promise (nothing to acknowledge), and raises if the
-    side sent anyway (`sent`: whatever counts what it sent and put on the wire): the boats
-    have run on, so the run would differ from in process. At a sync point or once the
+    """A planner side's promise to send nothing before its lookahead (MAVLink, and with
+    `samples` its data-plane samples), tick by tick. `kept` is True for a tick inside the
+    last promise (nothing to acknowledge), and raises if the side sent what it promised not
+    to (`sent`: whatever counts that, sent and put on the wire): the boats have run on, so
+    the run would differ from in process. At a sync point or once the
     lookahead is reached it takes a new promise (`PlannerSide.quiet_until_us`, and no later
     than a frame its emulated links still hold is due on the wire) and is False: acknowledge."""
 

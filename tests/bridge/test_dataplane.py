@@ -189,8 +189,8 @@ def test_other_fleets_are_not_heard(open_session):
 def test_the_boats_planes_of_a_factory_share_one_zenoh_subscription_a_key_and_count_alike():
     """Every boat's planner of a process hears every neighbour: their planes (and the
     station's) read through one subscription per key expression, each plane still its own
-    subscriber with its own counts; the simulation's planes, which may read more, do not."""
-    from bridge.pubsub import FanOutConsumer
+    subscriber with its own counts; the simulation's planes, which may read more, do not.
+    A plane that closes leaves the others hearing; a key all of them left is subscribed anew."""
     from bridge.zenoh_security import SIM, STATION, boat_identity
 
     cfg = from_dict(DataPlaneConfig, {"transport": "zenoh", "fleet": "f"}, source="t")
@@ -198,23 +198,43 @@ def test_the_boats_planes_of_a_factory_share_one_zenoh_subscription_a_key_and_co
     try:
         planes = [factory.open(identity=boat_identity(s)) for s in (1, 2, 3)] + [factory.open(identity=STATION)]
         sim = factory.open(identity=SIM)
-        assert all(isinstance(p.raw_subscription("usv/f/*/tracks"), FanOutConsumer) for p in planes)
-        assert not isinstance(sim.raw_subscription("usv/f/*/tracks"), FanOutConsumer)
+        tracks = [p.raw_subscription("usv/f/*/tracks") for p in planes]
+        assert len({id(t.fan) for t in tracks}) == 1  # one subscription for the four planes
+        assert not hasattr(sim.raw_subscription("usv/f/*/tracks"), "fan")
         subs = [p.subscribe("state") for p in (*planes, sim)]
         pubs = [planes[s - 1].publisher("state", s) for s in (1, 2, 3)]
-        assert all(p.wait_matched(WAIT_S) for p in pubs)
+
+        heard = [False] * len(subs)
+
+        def heard_by_all() -> bool:  # warm-ups (stamped 1 us) until the router knows every subscription
+            pubs[2].put(_state(3, t=1))
+            for k, sub in enumerate(subs):
+                heard[k] = heard[k] or any(m.time_us == 1 for m in sub.poll())
+            return all(heard)
+        assert poll_until(heard_by_all, WAIT_S)
         for pub, s in zip(pubs, (1, 2, 3)):
             pub.put(_state(s))
         planes[0].pubsub.publisher("usv/f/1/state").put(codec.encode(_state(2), 0))  # sysid 2 on boat 1's key
-        for sub in subs:  # (three sessions: arrival order between them is the router's)
-            assert sorted(m.sysid for m in collect(sub, 3)) == [1, 2, 3]
+
+        def sysids(sub, n: int) -> list[int]:  # (three sessions: arrival order between them is the router's)
+            got: list[int] = []
+            poll_until(lambda: got.extend(m.sysid for m in sub.poll() if m.time_us == 0) or len(got) >= n, WAIT_S)
+            return sorted(got)
+        for sub in subs:
+            assert sysids(sub, 3) == [1, 2, 3]
 
         def forgery_rejected_by_each() -> bool:
             for sub in subs:
                 sub.poll()
             return all(p.counters["state"].rejected.get("key_mismatch") == 1 for p in (*planes, sim))
         assert poll_until(forgery_rejected_by_each, WAIT_S)
-        assert all(p.counters["state"].received == 3 for p in (*planes, sim))
+        planes[0].close()  # the first to subscribe: the others still hear
+        pubs[1].put(_state(2))
+        assert sysids(subs[1], 1) == [2] and sysids(subs[3], 1) == [2]
+        for t in tracks[1:]:
+            t.close()
+        again = planes[1].raw_subscription("usv/f/*/tracks")
+        assert again.fan is not tracks[0].fan and not again.fan.closed
     finally:
         factory.close()
 
