@@ -603,7 +603,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         link_recs = [e for r in reports for e in r["links"]] + records(uplink.entries if uplink else [])
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
                                 {"never_ready": [], "links": class_totals(link_recs)},
-                                {"ticks": k, "ticks_waited": waits, "ticks_synced": syncs}, uplink.rows if uplink else None)
+                                {"ticks": k, "ticks_waited": waits, "ticks_synced": syncs,
+                                 "acknowledgements": acks}, uplink.rows if uplink else None)
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
         host.close()

@@ -206,6 +206,8 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     # a boat between lost heartbeats can be heard again as soon as the radio brings one)
     waited = b["wall"]["ticks_waited"] / b["wall"]["ticks"]
     assert waited < (0.6 if radio is not None and mode == "central" else 1 / 3), b["wall"]
+    if groups == 1:  # its boats' announcements bind no lookahead: about 0.15 a tick, 0.23 if they did
+        assert b["wall"]["acknowledgements"] < 0.19 * b["wall"]["ticks"], b["wall"]
     assert bool(a["links"]) == (radio is not None)
     if radio is not None:
         assert all(c["lost"] > 0 and c["delivered"] > 0 for c in a["links"].values())
