@@ -36,7 +36,7 @@ state a planner announces between its lookaheads holds the position of its own t
 A planner process that holds every boat's planner (per boat, `planner_processes: 1`) is the
 only one to hear its boats' announcements and shared tracks: it counts what its own
 subscriptions must have received from them itself, so they bind no lookahead and only its
-MAVLink does (about half as many acknowledgements per run on paper_20_targets).
+MAVLink does (on paper_20_targets the boats wait at about half as many ticks).
 
 Emulated links run in the planner processes, on the tick's sim time: the waits count what
 reached a link (frames before the inbound emulator, samples before the stream links) and
