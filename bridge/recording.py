@@ -129,6 +129,16 @@ class RecordingLink:
         self.transport = link.transport
         self._unix_us = unix_us
 
+    @property
+    def admit_frames(self) -> int | None:
+        """The recorded link's admission cap (`MavlinkLink.admit_frames`): what it hands out
+        is what is logged."""
+        return self.link.admit_frames
+
+    @admit_frames.setter
+    def admit_frames(self, cap: int | None) -> None:
+        self.link.admit_frames = cap
+
     def send(self, frame: bytes, peer: PeerId | None = None) -> None:
         self.log.write(self._unix_us(), frame)
         self.link.send(frame, peer)

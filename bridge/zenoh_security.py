@@ -46,14 +46,17 @@ _PUBLISH = ["put", "delete", "liveliness_token"]
 _DECLARE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 
 
+_BOAT_PREFIX = "boat-"
+
+
 def boat_identity(sysid: int) -> str:
-    return f"boat-{sysid}"
+    return f"{_BOAT_PREFIX}{sysid}"
 
 
 def reads_boat_keys_only(identity: str) -> bool:
     """Whether `identity` may read the boats' keys and nothing else (a boat, the station):
     such sessions may share what they read (`bridge.dataplane.SharedReads`)."""
-    return identity == STATION or identity.startswith("boat-")
+    return identity == STATION or identity.startswith(_BOAT_PREFIX)
 
 
 def _readable(path: str, what: str) -> str:

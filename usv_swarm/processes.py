@@ -112,11 +112,6 @@ def _received(sub) -> int:
     return sub.arrived_from.get(sub.source, 0)
 
 
-def _mavlink_link(link):
-    """The `MavlinkLink` of one end of a boat's link (inside its recording, if any)."""
-    return getattr(link, "link", link)
-
-
 def _frames_in(link) -> int:
     """MAVLink frames that have reached one end of a boat's link (a `MavlinkLink` or its
     recording), before its inbound emulator, if any."""
@@ -131,13 +126,19 @@ def _frames_sent(link, transport) -> int:
     return link.link.counters.frames_out
 
 
+def _stream_source(key: str) -> tuple[str, int]:
+    """(stream, source sysid) of a `stream/source` key of `published` (0: the truth)."""
+    stream, _, source = key.rpartition("/")
+    return stream, int(source)
+
+
 def _by_stream(published: dict[str, int]) -> dict[str, dict[int, int]]:
     """A `go`'s `published` (samples put so far per `stream/source` key) by stream, then
-    source sysid (0: the truth)."""
+    source sysid."""
     out: dict[str, dict[int, int]] = {}
     for key, n in published.items():
-        stream, _, source = key.rpartition("/")
-        out.setdefault(stream, {})[int(source)] = n
+        stream, source = _stream_source(key)
+        out.setdefault(stream, {})[source] = n
     return out
 
 
@@ -151,7 +152,7 @@ def _admit(transports, links, mine: list[int], subs, frames: dict[str, int],
         if isinstance(t, EmulatedTransport) and t.inbound is not None:
             t.admit_in = frames[str(s)]
         else:
-            _mavlink_link(lk.link).admit_frames = frames[str(s)]
+            lk.link.admit_frames = frames[str(s)]
     for sub in subs:
         sub.admit_until(published.get(sub.stream, {}))
 
@@ -330,7 +331,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     (a `go` can only repeat what an acknowledgement said). Unless other planner processes
     hear them (`heard_elsewhere`), its samples then bind no lookahead: only its MAVLink does."""
     promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)], heard_elsewhere)
-    own_sources = [(key.rpartition("/")[0], int(key.rpartition("/")[2]), pub) for key, pub in pubs.items()]
+    own_sources = [(*_stream_source(key), pub) for key, pub in pubs.items()]
     tcp = TcpReadiness()  # which bare TCP links have input, in one system call per look
     try:
         grouped = [type(t) is TcpClientTransport for t in transports]
