@@ -20,13 +20,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from swarm_planner.tracking.kalman import (
-    pair_posteriors,
-    posterior_pairs,
-    predict,
-    reduce_mixture,
-    update_many,
-)
+from swarm_planner.tracking.kalman import hypotheses_mixture, pair_innovations, predict, update_many
 from swarm_planner.tracking.models import MotionModel
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -90,10 +84,5 @@ class KalmanFilter(Filter):
 
     def update_mixture(self, tracks, rows, beta_miss, pair_of, z, R, beta, innovations=None):
         x0, P0 = tracks.x[rows], tracks.P[rows]
-        if innovations is None:
-            xp, Pp = posterior_pairs(x0[pair_of], P0[pair_of], z, R)
-        else:
-            xp, Pp = pair_posteriors(x0[pair_of], P0[pair_of], innovations[0], innovations[1])
-        of = np.concatenate([np.arange(len(rows)), pair_of])
-        tracks.x[rows], tracks.P[rows] = reduce_mixture(
-            len(rows), of, np.concatenate([beta_miss, beta]), np.concatenate([x0, xp]), np.concatenate([P0, Pp]))
+        y, Sinv, _ = pair_innovations(x0[pair_of], P0[pair_of], z, R) if innovations is None else innovations
+        tracks.x[rows], tracks.P[rows] = hypotheses_mixture(x0, P0, pair_of, y, Sinv, beta_miss, beta)

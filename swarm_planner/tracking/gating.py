@@ -14,6 +14,7 @@ from __future__ import annotations
 from itertools import chain
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 from scipy.special import gammaincinv
 
@@ -160,18 +161,40 @@ def pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float) -> 
     return lo[upper], hi[upper]
 
 
+#: Problems of up to this many (track, detection) pairs are gated by one compiled pass over
+#: every pair, which costs less than any pre-selection at these sizes.
+COMPILED_PAIRS = 1 << 17
+
+
 def gated_pairs(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarray,
                 threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(track rows, detection rows, d^2) of the pairs inside the gate, in track-major order
-    (every pair's d^2 at once for small problems, for large ones the `ball_pairs` candidates
-    within each track's own radius, `gate_radii`)."""
+    (every pair's d^2 for problems up to `COMPILED_PAIRS`, for larger ones the
+    `ball_pairs` candidates within each track's own radius, `gate_radii`); d^2 as
+    `pair_mahalanobis_sq` gives it, bit for bit, either way."""
     if len(pos) == 0 or len(z) == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
-    if len(pos) * len(z) <= DENSE_PAIRS:
-        d2 = mahalanobis_sq(pos, pos_cov, z, R)
-        ti, di = (d2 < threshold).nonzero()
-        return ti, di, d2[ti, di]
+    if len(pos) * len(z) <= COMPILED_PAIRS:
+        return _every_pair_gated(pos, pos_cov, z, R, threshold)
     ti, di = ball_pairs(pos, z, gate_radii(threshold, pos_cov, R))
     d2 = pair_mahalanobis_sq(pos[ti], pos_cov[ti], z[di], R[di])
     inside = d2 < threshold
     return ti[inside], di[inside], d2[inside]
+
+
+@njit(cache=True)
+def _every_pair_gated(pos, pos_cov, z, R, threshold):
+    """`gated_pairs` by trying every pair: `pair_mahalanobis_sq`'s expression, compiled."""
+    n = 0
+    ti, di = np.empty(len(pos) * len(z), np.int64), np.empty(len(pos) * len(z), np.int64)
+    d2 = np.empty(len(pos) * len(z))
+    for i in range(len(pos)):
+        for j in range(len(z)):
+            y0, y1 = z[j, 0] - pos[i, 0], z[j, 1] - pos[i, 1]
+            a, b = pos_cov[i, 0, 0] + R[j, 0, 0], pos_cov[i, 0, 1] + R[j, 0, 1]
+            c, d = pos_cov[i, 1, 0] + R[j, 1, 0], pos_cov[i, 1, 1] + R[j, 1, 1]
+            m = (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+            if m < threshold:
+                ti[n], di[n], d2[n] = i, j, m
+                n += 1
+    return ti[:n], di[:n], d2[:n]

@@ -27,7 +27,14 @@ import numpy as np
 
 from bridge.config import bounds
 from swarm_planner.tracking.filters import Filter
-from swarm_planner.tracking.kalman import loglik_pairs, pair_loglik, reduce_mixture, update_pairs
+from swarm_planner.tracking.kalman import (
+    hypotheses_mixture,
+    loglik_pairs,
+    pair_innovations,
+    pair_loglik,
+    reduce_mixture,
+    update_pairs,
+)
 from swarm_planner.tracking.models import CoordinatedTurnModel, LinearMotionModel
 
 
@@ -133,15 +140,13 @@ class ImmFilter(Filter):
         u = len(rows)
         ll_mix = (loglik_pairs(tracks.x[rows][pair_of], tracks.P[rows][pair_of], z, R) if innovations is None
                   else pair_loglik(*innovations))
-        of = np.concatenate([np.arange(u), pair_of])
-        w = np.concatenate([beta_miss, beta])
         xm, Pm = np.empty((u, 2, 5)), np.empty((u, 2, 5, 5))
         loglik = np.empty((u, 2))
         for j in range(2):
             x0, P0 = e["xm"][rows, j], e["Pm"][rows, j]
-            xp, Pp, ll = update_pairs(x0[pair_of], P0[pair_of], z, R)
+            y, Sinv, det = pair_innovations(x0[pair_of], P0[pair_of], z, R)
             like = beta_miss.copy()
-            np.add.at(like, pair_of, beta * np.exp(np.minimum(ll - ll_mix, 700.0)))
+            np.add.at(like, pair_of, beta * np.exp(np.minimum(pair_loglik(y, Sinv, det) - ll_mix, 700.0)))
             loglik[:, j] = np.log(like)
-            xm[:, j], Pm[:, j] = reduce_mixture(u, of, w, np.concatenate([x0, xp]), np.concatenate([P0, Pp]))
+            xm[:, j], Pm[:, j] = hypotheses_mixture(x0, P0, pair_of, y, Sinv, beta_miss, beta)
         self._set(tracks, rows, xm, Pm, loglik)

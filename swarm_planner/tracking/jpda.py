@@ -39,18 +39,16 @@ sysid order, exactly as one batch at a time would.
 
 from __future__ import annotations
 
-import math
-from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from bridge.config import bounds
 from swarm_planner.tracking.association import Associator
-from swarm_planner.tracking.clusters import components
 from swarm_planner.tracking.gating import gated_pairs
-from swarm_planner.tracking.kalman import LOG_2PI, inverse_2x2
+from swarm_planner.tracking.kalman import LOG_2PI
 from swarm_planner.tracking.measurement import SensorModel
 
 #: a sensor configured without clutter still gets this density (per m^2) in the weights,
@@ -117,16 +115,10 @@ class JpdaAssociator(Associator):
             return
         layer = layers(ti, scan.group[di])
         for k in range(int(layer.max()) + 1):
-            sel = layer == k
-            t, d = ti[sel], di[sel]
-            pos = tracks.x[t, :2]
-            y = scan.z[d] - pos
-            Sinv, det = inverse_2x2(tracks.P[t, :2, :2] + scan.R[d])
-            d2 = np.einsum("ki,kij,kj->k", y, Sinv, y)
-            inside = d2 < threshold
-            t, d, d2, det, pos, y, Sinv = t[inside], d[inside], d2[inside], det[inside], pos[inside], y[inside], Sinv[inside]
+            t, d, y, Sinv, det, d2 = _layer_pairs(tracks.x, tracks.P, scan.z, scan.R, ti, di, layer, k, threshold)
             if not t.size:
                 continue
+            pos = tracks.x[t, :2]
             pd, clutter = self._pd_and_clutter(pos, scan.group[d], scan)
             miss = 1.0 - pd * self.gate_probability  # per pair: in a layer a track has one sensor
             w = pd * np.exp(-0.5 * d2 - LOG_2PI - 0.5 * np.log(det)) / clutter / miss
@@ -139,20 +131,51 @@ class JpdaAssociator(Associator):
             used[d[taken]] = True
 
 
+@njit(cache=True)
 def layers(track: np.ndarray, batch: np.ndarray) -> np.ndarray:
     """Per pair, the layer of its batch: one more than the last layer of any earlier batch
     (in batch order) that holds one of its tracks."""
-    tracks_of: dict[int, set[int]] = {}
-    for t, b in zip(track.tolist(), batch.tolist()):
-        tracks_of.setdefault(b, set()).add(t)
-    last: dict[int, int] = {}
-    layer_of: dict[int, int] = {}
-    for b in sorted(tracks_of):
-        k = 1 + max(last.get(t, -1) for t in tracks_of[b])
-        layer_of[b] = k
-        for t in tracks_of[b]:
-            last[t] = k
-    return np.array([layer_of[b] for b in batch.tolist()], dtype=np.int64)
+    last = np.full(track.max() + 1, -1)  # per track, the last layer holding it
+    layer_of = np.zeros(batch.max() + 1, np.int64)
+    order = np.argsort(batch, kind="mergesort")
+    lo = 0
+    while lo < len(order):
+        b, hi, top = batch[order[lo]], lo, -1
+        while hi < len(order) and batch[order[hi]] == b:
+            top = max(top, last[track[order[hi]]])
+            hi += 1
+        layer_of[b] = top + 1
+        for q in range(lo, hi):
+            last[track[order[q]]] = top + 1
+        lo = hi
+    return layer_of[batch]
+
+
+@njit(cache=True)
+def _layer_pairs(x, P, z, R, ti, di, layer, k, threshold):
+    """The pairs of layer k inside the gate on the tracks' estimates now: (tracks,
+    detections, innovations y, S^-1, det S, d^2), S^-1 in closed form."""
+    n = 0
+    for p in range(len(ti)):
+        n += layer[p] == k
+    t, d = np.empty(n, np.int64), np.empty(n, np.int64)
+    y, Sinv, det, d2 = np.empty((n, 2)), np.empty((n, 2, 2)), np.empty(n), np.empty(n)
+    n = 0
+    for p in range(len(ti)):
+        if layer[p] != k:
+            continue
+        r, j = ti[p], di[p]
+        y0, y1 = z[j, 0] - x[r, 0], z[j, 1] - x[r, 1]
+        a, b = P[r, 0, 0] + R[j, 0, 0], P[r, 0, 1] + R[j, 0, 1]
+        c, e = P[r, 1, 0] + R[j, 1, 0], P[r, 1, 1] + R[j, 1, 1]
+        D = a * e - b * c
+        i00, i01, i10, i11 = e / D, -b / D, -c / D, a / D
+        m = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
+        if m < threshold:
+            t[n], d[n], y[n, 0], y[n, 1], det[n], d2[n] = r, j, y0, y1, D, m
+            Sinv[n, 0, 0], Sinv[n, 0, 1], Sinv[n, 1, 0], Sinv[n, 1, 1] = i00, i01, i10, i11
+            n += 1
+    return t[:n], d[:n], y[:n], Sinv[:n], det[:n], d2[:n]
 
 
 def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
@@ -164,71 +187,166 @@ def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
     A cluster with two tracks and two detections or more holds a pair whose track and
     detection both have other candidates (the middle of any track-detection-track-detection
     path); without such pairs every cluster is a star, solved in closed form, and the graph
-    need not be split at all."""
-    t_degree, d_degree = np.bincount(t, minlength=n), np.bincount(d, minlength=m)
-    row = np.bincount(t, w, n)
-    col = np.bincount(d, w, m)
-    shared = d_degree[d] > 1  # star around a detection (else around a track, or one pair)
-    beta = np.where(shared, w / (1.0 + col[d]), w / (1.0 + row[t]))
-    beta_miss = np.ones(n)
-    beta_miss[t] = np.where(shared, (1.0 + col[d] - w) / (1.0 + col[d]), 1.0 / (1.0 + row[t]))
-    core = (t_degree[t] > 1) & shared
-    if not core.any():
+    need not be split at all. Compiled (numba): a scan's clusters are many and small, and
+    array operations on a few pairs each cost more in call overhead than in arithmetic."""
+    return _marginals(np.asarray(t, dtype=np.int64), np.asarray(d, dtype=np.int64), np.asarray(w, dtype=np.float64),
+                      n, m, cfg.exact_max_events, cfg.lbp_tolerance, cfg.lbp_max_iterations)
+
+
+@njit(cache=True)
+def _marginals(t, d, w, n, m, exact_max_events, tolerance, max_iterations):
+    k = len(t)
+    t_degree, d_degree = np.zeros(n, np.int64), np.zeros(m, np.int64)
+    row, col = np.zeros(n), np.zeros(m)
+    for p in range(k):
+        t_degree[t[p]] += 1
+        d_degree[d[p]] += 1
+        row[t[p]] += w[p]
+        col[d[p]] += w[p]
+    beta, beta_miss = np.empty(k), np.ones(n)
+    core = np.zeros(k, np.bool_)
+    any_core = False
+    for p in range(k):
+        if d_degree[d[p]] > 1:  # a star around the detection, unless the track has others too
+            beta[p] = w[p] / (1.0 + col[d[p]])
+            beta_miss[t[p]] = (1.0 + col[d[p]] - w[p]) / (1.0 + col[d[p]])
+            core[p] = t_degree[t[p]] > 1
+            any_core |= core[p]
+        else:  # a star around the track, or one pair
+            beta[p] = w[p] / (1.0 + row[t[p]])
+            beta_miss[t[p]] = 1.0 / (1.0 + row[t[p]])
+    if not any_core:
         return beta, beta_miss
-    # The graph of the tracks and detections in pairs, nodes numbered in id order (tracks,
-    # then detections), and its clusters; each cluster holding a core pair is solved.
-    t_node = (np.cumsum(t_degree > 0) - 1)[t]
-    d_node = (np.cumsum(d_degree > 0) - 1)[d]
-    n_tracks = int(np.count_nonzero(t_degree))
-    _, label = components(n_tracks + int(d_node.max()) + 1, t_node, n_tracks + d_node)
-    cluster = label[t_node]
-    for c in sorted(set(cluster[core].tolist())):
-        k = np.flatnonzero(cluster == c)
-        tk, dk = t[k], d[k]
-        rows = np.array(sorted(set(tk.tolist())))
-        tl = np.searchsorted(rows, tk)  # the cluster's own track numbers
-        if math.prod(1 + count for count in Counter(tl.tolist()).values()) <= cfg.exact_max_events:
-            beta[k], beta_miss[rows] = exact_marginals(tl, dk, w[k], len(rows))
-        else:
-            cols = np.array(sorted(set(dk.tolist())))
-            beta[k], beta_miss[rows] = lbp_marginals(tl, np.searchsorted(cols, dk), w[k], len(rows), len(cols),
-                                                     cfg.lbp_tolerance, cfg.lbp_max_iterations)
+    # clusters: union-find over tracks (0..n-1) and detections (n..n+m-1)
+    parent = np.arange(n + m)
+    for p in range(k):
+        a, b = _root(parent, t[p]), _root(parent, n + d[p])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    cluster = np.empty(k, np.int64)
+    solve = np.zeros(n + m, np.bool_)
+    for p in range(k):
+        cluster[p] = _root(parent, t[p])
+        if core[p]:
+            solve[cluster[p]] = True
+    by_cluster = np.argsort(cluster, kind="mergesort")  # each cluster's pairs in pair order
+    local_t, local_d = np.full(n, -1), np.full(m, -1)
+    lo = 0
+    while lo < k:
+        c = cluster[by_cluster[lo]]
+        hi = lo
+        while hi < k and cluster[by_cluster[hi]] == c:
+            hi += 1
+        if solve[c]:
+            kk = by_cluster[lo:hi]  # in pair order: the sort is stable
+            rows, cols = np.unique(t[kk]), np.unique(d[kk])
+            for i in range(len(rows)):
+                local_t[rows[i]] = i
+            for j in range(len(cols)):
+                local_d[cols[j]] = j
+            tl, dl = local_t[t[kk]], local_d[d[kk]]
+            counts = np.bincount(tl)
+            events = 1.0
+            for i in range(len(rows)):
+                events *= 1.0 + counts[i]
+            if events <= exact_max_events:
+                b, miss = exact_marginals(tl, dl, w[kk], len(rows))
+            else:
+                b, miss = lbp_marginals(tl, dl, w[kk], len(rows), len(cols), tolerance, max_iterations)
+            beta[kk] = b
+            beta_miss[rows] = miss
+        lo = hi
     return beta, beta_miss
 
 
-_MISSED = np.array([-1])  # an event's choice for a track it leaves missed
-_ONE = np.array([1.0])
+@njit(cache=True)
+def _root(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
 
 
-def exact_marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Marginals by enumerating every joint event, track by track: each event extends with
-    'missed' or one of the track's candidates not yet taken (detections: any ids)."""
-    events = np.zeros((1, 0), dtype=np.int64)  # per event, the choice of each track so far
-    weight = np.ones(1)
+@njit(cache=True)
+def exact_marginals(t, d, w, n):
+    """Marginals by enumerating every joint event, depth first, track by track: each event
+    extends with 'missed' or one of the track's candidates not yet taken (detections: any
+    ids >= 0). An event's weight is the product of its choices' in track order."""
+    k = len(t)
+    by_track = np.argsort(t, kind="mergesort")
+    start = np.zeros(n + 1, np.int64)
+    for p in range(k):
+        start[t[p] + 1] += 1
     for i in range(n):
-        mine = t == i
-        options = np.concatenate((_MISSED, d[mine]))
-        choice = np.add.outer(np.zeros(len(events), dtype=np.int64), options).ravel()
-        grown = np.repeat(events, len(options), axis=0)
-        weight = np.multiply.outer(weight, np.concatenate((_ONE, w[mine]))).ravel()
-        free = (choice < 0) | ~(grown == choice[:, None]).any(axis=1)
-        events = np.concatenate((grown[free], choice[free, None]), axis=1)
-        weight = weight[free]
-    total = weight.sum()
-    beta = weight @ (events[:, t] == d[None, :]) / total
-    return beta, weight @ (events < 0) / total
+        start[i + 1] += start[i]
+    taken = np.zeros(d.max() + 1 if k else 1, np.bool_)
+    chosen = np.full(n, -1)  # per track of the event so far, its pair (-1: missed)
+    option = np.zeros(n + 1, np.int64)  # per track, the next option to try (0: missed)
+    weight = np.ones(n + 1)  # weight[i]: the product of tracks 0..i-1's choices
+    beta, miss = np.zeros(k), np.zeros(n)
+    total = 0.0
+    i = 0
+    while i >= 0:
+        if i == n:  # a whole event
+            total += weight[n]
+            for j in range(n):
+                if chosen[j] >= 0:
+                    beta[chosen[j]] += weight[n]
+                else:
+                    miss[j] += weight[n]
+            i -= 1
+            continue
+        if chosen[i] >= 0:  # undo the choice last tried at this track
+            taken[d[chosen[i]]] = False
+            chosen[i] = -1
+        o = option[i]
+        if o == 0:
+            option[i] = 1
+            weight[i + 1] = weight[i]
+            i += 1
+            option[i] = 0
+            continue
+        while start[i] + o - 1 < start[i + 1] and taken[d[by_track[start[i] + o - 1]]]:
+            o += 1
+        if start[i] + o - 1 < start[i + 1]:
+            p = by_track[start[i] + o - 1]
+            taken[d[p]] = True
+            chosen[i] = p
+            option[i] = o + 1
+            weight[i + 1] = weight[i] * w[p]
+            i += 1
+            option[i] = 0
+        else:
+            i -= 1
+    return beta / total, miss / total
 
 
-def lbp_marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int, tolerance: float,
-                  max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
+@njit(cache=True)
+def lbp_marginals(t, d, w, n, m, tolerance, max_iterations):
     """Marginals by loopy belief propagation (module docstring), messages on the pairs."""
-    nu = np.ones(len(w))
+    k = len(t)
+    nu, mu = np.ones(k), np.empty(k)
+    row, col = np.empty(n), np.empty(m)
     for _ in range(max_iterations):
-        mu = w / (1.0 + np.bincount(t, w * nu, n)[t] - w * nu)
-        nu_next = 1.0 / (1.0 + np.bincount(d, mu, m)[d] - mu)
-        done = np.max(np.abs(nu_next - nu)) < tolerance
-        nu = nu_next
-        if done:
+        row[:] = 0.0
+        for p in range(k):
+            row[t[p]] += w[p] * nu[p]
+        for p in range(k):
+            mu[p] = w[p] / (1.0 + row[t[p]] - w[p] * nu[p])
+        col[:] = 0.0
+        for p in range(k):
+            col[d[p]] += mu[p]
+        moved = 0.0
+        for p in range(k):
+            nu_next = 1.0 / (1.0 + col[d[p]] - mu[p])
+            moved = max(moved, abs(nu_next - nu[p]))
+            nu[p] = nu_next
+        if moved < tolerance:
             break
-    row = np.bincount(t, w * nu, n)
-    return w * nu / (1.0 + row[t]), 1.0 / (1.0 + row)
+    row[:] = 0.0
+    for p in range(k):
+        row[t[p]] += w[p] * nu[p]
+    beta = np.empty(k)
+    for p in range(k):
+        beta[p] = w[p] * nu[p] / (1.0 + row[t[p]])
+    return beta, 1.0 / (1.0 + row)

@@ -15,6 +15,7 @@ updaters of PDA/JPDA and of the IMM's models.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from swarm_planner.tracking.gating import repeated
 from swarm_planner.tracking.models import MotionModel
@@ -154,6 +155,56 @@ def reduce_mixture(n: int, of: np.ndarray, w: np.ndarray, x: np.ndarray,
     dx = x - mean[of]
     cov = group_sum(n, of, w[:, None, None] * (P + dx[:, :, None] * dx[:, None, :]))
     return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+@njit(cache=True)
+def hypotheses_mixture(x0: np.ndarray, P0: np.ndarray, pair_of: np.ndarray, y: np.ndarray, Sinv: np.ndarray,
+                       beta_miss: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """PDA/JPDA's posterior per track, moment-matched: priors x0 (u, d), P0 (u, d, d) (the
+    hypothesis 'missed', weight beta_miss (u,)) and pairs k taking track pair_of[k]'s
+    gain-form update on innovation y[k] with S^-1 = Sinv[k] (weight beta[k]); weights sum to
+    one per track. `pair_posteriors` then `reduce_mixture`, summed in the same order, in one
+    compiled pass: a scan's JPDA layers are many and small."""
+    u, k, dim = x0.shape[0], len(pair_of), x0.shape[1]
+    xp, Pp, gain = np.empty((k, dim)), np.empty((k, dim, dim)), np.empty((dim, 2))
+    for p in range(k):
+        r = pair_of[p]
+        for a in range(dim):
+            gain[a, 0] = P0[r, a, 0] * Sinv[p, 0, 0] + P0[r, a, 1] * Sinv[p, 1, 0]
+            gain[a, 1] = P0[r, a, 0] * Sinv[p, 0, 1] + P0[r, a, 1] * Sinv[p, 1, 1]
+            xp[p, a] = x0[r, a] + (gain[a, 0] * y[p, 0] + gain[a, 1] * y[p, 1])
+        for a in range(dim):
+            for b in range(dim):
+                Pp[p, a, b] = P0[r, a, b] - (gain[a, 0] * P0[r, 0, b] + gain[a, 1] * P0[r, 1, b])
+        for a in range(dim):
+            for b in range(a):
+                Pp[p, a, b] = Pp[p, b, a] = 0.5 * (Pp[p, a, b] + Pp[p, b, a])
+    mean, cov = np.zeros((u, dim)), np.zeros((u, dim, dim))
+    for i in range(u):
+        for a in range(dim):
+            mean[i, a] += beta_miss[i] * x0[i, a]
+    for p in range(k):
+        for a in range(dim):
+            mean[pair_of[p], a] += beta[p] * xp[p, a]
+    dx = np.empty(dim)
+    for i in range(u):
+        for a in range(dim):
+            dx[a] = x0[i, a] - mean[i, a]
+        for a in range(dim):
+            for b in range(dim):
+                cov[i, a, b] += beta_miss[i] * (P0[i, a, b] + dx[a] * dx[b])
+    for p in range(k):
+        i = pair_of[p]
+        for a in range(dim):
+            dx[a] = xp[p, a] - mean[i, a]
+        for a in range(dim):
+            for b in range(dim):
+                cov[i, a, b] += beta[p] * (Pp[p, a, b] + dx[a] * dx[b])
+    for i in range(u):
+        for a in range(dim):
+            for b in range(a):
+                cov[i, a, b] = cov[i, b, a] = 0.5 * (cov[i, a, b] + cov[i, b, a])
+    return mean, cov
 
 
 def group_sum(n: int, group: np.ndarray, values: np.ndarray) -> np.ndarray:
