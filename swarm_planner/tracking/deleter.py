@@ -22,16 +22,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from bridge.config import bounds
 from swarm_planner.tracking.gating import (
-    DENSE_PAIRS,
-    RADIUS_MARGIN,
     gate_threshold,
+    gated_pairs_within_one_set,
     max_eigenvalue_2x2,
-    pair_mahalanobis_sq,
-    pairs_within_one_set,
 )
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -75,27 +71,13 @@ class MissesOrSigmaDeleter(Deleter):
         drop = np.zeros(len(tracks), dtype=bool)
         if len(tracks) < 2 or self.dims == 0:
             return drop
-        pos, cov = tracks.x[:, :2], tracks.P[:, :2, :2]
-        if len(tracks) ** 2 <= DENSE_PAIRS:
-            # |y|^2 / d^2 is at most the largest eigenvalue of S, below trace(P_i) + trace(P_j):
-            # each pair's own bound (one wide tentative track must not widen every pair's)
-            trace = cov[:, 0, 0] + cov[:, 1, 1]
-            near = cdist(pos, pos, "sqeuclidean") <= self.threshold * RADIUS_MARGIN * np.add.outer(trace, trace)
-            i, j = near.nonzero()
-            upper = i < j
-            if not np.count_nonzero(upper):
-                return drop
-            i, j = i[upper], j[upper]
-            close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold
-        else:
-            i, j = pairs_within_one_set(pos, cov, self.threshold)
-            close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < self.threshold
-        if self.dims == 4 and close.any():
-            i, j = i[close], j[close]
+        i, j = gated_pairs_within_one_set(tracks.x[:, :2], tracks.P[:, :2, :2], self.threshold)
+        if self.dims == 4 and len(i):
             y = tracks.x[j, :4] - tracks.x[i, :4]
             S = tracks.P[i, :4, :4] + tracks.P[j, :4, :4]
             close = np.einsum("ki,ki->k", y, np.linalg.solve(S, y[:, :, None])[:, :, 0]) < self.threshold
-        for a, b in zip(i[close].tolist(), j[close].tolist()):  # few pairs
+            i, j = i[close], j[close]
+        for a, b in zip(i.tolist(), j.tolist()):  # few pairs
             if drop[a] or drop[b]:
                 continue
             keep_a = (tracks.confirmed[a], -tracks.ids[a]) >= (tracks.confirmed[b], -tracks.ids[b])

@@ -75,13 +75,6 @@ def _largest_eigenvalue(c: np.ndarray) -> float:
     return float(max_eigenvalue_2x2(c).max()) if len(c) else 0.0
 
 
-def gate_radius(threshold: float, ca: np.ndarray, cb: np.ndarray) -> float:
-    """A Euclidean radius no gated pair can exceed: sqrt(threshold * largest eigenvalue of
-    any S), bounded by the largest eigenvalues of either side. Used to pre-select pairs
-    before computing Mahalanobis distances."""
-    return float(np.sqrt(threshold * (_largest_eigenvalue(ca) + _largest_eigenvalue(cb)))) * RADIUS_MARGIN
-
-
 def gate_radii(threshold: float, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     """Per row of a, a Euclidean radius no gated pair of it can exceed: sqrt(threshold *
     (largest eigenvalue of its covariance + the largest of any of b's)), since |y|^2 <=
@@ -161,6 +154,46 @@ def pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float) -> 
     return lo[upper], hi[upper]
 
 
+def gated_pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: float,
+                               group: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs i < j (row-major) of one set with d^2 < threshold (`pair_mahalanobis_sq`
+    of i then j, bit for bit), of different groups if `group` (k,) is given: duplicate
+    tracks, or detections of different boats that start one track. Compiled over every
+    pair up to `COMPILED_PAIRS`, else the candidates of `pairs_within_one_set`."""
+    if len(pos) ** 2 <= COMPILED_PAIRS:
+        return _every_pair_within_one_set(pos, cov, np.arange(len(pos)) if group is None else group, threshold)
+    i, j = pairs_within_one_set(pos, cov, threshold)
+    if group is not None:
+        apart = group[i] != group[j]
+        i, j = i[apart], j[apart]
+    close = pair_mahalanobis_sq(pos[i], cov[i], pos[j], cov[j]) < threshold
+    return i[close], j[close]
+
+
+@njit(cache=True)
+def _every_pair_within_one_set(pos, cov, group, threshold):
+    n = 0
+    out_i, out_j = np.empty(len(pos) * len(pos) // 2 + 1, np.int64), np.empty(len(pos) * len(pos) // 2 + 1, np.int64)
+    for i in range(len(pos)):
+        for j in range(i + 1, len(pos)):
+            if group[i] == group[j]:
+                continue
+            m = _d2(pos[i, 0], pos[i, 1], cov[i], pos[j, 0], pos[j, 1], cov[j])
+            if m < threshold:
+                out_i[n], out_j[n] = i, j
+                n += 1
+    return out_i[:n], out_j[:n]
+
+
+@njit(cache=True, inline="always")
+def _d2(a0, a1, ca, b0, b1, cb):
+    """`pair_mahalanobis_sq` of one pair, the same operations in the same order."""
+    y0, y1 = b0 - a0, b1 - a1
+    a, b = ca[0, 0] + cb[0, 0], ca[0, 1] + cb[0, 1]
+    c, d = ca[1, 0] + cb[1, 0], ca[1, 1] + cb[1, 1]
+    return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+
+
 #: Problems of up to this many (track, detection) pairs are gated by one compiled pass over
 #: every pair, which costs less than any pre-selection at these sizes.
 COMPILED_PAIRS = 1 << 17
@@ -184,16 +217,13 @@ def gated_pairs(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarr
 
 @njit(cache=True)
 def _every_pair_gated(pos, pos_cov, z, R, threshold):
-    """`gated_pairs` by trying every pair: `pair_mahalanobis_sq`'s expression, compiled."""
+    """`gated_pairs` by trying every pair."""
     n = 0
     ti, di = np.empty(len(pos) * len(z), np.int64), np.empty(len(pos) * len(z), np.int64)
     d2 = np.empty(len(pos) * len(z))
     for i in range(len(pos)):
         for j in range(len(z)):
-            y0, y1 = z[j, 0] - pos[i, 0], z[j, 1] - pos[i, 1]
-            a, b = pos_cov[i, 0, 0] + R[j, 0, 0], pos_cov[i, 0, 1] + R[j, 0, 1]
-            c, d = pos_cov[i, 1, 0] + R[j, 1, 0], pos_cov[i, 1, 1] + R[j, 1, 1]
-            m = (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+            m = _d2(pos[i, 0], pos[i, 1], pos_cov[i], z[j, 0], z[j, 1], R[j])
             if m < threshold:
                 ti[n], di[n], d2[n] = i, j, m
                 n += 1

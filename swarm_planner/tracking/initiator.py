@@ -19,13 +19,7 @@ import numpy as np
 from bridge.config import bounds
 from swarm_planner.tracking.clusters import components
 from swarm_planner.tracking.filters import Filter
-from swarm_planner.tracking.gating import (
-    DENSE_PAIRS,
-    ball_pairs,
-    gate_radius,
-    mahalanobis_sq,
-    pair_mahalanobis_sq,
-)
+from swarm_planner.tracking.gating import gated_pairs_within_one_set
 from swarm_planner.tracking.kalman import information_sums, inverse
 from swarm_planner.tracking.measurement import Scan
 from swarm_planner.tracking.tracks import TrackTable
@@ -75,17 +69,7 @@ class MOfNInitiator(Initiator):
             return 0
         k, label = len(z), None
         if len(scan.radius_m) > 1 and group.min() != group.max():  # one boat's are all different targets
-            if len(z) ** 2 <= DENSE_PAIRS:
-                i, j = ((mahalanobis_sq(z, R, z, R) < threshold) & (group[:, None] != group[None, :])).nonzero()
-                upper = i < j
-                i, j = i[upper], j[upper]
-            else:
-                # in any order: the components they join do not depend on it
-                i, j = ball_pairs(z, z, np.full(len(z), gate_radius(threshold, R, R)), row_major=False)
-                pair = (i < j) & (group[i] != group[j])
-                i, j = i[pair], j[pair]
-                joined = pair_mahalanobis_sq(z[i], R[i], z[j], R[j]) < threshold
-                i, j = i[joined], j[joined]
+            i, j = gated_pairs_within_one_set(z, R, threshold, group)
             if i.size:
                 k, label = components(len(z), i, j)
         if label is None:  # every detection its own track: its fix is the detection

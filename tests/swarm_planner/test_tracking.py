@@ -240,9 +240,10 @@ def test_every_gated_pair_lies_within_its_tracks_radius_and_every_duplicate_cand
 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**31), st.integers(1, 12), st.integers(1, 12), st.booleans())
-def test_dense_gating_distances_are_each_pairs_bit_for_bit_shared_covariance_or_not(seed, n_t, n_d, shared):
+def test_dense_and_compiled_gating_distances_are_each_pairs_bit_for_bit_shared_covariance_or_not(seed, n_t, n_d, shared):
     """The dense d^2 matrix (which takes S per track when every detection has the same
-    covariance) against each pair's own d^2: the same numbers, bit for bit."""
+    covariance) and the compiled gates (two sets, and pairs within one set of different
+    groups) against each pair's own d^2: the same numbers and pairs, bit for bit."""
     rng = np.random.default_rng(seed)
     pos, P = rng.uniform(0, 150, (n_t, 2)), _covariances(rng, n_t)
     z = rng.uniform(0, 150, (n_d, 2))
@@ -250,6 +251,14 @@ def test_dense_gating_distances_are_each_pairs_bit_for_bit_shared_covariance_or_
     ti, di = np.divmod(np.arange(n_t * n_d), n_d)
     want = pair_mahalanobis_sq(pos[ti], P[ti], z[di], R[di]).reshape(n_t, n_d)
     assert np.array_equal(mahalanobis_sq(pos, P, z, R), want)
+    gi, gj, d2 = gating.gated_pairs(pos, P, z, R, 10.0)  # compiled, every pair tried
+    inside = want < 10.0
+    assert np.array_equal(gi * n_d + gj, np.flatnonzero(inside)) and np.array_equal(d2, want[inside])
+    group = rng.integers(0, 3, n_t)
+    oi, oj = gating.gated_pairs_within_one_set(pos, P, 10.0, group)
+    a, b = np.divmod(np.arange(n_t * n_t), n_t)
+    close = (a < b) & (group[a] != group[b]) & (pair_mahalanobis_sq(pos[a], P[a], pos[b], P[b]) < 10.0)
+    assert np.array_equal(oi * n_t + oj, np.flatnonzero(close))
 
 
 @settings(max_examples=60, deadline=None)

@@ -448,9 +448,7 @@ def test_small_problem_paths_give_the_same_results_as_the_vectorised_ones(associ
     """Brute-force pairs, union-find and dense coverage (small scans) against the sweep and
     scipy's components (forced for every scan): identical tracks, bit for bit."""
     import swarm_planner.tracking.clusters as clusters
-    import swarm_planner.tracking.deleter as deleter
     import swarm_planner.tracking.gating as gating
-    import swarm_planner.tracking.initiator as initiator
     import swarm_planner.tracking.tracker as tracker
 
     cfg = TrackerConfig(association=ASSOCIATION_CONFIGS[association]())
@@ -465,7 +463,7 @@ def test_small_problem_paths_give_the_same_results_as_the_vectorised_ones(associ
         return out
 
     small = run()
-    for module in (gating, deleter, initiator, tracker):
+    for module in (gating, tracker):
         monkeypatch.setattr(module, "DENSE_PAIRS", 0)
     monkeypatch.setattr(gating, "COMPILED_PAIRS", 0)
     monkeypatch.setattr(clusters, "SMALL_EDGES", -1)
