@@ -1,4 +1,5 @@
-"""Kalman predictor and updaters on batches of tracks (numpy), checked against filterpy.
+"""Kalman predictor and updaters on batches of tracks (numpy, the per-scan loops compiled
+with numba), checked against filterpy.
 
 `predict` moves every track to a time with its motion model. `update_many` folds any number
 of position measurements into each track: a track's several measurements fused into one
@@ -7,9 +8,10 @@ Gaussian model equals filterpy's sequential `update` calls (and the information 
 P+^-1 = P^-1 + sum H^T R_k^-1 H). `update_one` is the standard
 gain form for one measurement per track (Joseph form for the covariance, as filterpy).
 `update_pairs` is the gain form for (track, measurement) pairs, one posterior per pair with
-the measurement's log-likelihood (`posterior_pairs` and `loglik_pairs`: one or the other),
-and `reduce_mixture` moment-matches weighted posteriors to one Gaussian per track: the
-updaters of PDA/JPDA and of the IMM's models.
+the measurement's log-likelihood (`loglik_pairs`: the log-likelihoods alone);
+`reduce_mixture` moment-matches weighted posteriors to one Gaussian per track, and
+`hypotheses_mixture` does both for PDA/JPDA's hypotheses: the updaters of PDA/JPDA and of
+the IMM's models.
 """
 
 from __future__ import annotations
@@ -69,8 +71,35 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
         R = inverse_2x2(info)[0]
         z, track_of = np.einsum("kij,kj->ki", R, vec), touched
     x, P = x.copy(), P.copy()
-    x[track_of], P[track_of] = posterior_pairs(x[track_of], P[track_of], z, R)
+    _gain_updates(x, P, track_of, z, R)
     return x, P
+
+
+@njit(cache=True)
+def _gain_updates(x, P, rows, z, R):
+    """In place, each track `rows[k]` (distinct) takes measurement k: `posterior_pairs`'
+    operations in its order (S^-1 as `inverse_2x2`, K = P H^T S^-1), compiled."""
+    dim = x.shape[1]
+    gain, xr, Pr = np.empty((dim, 2)), np.empty(dim), np.empty((dim, dim))
+    for k in range(len(rows)):
+        r = rows[k]
+        a, b = P[r, 0, 0] + R[k, 0, 0], P[r, 0, 1] + R[k, 0, 1]
+        c, d = P[r, 1, 0] + R[k, 1, 0], P[r, 1, 1] + R[k, 1, 1]
+        det = a * d - b * c
+        s00, s01, s10, s11 = d / det, -b / det, -c / det, a / det
+        y0, y1 = z[k, 0] - x[r, 0], z[k, 1] - x[r, 1]
+        for i in range(dim):
+            gain[i, 0] = P[r, i, 0] * s00 + P[r, i, 1] * s10
+            gain[i, 1] = P[r, i, 0] * s01 + P[r, i, 1] * s11
+            xr[i] = x[r, i] + (gain[i, 0] * y0 + gain[i, 1] * y1)
+        for i in range(dim):
+            for j in range(dim):
+                Pr[i, j] = P[r, i, j] - (gain[i, 0] * P[r, 0, j] + gain[i, 1] * P[r, 1, j])
+        for i in range(dim):
+            x[r, i] = xr[i]
+            P[r, i, i] = Pr[i, i]
+            for j in range(i):
+                P[r, i, j] = P[r, j, i] = 0.5 * (Pr[i, j] + Pr[j, i])
 
 
 _INVERSES: dict[tuple[bytes, int], np.ndarray] = {}
@@ -133,12 +162,6 @@ def update_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray,
     log-likelihood log N(z; Hx, S), S = HPH^T + R: (x+, P+ = P - K S K^T, loglik (k,))."""
     y, Sinv, det = pair_innovations(x, P, z, R)
     return *pair_posteriors(x, P, y, Sinv), pair_loglik(y, Sinv, det)
-
-
-def posterior_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`update_pairs` without the log-likelihoods (x+, P+): what a mixture update needs."""
-    y, Sinv, _ = pair_innovations(x, P, z, R)
-    return pair_posteriors(x, P, y, Sinv)
 
 
 def loglik_pairs(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:

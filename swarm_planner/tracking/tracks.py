@@ -15,6 +15,7 @@ of a few tracks are dominated by such fixed costs.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 #: columns of the lifecycle array
 _COLUMNS = ("ids", "history", "hit_count", "opportunities", "misses", "born_us", "confirmed_us")
@@ -61,15 +62,7 @@ class TrackTable:
     def record(self, rows: np.ndarray, hit: np.ndarray, window: int) -> None:
         """One opportunity for `rows` (ascending, distinct), a hit or a miss each, in a history
         of `window` bits."""
-        every = len(rows) == len(self.life)  # then rows are every track: updated in place
-        life = self.life if every else self.life[rows]
-        h, bit = life[:, _HISTORY], hit.astype(np.int64)
-        life[:, _HIT_COUNT] += bit - ((h >> (window - 1)) & 1)  # the oldest bit leaves
-        life[:, _HISTORY] = ((h << 1) | bit) & ((1 << window) - 1)
-        life[:, _OPPORTUNITIES] += 1
-        life[:, _MISSES] = np.where(hit, 0, life[:, _MISSES] + 1)
-        if not every:
-            self.life[rows] = life
+        _record(self.life, rows, hit, window)
 
     def hits(self) -> np.ndarray:
         """Hits among the last `window` opportunities."""
@@ -78,3 +71,14 @@ class TrackTable:
     def keep(self, mask: np.ndarray) -> None:
         self.life, self.x, self.P, self.confirmed = self.life[mask], self.x[mask], self.P[mask], self.confirmed[mask]
         self.extra = {name: values[mask] for name, values in self.extra.items()}
+
+
+@njit(cache=True)
+def _record(life, rows, hit, window):
+    for k in range(len(rows)):
+        r, bit = rows[k], np.int64(hit[k])
+        h = life[r, _HISTORY]
+        life[r, _HIT_COUNT] += bit - ((h >> (window - 1)) & 1)  # the oldest bit leaves
+        life[r, _HISTORY] = ((h << 1) | bit) & ((1 << window) - 1)
+        life[r, _OPPORTUNITIES] += 1
+        life[r, _MISSES] = 0 if hit[k] else life[r, _MISSES] + 1
