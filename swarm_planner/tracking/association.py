@@ -15,12 +15,12 @@ JPDA (`jpda`) is in `jpda.py`.
 
 from __future__ import annotations
 
-import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from swarm_planner.tracking.filters import Filter
@@ -82,59 +82,132 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
     candidate in that group and their detection no other track - are taken directly.
     Contested groups are solved as `linear_sum_assignment` on d^2 with forbidden pairs at
     1e12 would: the most pairs, then the least total d^2; contests of up to 3 x 3 by trying
-    every assignment in plain Python, larger ones (and near ties) by the solver itself."""
+    every assignment (compiled), larger ones (and near ties) by the solver itself. Returns
+    the lone pairs in pair order, then each contested group's in group order (the order the
+    fused update sums them in)."""
     if track.size == 0:
         return track, det
-    key = track * (int(group.max()) + 1) + group if np.count_nonzero(group) else track
-    alone = (np.bincount(key)[key] == 1) & (np.bincount(det)[det] == 1)
-    if np.count_nonzero(alone) == len(alone):
-        return track, det
-    rivals = (~alone).nonzero()[0]
-    contested: dict[int, dict[tuple[int, int], float]] = {}  # group -> {(track, det): d2}
-    for t, d, g, c in zip(track[rivals].tolist(), det[rivals].tolist(), group[rivals].tolist(), d2[rivals].tolist()):
-        contested.setdefault(g, {})[(t, d)] = c
-    taken: list[tuple[int, int]] = []
-    for g in sorted(contested):
-        cost = contested[g]
-        tu, du = sorted({t for t, _ in cost}), sorted({d for _, d in cost})
-        best = _small_assignment(cost, tu, du)
-        if best is None:
-            t_at, d_at = {t: i for i, t in enumerate(tu)}, {d: i for i, d in enumerate(du)}
-            matrix = np.full((len(tu), len(du)), 1e12)
-            for (t, d), c in cost.items():
-                matrix[t_at[t], d_at[d]] = c
-            r, c = linear_sum_assignment(matrix)
-            best = [(tu[i], du[j]) for i, j in zip(r.tolist(), c.tolist()) if matrix[i, j] < 1e12]
-        taken.extend(best)
-    rows = np.array([t for t, _ in taken], dtype=track.dtype)
-    cols = np.array([d for _, d in taken], dtype=det.dtype)
-    return np.concatenate([track[alone], rows]), np.concatenate([det[alone], cols])
+    alone, rows, cols, taken_group, unsolved = _contests(track, det, group, d2)
+    if not unsolved.size:
+        return np.concatenate([track[alone], rows]), np.concatenate([det[alone], cols])
+    rows, cols, taken_group = [rows], [cols], [taken_group]
+    for g in unsolved.tolist():
+        sel = (group == g) & ~alone
+        tu, ti = np.unique(track[sel], return_inverse=True)
+        du, di = np.unique(det[sel], return_inverse=True)
+        matrix = np.full((len(tu), len(du)), 1e12)
+        matrix[ti, di] = d2[sel]
+        r, c = linear_sum_assignment(matrix)
+        ok = matrix[r, c] < 1e12
+        rows.append(tu[r[ok]])
+        cols.append(du[c[ok]])
+        taken_group.append(np.full(np.count_nonzero(ok), g))
+    order = np.argsort(np.concatenate(taken_group), kind="stable")
+    return (np.concatenate([track[alone], np.concatenate(rows)[order]]),
+            np.concatenate([det[alone], np.concatenate(cols)[order]]))
 
 
 #: contests up to this many tracks and detections are tried exhaustively
 SMALL_CONTEST = 3
 
 
-def _small_assignment(cost: dict[tuple[int, int], float], tu: list[int],
-                      du: list[int]) -> list[tuple[int, int]] | None:
-    """The assignment of a small contest with the most gated pairs, then the least total d^2,
-    as (track, det) in track order; None if it is too large, or if the runner-up is within
-    what the solver's 1e12-padded sums could not tell apart."""
-    if len(tu) > SMALL_CONTEST or len(du) > SMALL_CONTEST:
-        return None
-    if len(tu) == 1 or len(du) == 1:  # one track or one detection: the nearest pair
-        return [min(cost, key=cost.__getitem__)]
-    options: dict[frozenset, tuple[int, float]] = {}
-    if len(tu) <= len(du):
-        matchings = ([(t, d) for t, d in zip(tu, perm)] for perm in itertools.permutations(du, len(tu)))
-    else:
-        matchings = ([(t, d) for t, d in zip(perm, du)] for perm in itertools.permutations(tu, len(du)))
-    for matching in matchings:
-        chosen = frozenset(p for p in matching if p in cost)
-        options[chosen] = (-len(chosen), sum(cost[p] for p in chosen))
-    ranked = sorted(options.items(), key=lambda kv: kv[1])
-    (best, (size, total)), runner_up = ranked[0], ranked[1:2]
-    full = -size == min(len(tu), len(du))
-    if runner_up and runner_up[0][1][0] == size and runner_up[0][1][1] - total < (1e-9 if full else 1e-2):
-        return None
-    return sorted(best)
+@njit(cache=True)
+def _contests(track, det, group, d2):
+    """The lone pairs (mask), and the contested groups' assignments: (alone, rows, cols,
+    their groups, the groups left to the solver: too large, or a near tie)."""
+    k = len(track)
+    width = group.max() + 1
+    per_key = np.zeros((track.max() + 1) * width, np.int64)  # candidates of a track in a group
+    per_det = np.zeros(det.max() + 1, np.int64)
+    for p in range(k):
+        per_key[track[p] * width + group[p]] += 1
+        per_det[det[p]] += 1
+    alone = np.empty(k, np.bool_)
+    for p in range(k):
+        alone[p] = per_key[track[p] * width + group[p]] == 1 and per_det[det[p]] == 1
+    rivals = np.flatnonzero(~alone)
+    rivals = rivals[np.argsort(group[rivals], kind="mergesort")]  # by group, in pair order within
+    rows, cols, groups = np.empty(len(rivals), np.int64), np.empty(len(rivals), np.int64), np.empty(len(rivals), np.int64)
+    unsolved = np.empty(len(rivals), np.int64)
+    n = n_unsolved = lo = 0
+    while lo < len(rivals):
+        g, hi = group[rivals[lo]], lo
+        while hi < len(rivals) and group[rivals[hi]] == g:
+            hi += 1
+        mine = rivals[lo:hi]
+        tu, du = np.unique(track[mine]), np.unique(det[mine])
+        if len(tu) > SMALL_CONTEST or len(du) > SMALL_CONTEST:
+            unsolved[n_unsolved] = g
+            n_unsolved += 1
+        elif len(tu) == 1 or len(du) == 1:  # one track or one detection: the nearest pair
+            best = mine[0]
+            for p in mine:
+                if d2[p] < d2[best]:
+                    best = p
+            rows[n], cols[n], groups[n] = track[best], det[best], g
+            n += 1
+        else:
+            got = _best_matching(tu, du, track[mine], det[mine], d2[mine])
+            if got is None:
+                unsolved[n_unsolved] = g
+                n_unsolved += 1
+            else:
+                for i in range(len(tu)):
+                    if got[i] >= 0:
+                        rows[n], cols[n], groups[n] = tu[i], du[got[i]], g
+                        n += 1
+        lo = hi
+    return alone, rows[:n], cols[:n], groups[:n], unsolved[:n_unsolved]
+
+
+@njit(cache=True)
+def _best_matching(tu, du, t, d, c):
+    """Of a 2-3 x 2-3 contest, the matching with the most gated pairs, then the least total
+    d^2: per track (of tu) its detection's index in du (-1: none); None if the runner-up (a
+    different set of pairs) is as large and within what the solver's 1e12-padded sums could
+    not tell apart. Matchings are tried as itertools.permutations orders them."""
+    nt, nd = len(tu), len(du)
+    cost = np.full((nt, nd), np.inf)
+    for p in range(len(t)):
+        cost[np.searchsorted(tu, t[p]), np.searchsorted(du, d[p])] = c[p]
+    short, long_ = min(nt, nd), max(nt, nd)
+    masks, sizes, totals = np.empty(27, np.int64), np.empty(27, np.int64), np.empty(27)
+    n_options = 0
+    pick = np.zeros(short, np.int64)  # the long side's index for each of the short side's
+    for code in range(long_ ** short):
+        rest, distinct = code, True
+        for i in range(short - 1, -1, -1):
+            pick[i] = rest % long_
+            rest //= long_
+        for i in range(short):
+            for j in range(i):
+                distinct &= pick[i] != pick[j]
+        if not distinct:
+            continue
+        mask, size, total = 0, 0, 0.0
+        for i in range(short):
+            a, b = (i, pick[i]) if nt <= nd else (pick[i], i)
+            if cost[a, b] < np.inf:
+                mask |= 1 << (a * nd + b)
+                size += 1
+                total += cost[a, b]
+        seen = False
+        for o in range(n_options):
+            seen |= masks[o] == mask
+        if not seen:
+            masks[n_options], sizes[n_options], totals[n_options] = mask, size, total
+            n_options += 1
+    best = 0
+    for o in range(1, n_options):
+        if sizes[o] > sizes[best] or (sizes[o] == sizes[best] and totals[o] < totals[best]):
+            best = o
+    tolerance = 1e-9 if sizes[best] == short else 1e-2
+    for o in range(n_options):
+        if o != best and sizes[o] == sizes[best] and totals[o] - totals[best] < tolerance:
+            return None
+    out = np.full(nt, -1)
+    for a in range(nt):
+        for b in range(nd):
+            if masks[best] >> (a * nd + b) & 1:
+                out[a] = b
+    return out

@@ -2,11 +2,11 @@
 
 d^2 = y^T S^-1 y with y = z - Hx and S = H P H^T + R (track and detection covariances), kept
 when below the chi-square quantile of 2 degrees of freedom at the gate probability
-(0.999: 13.8). Small problems compute d^2 for every pair at once; large ones first keep the
-pairs within a Euclidean bound (`ball_pairs`), which no gated pair can exceed. That bound is each
-track's own: one wide track (a target that left every sensor, sigma tens of metres) must not
-widen every other track's search to its radius, which made a cluttered scan's candidates
-nearly every pair.
+(0.999: 13.8). Problems of up to `COMPILED_PAIRS` pairs try every pair in one compiled
+pass (numba); larger ones first keep the pairs within a Euclidean bound (`ball_pairs`),
+which no gated pair can exceed. That bound is each track's own: one wide track (a target
+that left every sensor, sigma tens of metres) must not widen every other track's search to
+its radius, which made a cluttered scan's candidates nearly every pair.
 """
 
 from __future__ import annotations
@@ -80,9 +80,6 @@ def gate_radii(threshold: float, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     (largest eigenvalue of its covariance + the largest of any of b's)), since |y|^2 <=
     d^2 lambda_max(S) and lambda_max(S) <= lambda_max(ca_i) + lambda_max(cb_j)."""
     return np.sqrt(threshold * (max_eigenvalue_2x2(ca) + _largest_eigenvalue(cb))) * RADIUS_MARGIN
-
-
-DENSE_PAIRS = 4096
 
 
 #: Above this many candidates (points of b in the bands of a's balls) the sweep of

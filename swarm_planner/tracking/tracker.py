@@ -29,14 +29,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.distance import cdist
+from numba import njit
 
 from bridge.config import bounds
 from bridge.payload import DetectionBatch
 from swarm_planner.tracking.association import Associator, GnnAssociator, GnnConfig
 from swarm_planner.tracking.deleter import Deleter, MissesOrSigmaConfig, MissesOrSigmaDeleter
 from swarm_planner.tracking.filters import Filter, KalmanFilter
-from swarm_planner.tracking.gating import DENSE_PAIRS, ball_pairs, gate_threshold
+from swarm_planner.tracking.gating import COMPILED_PAIRS, ball_pairs, gate_threshold
 from swarm_planner.tracking.imm import ImmConfig, ImmFilter
 from swarm_planner.tracking.initiator import Initiator, MOfNConfig, MOfNInitiator
 from swarm_planner.tracking.jpda import JpdaAssociator, JpdaConfig
@@ -208,13 +208,25 @@ class MultiTargetTracker:
 
 def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
     """Tracks within some batch's sensed disc; a batch without a stated radius covers all."""
-    covered = np.zeros(len(pos), dtype=bool)
     if not len(pos) or not len(scan.radius_m):
-        return covered
+        return np.zeros(len(pos), dtype=bool)
     if np.count_nonzero(np.isnan(scan.radius_m)):
-        covered[:] = True
-        return covered
-    if len(pos) * len(scan.radius_m) <= DENSE_PAIRS:
-        return np.any(cdist(pos, scan.boat_ne_m, "sqeuclidean") <= scan.radius_m ** 2, axis=1)
+        return np.ones(len(pos), dtype=bool)
+    if len(pos) * len(scan.radius_m) <= COMPILED_PAIRS:
+        return _covered_by_every_boat(pos, scan.boat_ne_m, scan.radius_m)
+    covered = np.zeros(len(pos), dtype=bool)
     covered[ball_pairs(scan.boat_ne_m, pos, scan.radius_m, row_major=False)[1]] = True  # of (boat, track) pairs
+    return covered
+
+
+@njit(cache=True)
+def _covered_by_every_boat(pos, boat_ne_m, radius_m):
+    """`_covered` by trying every (track, boat) pair, the squares summed as `ball_pairs` sums them."""
+    covered = np.zeros(len(pos), np.bool_)
+    for i in range(len(pos)):
+        for b in range(len(boat_ne_m)):
+            d0, d1 = boat_ne_m[b, 0] - pos[i, 0], boat_ne_m[b, 1] - pos[i, 1]
+            if d0 * d0 + d1 * d1 <= radius_m[b] * radius_m[b]:
+                covered[i] = True
+                break
     return covered

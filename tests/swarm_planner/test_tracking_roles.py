@@ -464,8 +464,7 @@ def test_small_problem_paths_give_the_same_results_as_the_vectorised_ones(associ
 
     small = run()
     for module in (gating, tracker):
-        monkeypatch.setattr(module, "DENSE_PAIRS", 0)
-    monkeypatch.setattr(gating, "COMPILED_PAIRS", 0)
+        monkeypatch.setattr(module, "COMPILED_PAIRS", 0)
     monkeypatch.setattr(clusters, "SMALL_EDGES", -1)
     large = run()
     assert sum(len(ids) for ids, _, _ in small) > 500
