@@ -46,18 +46,13 @@ class TrackTable:
 
     def add(self, x: np.ndarray, P: np.ndarray, now_us: int, extra: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Append tentative tracks (one hit each); returns their ids."""
-        k = len(x)
-        rows = np.empty((k, len(_COLUMNS)), dtype=np.int64)
-        rows[:] = (0, 1, 1, 1, 0, now_us, -1)
-        rows[:, _ID] = np.arange(self.next_id, self.next_id + k)
-        self.next_id += k
-        self.life = np.concatenate([self.life, rows])
-        self.x = np.concatenate([self.x, x])
-        self.P = np.concatenate([self.P, P])
+        first = self.next_id
+        self.next_id += len(x)
+        self.life, self.x, self.P, self.confirmed = _appended(self.life, self.x, self.P, self.confirmed, x, P,
+                                                              first, now_us)
         for name, values in (extra or {}).items():
             self.extra[name] = np.concatenate([self.extra[name], values])
-        self.confirmed = np.concatenate([self.confirmed, np.zeros(k, dtype=bool)])
-        return rows[:, _ID]
+        return self.life[len(self.life) - len(x):, _ID].copy()
 
     def record(self, rows: np.ndarray, hit: np.ndarray, window: int) -> None:
         """One opportunity for `rows` (ascending, distinct), a hit or a miss each, in a history
@@ -69,8 +64,10 @@ class TrackTable:
         return self.hit_count
 
     def keep(self, mask: np.ndarray) -> None:
-        self.life, self.x, self.P, self.confirmed = self.life[mask], self.x[mask], self.P[mask], self.confirmed[mask]
-        self.extra = {name: values[mask] for name, values in self.extra.items()}
+        rows = mask.nonzero()[0]  # then takes: a third of a boolean index's cost on a few rows
+        self.life, self.x = self.life.take(rows, axis=0), self.x.take(rows, axis=0)
+        self.P, self.confirmed = self.P.take(rows, axis=0), self.confirmed.take(rows)
+        self.extra = {name: values.take(rows, axis=0) for name, values in self.extra.items()}
 
 
 @njit(cache=True)
@@ -82,3 +79,20 @@ def _record(life, rows, hit, window):
         life[r, _HISTORY] = ((h << 1) | bit) & ((1 << window) - 1)
         life[r, _OPPORTUNITIES] += 1
         life[r, _MISSES] = 0 if hit[k] else life[r, _MISSES] + 1
+
+
+@njit(cache=True)
+def _appended(life, x, P, confirmed, new_x, new_P, first_id, now_us):
+    """The table's arrays with tentative tracks new_x, new_P appended: one hit of one
+    opportunity each, born now, ids from `first_id`."""
+    n, k = len(life), len(new_x)
+    grown_life = np.empty((n + k, life.shape[1]), np.int64)
+    grown_x, grown_P = np.empty((n + k, x.shape[1])), np.empty((n + k, P.shape[1], P.shape[2]))
+    grown_confirmed = np.zeros(n + k, np.bool_)
+    grown_life[:n], grown_x[:n], grown_P[:n], grown_confirmed[:n] = life, x, P, confirmed
+    grown_x[n:], grown_P[n:] = new_x, new_P
+    for i in range(k):
+        row = grown_life[n + i]
+        row[_ID], row[_HISTORY], row[_HIT_COUNT], row[_OPPORTUNITIES] = first_id + i, 1, 1, 1
+        row[_MISSES], row[_BORN_US], row[_CONFIRMED_US] = 0, now_us, -1
+    return grown_life, grown_x, grown_P, grown_confirmed
