@@ -87,10 +87,10 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
     fused update sums them in)."""
     if track.size == 0:
         return track, det
-    alone, rows, cols, taken_group, unsolved = _contests(track, det, group, d2)
+    rows, cols, groups, unsolved, alone = _contests(track, det, group, d2)
     if not unsolved.size:
-        return np.concatenate([track[alone], rows]), np.concatenate([det[alone], cols])
-    rows, cols, taken_group = [rows], [cols], [taken_group]
+        return rows, cols
+    rows, cols, groups = [rows], [cols], [groups]  # the lone pairs (group -1) first
     for g in unsolved.tolist():
         sel = (group == g) & ~alone
         tu, ti = np.unique(track[sel], return_inverse=True)
@@ -101,10 +101,9 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
         ok = matrix[r, c] < 1e12
         rows.append(tu[r[ok]])
         cols.append(du[c[ok]])
-        taken_group.append(np.full(np.count_nonzero(ok), g))
-    order = np.argsort(np.concatenate(taken_group), kind="stable")
-    return (np.concatenate([track[alone], np.concatenate(rows)[order]]),
-            np.concatenate([det[alone], np.concatenate(cols)[order]]))
+        groups.append(np.full(np.count_nonzero(ok), g))
+    order = np.argsort(np.concatenate(groups), kind="stable")
+    return np.concatenate(rows)[order], np.concatenate(cols)[order]
 
 
 #: contests up to this many tracks and detections are tried exhaustively
@@ -113,8 +112,9 @@ SMALL_CONTEST = 3
 
 @njit(cache=True)
 def _contests(track, det, group, d2):
-    """The lone pairs (mask), and the contested groups' assignments: (alone, rows, cols,
-    their groups, the groups left to the solver: too large, or a near tie)."""
+    """The pairs taken - the lone ones in pair order, then the contested groups' - with
+    their groups (-1: lone), the groups left to the solver (too large, or a near tie), and
+    which pairs are lone."""
     k = len(track)
     width = group.max() + 1
     per_key = np.zeros((track.max() + 1) * width, np.int64)  # candidates of a track in a group
@@ -123,13 +123,17 @@ def _contests(track, det, group, d2):
         per_key[track[p] * width + group[p]] += 1
         per_det[det[p]] += 1
     alone = np.empty(k, np.bool_)
+    rows, cols, groups = np.empty(k, np.int64), np.empty(k, np.int64), np.full(k, -1)
+    n = 0
     for p in range(k):
         alone[p] = per_key[track[p] * width + group[p]] == 1 and per_det[det[p]] == 1
+        if alone[p]:
+            rows[n], cols[n] = track[p], det[p]
+            n += 1
     rivals = np.flatnonzero(~alone)
     rivals = rivals[np.argsort(group[rivals], kind="mergesort")]  # by group, in pair order within
-    rows, cols, groups = np.empty(len(rivals), np.int64), np.empty(len(rivals), np.int64), np.empty(len(rivals), np.int64)
     unsolved = np.empty(len(rivals), np.int64)
-    n = n_unsolved = lo = 0
+    n_unsolved = lo = 0
     while lo < len(rivals):
         g, hi = group[rivals[lo]], lo
         while hi < len(rivals) and group[rivals[hi]] == g:
@@ -157,7 +161,7 @@ def _contests(track, det, group, d2):
                         rows[n], cols[n], groups[n] = tu[i], du[got[i]], g
                         n += 1
         lo = hi
-    return alone, rows[:n], cols[:n], groups[:n], unsolved[:n_unsolved]
+    return rows[:n], cols[:n], groups[:n], unsolved[:n_unsolved], alone
 
 
 @njit(cache=True)
