@@ -16,7 +16,6 @@ read-only ones (decoded from the network), which numba compiles apart.
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 
@@ -71,10 +70,9 @@ def warm() -> int:
 
 
 def main() -> None:
-    t0 = time.perf_counter()
     runs = warm()
-    print(f"swarm_planner.tracking.warm: the tracker's kernels are compiled and cached "
-          f"({runs} tracker runs, {time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    print(f"swarm_planner.tracking.warm: the tracker's kernels are compiled and cached ({runs} tracker runs)",
+          file=sys.stderr)
 
 
 if __name__ == "__main__":
