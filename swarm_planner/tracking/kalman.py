@@ -77,29 +77,32 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
 
 @njit(cache=True)
 def _gain_updates(x, P, rows, z, R):
-    """In place, each track `rows[k]` (distinct) takes measurement k: `posterior_pairs`'
-    operations in its order (S^-1 as `inverse_2x2`, K = P H^T S^-1), compiled."""
-    dim = x.shape[1]
-    gain, xr, Pr = np.empty((dim, 2)), np.empty(dim), np.empty((dim, dim))
+    """In place, each track `rows[k]` (distinct) takes measurement k: `pair_innovations`
+    then `pair_posteriors`, their operations in their order (S^-1 as `inverse_2x2`)."""
+    xr, Pr = np.empty(x.shape[1]), np.empty(P.shape[1:])
     for k in range(len(rows)):
         r = rows[k]
         a, b = P[r, 0, 0] + R[k, 0, 0], P[r, 0, 1] + R[k, 0, 1]
         c, d = P[r, 1, 0] + R[k, 1, 0], P[r, 1, 1] + R[k, 1, 1]
         det = a * d - b * c
-        s00, s01, s10, s11 = d / det, -b / det, -c / det, a / det
-        y0, y1 = z[k, 0] - x[r, 0], z[k, 1] - x[r, 1]
-        for i in range(dim):
-            gain[i, 0] = P[r, i, 0] * s00 + P[r, i, 1] * s10
-            gain[i, 1] = P[r, i, 0] * s01 + P[r, i, 1] * s11
-            xr[i] = x[r, i] + (gain[i, 0] * y0 + gain[i, 1] * y1)
-        for i in range(dim):
-            for j in range(dim):
-                Pr[i, j] = P[r, i, j] - (gain[i, 0] * P[r, 0, j] + gain[i, 1] * P[r, 1, j])
-        for i in range(dim):
-            x[r, i] = xr[i]
-            P[r, i, i] = Pr[i, i]
-            for j in range(i):
-                P[r, i, j] = P[r, j, i] = 0.5 * (Pr[i, j] + Pr[j, i])
+        _gain_form(x[r], P[r], z[k, 0] - x[r, 0], z[k, 1] - x[r, 1], d / det, -b / det, -c / det, a / det, xr, Pr)
+        x[r], P[r] = xr, Pr
+
+
+@njit(cache=True, inline="always")
+def _gain_form(x, P, y0, y1, s00, s01, s10, s11, x_out, P_out):
+    """x_out, P_out (not x, P): the posterior of prior x (d,), P (d, d) on the position
+    innovation y with S^-1 = [[s00, s01], [s10, s11]], K = P H^T S^-1, symmetrised:
+    `pair_posteriors`' operations in its order."""
+    for a in range(len(x)):
+        g0 = P[a, 0] * s00 + P[a, 1] * s10
+        g1 = P[a, 0] * s01 + P[a, 1] * s11
+        x_out[a] = x[a] + (g0 * y0 + g1 * y1)
+        for b in range(len(x)):
+            P_out[a, b] = P[a, b] - (g0 * P[0, b] + g1 * P[1, b])
+    for a in range(len(x)):
+        for b in range(a):
+            P_out[a, b] = P_out[b, a] = 0.5 * (P_out[a, b] + P_out[b, a])
 
 
 _INVERSES: dict[tuple[bytes, int], np.ndarray] = {}
@@ -189,45 +192,35 @@ def hypotheses_mixture(x0: np.ndarray, P0: np.ndarray, pair_of: np.ndarray, y: n
     one per track. `pair_posteriors` then `reduce_mixture`, summed in the same order, in one
     compiled pass: a scan's JPDA layers are many and small."""
     u, k, dim = x0.shape[0], len(pair_of), x0.shape[1]
-    xp, Pp, gain = np.empty((k, dim)), np.empty((k, dim, dim)), np.empty((dim, 2))
+    xp, Pp = np.empty((k, dim)), np.empty((k, dim, dim))
     for p in range(k):
-        r = pair_of[p]
-        for a in range(dim):
-            gain[a, 0] = P0[r, a, 0] * Sinv[p, 0, 0] + P0[r, a, 1] * Sinv[p, 1, 0]
-            gain[a, 1] = P0[r, a, 0] * Sinv[p, 0, 1] + P0[r, a, 1] * Sinv[p, 1, 1]
-            xp[p, a] = x0[r, a] + (gain[a, 0] * y[p, 0] + gain[a, 1] * y[p, 1])
-        for a in range(dim):
-            for b in range(dim):
-                Pp[p, a, b] = P0[r, a, b] - (gain[a, 0] * P0[r, 0, b] + gain[a, 1] * P0[r, 1, b])
-        for a in range(dim):
-            for b in range(a):
-                Pp[p, a, b] = Pp[p, b, a] = 0.5 * (Pp[p, a, b] + Pp[p, b, a])
+        _gain_form(x0[pair_of[p]], P0[pair_of[p]], y[p, 0], y[p, 1], Sinv[p, 0, 0], Sinv[p, 0, 1], Sinv[p, 1, 0],
+                   Sinv[p, 1, 1], xp[p], Pp[p])
     mean, cov = np.zeros((u, dim)), np.zeros((u, dim, dim))
     for i in range(u):
-        for a in range(dim):
-            mean[i, a] += beta_miss[i] * x0[i, a]
+        mean[i] += beta_miss[i] * x0[i]
     for p in range(k):
-        for a in range(dim):
-            mean[pair_of[p], a] += beta[p] * xp[p, a]
+        mean[pair_of[p]] += beta[p] * xp[p]
     dx = np.empty(dim)
     for i in range(u):
-        for a in range(dim):
-            dx[a] = x0[i, a] - mean[i, a]
-        for a in range(dim):
-            for b in range(dim):
-                cov[i, a, b] += beta_miss[i] * (P0[i, a, b] + dx[a] * dx[b])
+        _add_moment(cov[i], beta_miss[i], x0[i], P0[i], mean[i], dx)
     for p in range(k):
-        i = pair_of[p]
-        for a in range(dim):
-            dx[a] = xp[p, a] - mean[i, a]
-        for a in range(dim):
-            for b in range(dim):
-                cov[i, a, b] += beta[p] * (Pp[p, a, b] + dx[a] * dx[b])
+        _add_moment(cov[pair_of[p]], beta[p], xp[p], Pp[p], mean[pair_of[p]], dx)
     for i in range(u):
         for a in range(dim):
             for b in range(a):
                 cov[i, a, b] = cov[i, b, a] = 0.5 * (cov[i, a, b] + cov[i, b, a])
     return mean, cov
+
+
+@njit(cache=True, inline="always")
+def _add_moment(cov, w, x, P, mean, dx):
+    """cov += w (P + (x - mean)(x - mean)^T), dx the scratch for x - mean."""
+    for a in range(len(x)):
+        dx[a] = x[a] - mean[a]
+    for a in range(len(x)):
+        for b in range(len(x)):
+            cov[a, b] += w * (P[a, b] + dx[a] * dx[b])
 
 
 def group_sum(n: int, group: np.ndarray, values: np.ndarray) -> np.ndarray:
