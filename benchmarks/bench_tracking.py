@@ -14,8 +14,9 @@ Rows (issue 15's targets):
 
 One scan = every boat's batch at one time; Stone Soup takes all of a scan's detections as one
 set, which is how its MultiTargetTracker takes them. Figures are medians of per-scan wall
-times after a warm-up; the machine is shared, so the ratio measured in one run is the figure
-to compare (../shared/FIGURES.md).
+times after a warm-up: ours alone, and ours and Stone Soup's alternated scan by scan (`row`
+says why both); the machine is shared, so the ratio measured in one run is the figure to
+compare (../shared/FIGURES.md).
 
     python benchmarks/bench_tracking.py [row ...]
 """
@@ -68,31 +69,49 @@ def fleet_scans(n: int, count: int, clutter_per_scan: float = 0.5, seed: int = 1
 
 
 def row(name: str, data, cfg: TrackerConfig, sensor, ss_kind: str | None, ss_scans: int, **jpda) -> dict:
-    """Per-scan medians of ours and of Stone Soup's (its first `ss_scans` scans), the two
-    interleaved scan by scan so that both see the same load on a shared machine."""
-    tr = MultiTargetTracker(cfg, sensor)
-    stonesoup = None
+    """Per-scan medians, in two passes over the scans.
+
+    - Beside Stone Soup: ours and Stone Soup's trackers alternate scan by scan over the first
+      `ss_scans` scans, so that both see the same minutes of a shared machine
+      (`stonesoup_us_per_scan`, `ours_us_beside_stonesoup`).
+    - Alone: a fresh tracker of ours over every scan (`ours_us_per_scan`, against the
+      target).
+
+    Each of Stone Soup's scans turns over tens of thousands of Python objects, and the scan
+    of ours right after it ran 1.4-2.4x slower for the caches it left (a scan of ours leaves
+    Stone Soup's next one next to nothing to refill). So the speed-up, `speedup`, is Stone
+    Soup's scan over ours alone, each at its own steady state in the same run;
+    `speedup_beside` is over ours right after Stone Soup's, the bound from below."""
+    interleaved, theirs = [], []
     if ss_kind is not None:
+        tr = MultiTargetTracker(cfg, sensor)
         scans = [(t_us, np.concatenate([b.z for b in batches])) for t_us, batches in data[:ss_scans]]
         stonesoup = iter(stonesoup_tracker(ss_kind, scans, tr.threshold, cfg.gate_probability, **jpda))
-    ours, theirs = [], []
-    for k, (t_us, batches) in enumerate(data):
-        t0 = time.perf_counter()
-        tr.process(t_us, batches)
-        ours.append(time.perf_counter() - t0)
-        if stonesoup is not None and k < ss_scans:
+        for t_us, batches in data[:ss_scans]:
+            t0 = time.perf_counter()
+            tr.process(t_us, batches)
+            interleaved.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             next(stonesoup)
             theirs.append(time.perf_counter() - t0)
+    tr = MultiTargetTracker(cfg, sensor)
+    ours = []
+    for t_us, batches in data:
+        t0 = time.perf_counter()
+        tr.process(t_us, batches)
+        ours.append(time.perf_counter() - t0)
     us = float(np.median(ours[WARMUP:]) * 1e6)
     out = {"row": name, "detections_per_scan": round(float(np.mean([sum(len(b) for b in bs) for _, bs in data])), 1),
            "ours_us_per_scan": round(us, 1), "confirmed_tracks": int(tr.tracks.confirmed.sum())}
     target_us, target_ratio = TARGETS[name]
     if target_us is not None:
         out["target_us"] = target_us
-    if stonesoup is not None:
-        ss = float(np.median(theirs[min(3, ss_scans - 1):]) * 1e6)
-        out.update({"stonesoup": ss_kind, "stonesoup_us_per_scan": round(ss, 1), "speedup": round(ss / us, 1)})
+    if ss_kind is not None:
+        settled = min(3, ss_scans - 1)  # Stone Soup's first scans build its tracks
+        ss = float(np.median(theirs[settled:]) * 1e6)
+        beside = float(np.median(interleaved[settled:]) * 1e6)
+        out.update({"stonesoup": ss_kind, "stonesoup_us_per_scan": round(ss, 1), "speedup": round(ss / us, 1),
+                    "ours_us_beside_stonesoup": round(beside, 1), "speedup_beside": round(ss / beside, 1)})
         if target_ratio is not None:
             out["target_speedup"] = target_ratio
     return out
