@@ -20,11 +20,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from swarm_planner.tracking.filters import Filter
 from swarm_planner.tracking.gating import gated_pairs
+from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.measurement import Scan
 from swarm_planner.tracking.tracks import TrackTable
 
@@ -110,7 +110,7 @@ def gnn_sparse(track: np.ndarray, det: np.ndarray, group: np.ndarray, d2: np.nda
 SMALL_CONTEST = 3
 
 
-@njit(cache=True)
+@kernel
 def _contests(track, det, group, d2):
     """The pairs taken - the lone ones in pair order, then the contested groups' - with
     their groups (-1: lone), the groups left to the solver (too large, or a near tie), and
@@ -164,7 +164,7 @@ def _contests(track, det, group, d2):
     return rows[:n], cols[:n], groups[:n], unsolved[:n_unsolved], alone
 
 
-@njit(cache=True)
+@kernel
 def _best_matching(tu, du, t, d, c):
     """Of a 2-3 x 2-3 contest, the matching with the most gated pairs, then the least total
     d^2: per track (of tu) its detection's index in du (-1: none); None if the runner-up (a

@@ -14,9 +14,10 @@ from __future__ import annotations
 from itertools import chain
 
 import numpy as np
-from numba import njit
 from scipy.spatial import cKDTree
 from scipy.special import gammaincinv
+
+from swarm_planner.tracking.jit import kernel
 
 
 def gate_threshold(probability: float, dof: int = 2) -> float:
@@ -167,7 +168,7 @@ def gated_pairs_within_one_set(pos: np.ndarray, cov: np.ndarray, threshold: floa
     return i[close], j[close]
 
 
-@njit(cache=True)
+@kernel
 def _every_pair_within_one_set(pos, cov, group, threshold):
     n = 0
     out_i, out_j = np.empty(len(pos) * len(pos) // 2 + 1, np.int64), np.empty(len(pos) * len(pos) // 2 + 1, np.int64)
@@ -182,7 +183,7 @@ def _every_pair_within_one_set(pos, cov, group, threshold):
     return out_i[:n], out_j[:n]
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _d2(a0, a1, ca, b0, b1, cb):
     """`pair_mahalanobis_sq` of one pair, the same operations in the same order."""
     y0, y1 = b0 - a0, b1 - a1
@@ -212,7 +213,7 @@ def gated_pairs(pos: np.ndarray, pos_cov: np.ndarray, z: np.ndarray, R: np.ndarr
     return ti[inside], di[inside], d2[inside]
 
 
-@njit(cache=True)
+@kernel
 def _every_pair_gated(pos, pos_cov, z, R, threshold):
     """`gated_pairs` by trying every pair."""
     n = 0

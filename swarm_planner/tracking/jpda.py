@@ -43,11 +43,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
 from bridge.config import bounds
 from swarm_planner.tracking.association import Associator
 from swarm_planner.tracking.gating import gated_pairs
+from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.kalman import LOG_2PI
 from swarm_planner.tracking.measurement import SensorModel
 
@@ -131,7 +131,7 @@ class JpdaAssociator(Associator):
             used[d[taken]] = True
 
 
-@njit(cache=True)
+@kernel
 def layers(track: np.ndarray, batch: np.ndarray) -> np.ndarray:
     """Per pair, the layer of its batch: one more than the last layer of any earlier batch
     (in batch order) that holds one of its tracks."""
@@ -151,7 +151,7 @@ def layers(track: np.ndarray, batch: np.ndarray) -> np.ndarray:
     return layer_of[batch]
 
 
-@njit(cache=True)
+@kernel
 def _layer_pairs(x, P, z, R, ti, di, layer, k, threshold):
     """The pairs of layer k inside the gate on the tracks' estimates now: (tracks,
     detections, innovations y, S^-1, det S, d^2), S^-1 in closed form."""
@@ -193,7 +193,7 @@ def marginals(t: np.ndarray, d: np.ndarray, w: np.ndarray, n: int, m: int,
                       n, m, cfg.exact_max_events, cfg.lbp_tolerance, cfg.lbp_max_iterations)
 
 
-@njit(cache=True)
+@kernel
 def _marginals(t, d, w, n, m, exact_max_events, tolerance, max_iterations):
     k = len(t)
     t_degree, d_degree = np.zeros(n, np.int64), np.zeros(m, np.int64)
@@ -259,7 +259,7 @@ def _marginals(t, d, w, n, m, exact_max_events, tolerance, max_iterations):
     return beta, beta_miss
 
 
-@njit(cache=True)
+@kernel
 def _root(parent, a):
     while parent[a] != a:
         parent[a] = parent[parent[a]]
@@ -267,7 +267,7 @@ def _root(parent, a):
     return a
 
 
-@njit(cache=True)
+@kernel
 def exact_marginals(t, d, w, n):
     """Marginals by enumerating every joint event, depth first, track by track: each event
     extends with 'missed' or one of the track's candidates not yet taken (detections: any
@@ -321,7 +321,7 @@ def exact_marginals(t, d, w, n):
     return beta / total, miss / total
 
 
-@njit(cache=True)
+@kernel
 def lbp_marginals(t, d, w, n, m, tolerance, max_iterations):
     """Marginals by loopy belief propagation (module docstring), messages on the pairs."""
     k = len(t)

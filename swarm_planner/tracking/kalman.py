@@ -17,9 +17,9 @@ the IMM's models.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from swarm_planner.tracking.gating import repeated
+from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.models import MotionModel
 
 LOG_2PI = float(np.log(2 * np.pi))
@@ -75,7 +75,7 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
     return x, P
 
 
-@njit(cache=True)
+@kernel
 def _gain_updates(x, P, rows, z, R):
     """In place, each track `rows[k]` (distinct) takes measurement k: `pair_innovations`
     then `pair_posteriors`, their operations in their order (S^-1 as `inverse_2x2`)."""
@@ -89,7 +89,7 @@ def _gain_updates(x, P, rows, z, R):
         x[r], P[r] = xr, Pr
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _gain_form(x, P, y0, y1, s00, s01, s10, s11, x_out, P_out):
     """x_out, P_out (not x, P): the posterior of prior x (d,), P (d, d) on the position
     innovation y with S^-1 = [[s00, s01], [s10, s11]], K = P H^T S^-1, symmetrised:
@@ -183,7 +183,7 @@ def reduce_mixture(n: int, of: np.ndarray, w: np.ndarray, x: np.ndarray,
     return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
-@njit(cache=True)
+@kernel
 def hypotheses_mixture(x0: np.ndarray, P0: np.ndarray, pair_of: np.ndarray, y: np.ndarray, Sinv: np.ndarray,
                        beta_miss: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """PDA/JPDA's posterior per track, moment-matched: priors x0 (u, d), P0 (u, d, d) (the
@@ -213,7 +213,7 @@ def hypotheses_mixture(x0: np.ndarray, P0: np.ndarray, pair_of: np.ndarray, y: n
     return mean, cov
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _add_moment(cov, w, x, P, mean, dx):
     """cov += w (P + (x - mean)(x - mean)^T), dx the scratch for x - mean."""
     for a in range(len(x)):

@@ -29,7 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from bridge.config import bounds
 from bridge.payload import DetectionBatch
@@ -39,6 +38,7 @@ from swarm_planner.tracking.filters import Filter, KalmanFilter
 from swarm_planner.tracking.gating import COMPILED_PAIRS, ball_pairs, gate_threshold
 from swarm_planner.tracking.imm import ImmConfig, ImmFilter
 from swarm_planner.tracking.initiator import Initiator, MOfNConfig, MOfNInitiator
+from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.jpda import JpdaAssociator, JpdaConfig
 from swarm_planner.tracking.measurement import Scan, SensorModel
 from swarm_planner.tracking.models import (
@@ -219,7 +219,7 @@ def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
     return covered
 
 
-@njit(cache=True)
+@kernel
 def _covered_by_every_boat(pos, boat_ne_m, radius_m):
     """`_covered` by trying every (track, boat) pair, the squares summed as `ball_pairs` sums them."""
     covered = np.zeros(len(pos), np.bool_)

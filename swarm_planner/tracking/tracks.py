@@ -15,7 +15,8 @@ of a few tracks are dominated by such fixed costs.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from swarm_planner.tracking.jit import kernel
 
 #: columns of the lifecycle array
 _COLUMNS = ("ids", "history", "hit_count", "opportunities", "misses", "born_us", "confirmed_us")
@@ -70,7 +71,7 @@ class TrackTable:
         self.extra = {name: values.take(rows, axis=0) for name, values in self.extra.items()}
 
 
-@njit(cache=True)
+@kernel
 def _record(life, rows, hit, window):
     for k in range(len(rows)):
         r, bit = rows[k], np.int64(hit[k])
@@ -81,7 +82,7 @@ def _record(life, rows, hit, window):
         life[r, _MISSES] = 0 if hit[k] else life[r, _MISSES] + 1
 
 
-@njit(cache=True)
+@kernel
 def _appended(life, x, P, confirmed, new_x, new_P, first_id, now_us):
     """The table's arrays with tentative tracks new_x, new_P appended: one hit of one
     opportunity each, born now, ids from `first_id`."""
