@@ -114,19 +114,23 @@ SMALL_CONTEST = 3
 def _contests(track, det, group, d2):
     """The pairs taken - the lone ones in pair order, then the contested groups' - with
     their groups (-1: lone), the groups left to the solver (too large, or a near tie), and
-    which pairs are lone."""
+    which pairs are lone. Rivals are found by sorting the pairs, so memory goes with the
+    pairs, not with tracks x groups (10,000 boats' tracks and batches)."""
     k = len(track)
-    width = group.max() + 1
-    per_key = np.zeros((track.max() + 1) * width, np.int64)  # candidates of a track in a group
+    key = track * (group.max() + 1) + group  # a track in a group
+    by_key = np.argsort(key)
+    shares_key = np.zeros(k, np.bool_)  # the track has another candidate in the group
+    for q in range(1, k):
+        if key[by_key[q]] == key[by_key[q - 1]]:
+            shares_key[by_key[q]] = shares_key[by_key[q - 1]] = True
     per_det = np.zeros(det.max() + 1, np.int64)
     for p in range(k):
-        per_key[track[p] * width + group[p]] += 1
         per_det[det[p]] += 1
     alone = np.empty(k, np.bool_)
     rows, cols, groups = np.empty(k, np.int64), np.empty(k, np.int64), np.full(k, -1)
     n = 0
     for p in range(k):
-        alone[p] = per_key[track[p] * width + group[p]] == 1 and per_det[det[p]] == 1
+        alone[p] = not shares_key[p] and per_det[det[p]] == 1
         if alone[p]:
             rows[n], cols[n] = track[p], det[p]
             n += 1

@@ -478,6 +478,17 @@ def test_gnn_matches_one_assignment_solve_per_batch(seed, n_tracks, n_dets, n_gr
     assert sorted(zip(rows.tolist(), cols.tolist())) == _gnn_by_solver(track, det, dets_group[det], d2)
 
 
+def test_gnn_over_a_huge_fleets_ids_needs_memory_for_its_pairs_only():
+    """Track and batch numbers of a 10,000-boat scan: rivals are found among the pairs, not in
+    a table of every track in every batch (4e10 counters here)."""
+    from swarm_planner.tracking.association import gnn_sparse
+    track = np.array([199_999, 199_999, 5, 150_000])
+    det = np.array([0, 1, 1, 2])
+    group = np.array([199_999, 199_999, 199_999, 3])
+    rows, cols = gnn_sparse(track, det, group, np.array([4.0, 1.0, 2.0, 3.0]))
+    assert sorted(zip(rows.tolist(), cols.tolist())) == _gnn_by_solver(track, det, group, np.array([4.0, 1.0, 2.0, 3.0]))
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(0, 7), st.integers(0, 7), st.floats(0.0, 0.6))
 def test_dense_gnn_matches_the_solver_with_and_without_contests(seed, n_rows, n_cols, density):
