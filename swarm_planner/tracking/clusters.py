@@ -2,8 +2,8 @@
 together, and the clusters of tracks and detections that JPDA treats jointly.
 
 Components are labelled in the order of their lowest node (scipy's `connected_components`
-labelling). Small graphs are joined by union-find in plain Python, which costs less than
-setting up a sparse matrix; large ones go to scipy.
+labelling). Small graphs are joined by union-find, compiled, which costs less than setting
+up a sparse matrix; large ones go to scipy.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+
+from swarm_planner.tracking.jit import kernel
 
 SMALL_EDGES = 64
 
@@ -22,18 +24,33 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
     if i.size > SMALL_EDGES:
         graph = coo_matrix((np.ones(i.size), (i, j)), shape=(n, n))
         return connected_components(graph, directed=False)
-    parent = list(range(n))
+    return union_find(n, i, j)
 
-    def root(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
 
-    for a, b in zip(i.tolist(), j.tolist()):
-        ra, rb = root(a), root(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    label: dict[int, int] = {}
-    out = [label.setdefault(root(a), len(label)) for a in range(n)]
-    return len(label), np.array(out, dtype=np.int32)
+@kernel
+def union_find(n, i, j):
+    """`components` by union-find (path halving, the lower root kept), compiled: its small
+    graphs, and JPDA's clusters of any size (from inside its compiled marginals)."""
+    parent = np.arange(n)
+    for e in range(len(i)):
+        a, b = _root(parent, i[e]), _root(parent, j[e])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    first = np.full(n, -1)  # per root, its component's label
+    label = np.empty(n, np.int64)
+    count = 0
+    for a in range(n):
+        r = _root(parent, a)
+        if first[r] < 0:
+            first[r] = count
+            count += 1
+        label[a] = first[r]
+    return count, label
+
+
+@kernel(inline="always")
+def _root(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a

@@ -46,9 +46,10 @@ import numpy as np
 
 from bridge.config import bounds
 from swarm_planner.tracking.association import Associator
+from swarm_planner.tracking.clusters import union_find
 from swarm_planner.tracking.gating import gated_pairs
 from swarm_planner.tracking.jit import kernel
-from swarm_planner.tracking.kalman import LOG_2PI
+from swarm_planner.tracking.kalman import LOG_2PI, innovation_inverse
 from swarm_planner.tracking.measurement import SensorModel
 
 #: a sensor configured without clutter still gets this density (per m^2) in the weights,
@@ -154,7 +155,7 @@ def layers(track: np.ndarray, batch: np.ndarray) -> np.ndarray:
 @kernel
 def _layer_pairs(x, P, z, R, ti, di, layer, k, threshold):
     """The pairs of layer k inside the gate on the tracks' estimates now: (tracks,
-    detections, innovations y, S^-1, det S, d^2), S^-1 in closed form."""
+    detections, innovations y, S^-1, det S, d^2)."""
     n = 0
     for p in range(len(ti)):
         n += layer[p] == k
@@ -166,10 +167,7 @@ def _layer_pairs(x, P, z, R, ti, di, layer, k, threshold):
             continue
         r, j = ti[p], di[p]
         y0, y1 = z[j, 0] - x[r, 0], z[j, 1] - x[r, 1]
-        a, b = P[r, 0, 0] + R[j, 0, 0], P[r, 0, 1] + R[j, 0, 1]
-        c, e = P[r, 1, 0] + R[j, 1, 0], P[r, 1, 1] + R[j, 1, 1]
-        D = a * e - b * c
-        i00, i01, i10, i11 = e / D, -b / D, -c / D, a / D
+        D, i00, i01, i10, i11 = innovation_inverse(P[r], R[j])
         m = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
         if m < threshold:
             t[n], d[n], y[n, 0], y[n, 1], det[n], d2[n] = r, j, y0, y1, D, m
@@ -217,16 +215,11 @@ def _marginals(t, d, w, n, m, exact_max_events, tolerance, max_iterations):
             beta_miss[t[p]] = 1.0 / (1.0 + row[t[p]])
     if not any_core:
         return beta, beta_miss
-    # clusters: union-find over tracks (0..n-1) and detections (n..n+m-1)
-    parent = np.arange(n + m)
+    # clusters: components of the graph of tracks (nodes 0..n-1) and detections (n..n+m-1)
+    count, label = union_find(n + m, t, n + d)
+    cluster = label[t]
+    solve = np.zeros(count, np.bool_)
     for p in range(k):
-        a, b = _root(parent, t[p]), _root(parent, n + d[p])
-        if a != b:
-            parent[max(a, b)] = min(a, b)
-    cluster = np.empty(k, np.int64)
-    solve = np.zeros(n + m, np.bool_)
-    for p in range(k):
-        cluster[p] = _root(parent, t[p])
         if core[p]:
             solve[cluster[p]] = True
     by_cluster = np.argsort(cluster, kind="mergesort")  # each cluster's pairs in pair order
@@ -257,14 +250,6 @@ def _marginals(t, d, w, n, m, exact_max_events, tolerance, max_iterations):
             beta_miss[rows] = miss
         lo = hi
     return beta, beta_miss
-
-
-@kernel
-def _root(parent, a):
-    while parent[a] != a:
-        parent[a] = parent[parent[a]]
-        a = parent[a]
-    return a
 
 
 @kernel

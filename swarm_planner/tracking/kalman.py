@@ -82,11 +82,19 @@ def _gain_updates(x, P, rows, z, R):
     xr, Pr = np.empty(x.shape[1]), np.empty(P.shape[1:])
     for k in range(len(rows)):
         r = rows[k]
-        a, b = P[r, 0, 0] + R[k, 0, 0], P[r, 0, 1] + R[k, 0, 1]
-        c, d = P[r, 1, 0] + R[k, 1, 0], P[r, 1, 1] + R[k, 1, 1]
-        det = a * d - b * c
-        _gain_form(x[r], P[r], z[k, 0] - x[r, 0], z[k, 1] - x[r, 1], d / det, -b / det, -c / det, a / det, xr, Pr)
+        _, s00, s01, s10, s11 = innovation_inverse(P[r], R[k])
+        _gain_form(x[r], P[r], z[k, 0] - x[r, 0], z[k, 1] - x[r, 1], s00, s01, s10, s11, xr, Pr)
         x[r], P[r] = xr, Pr
+
+
+@kernel(inline="always")
+def innovation_inverse(P, R):
+    """det S and the entries of S^-1 (row-major) for S = P[:2, :2] + R of one pair: the
+    operations of `inverse_2x2` on `pair_innovations`' S, in their order."""
+    a, b = P[0, 0] + R[0, 0], P[0, 1] + R[0, 1]
+    c, d = P[1, 0] + R[1, 0], P[1, 1] + R[1, 1]
+    det = a * d - b * c
+    return det, d / det, -b / det, -c / det, a / det
 
 
 @kernel(inline="always")
