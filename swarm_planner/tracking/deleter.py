@@ -27,8 +27,8 @@ from bridge.config import bounds
 from swarm_planner.tracking.gating import (
     gate_threshold,
     gated_pairs_within_one_set,
-    max_eigenvalue_2x2,
 )
+from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.tracks import TrackTable
 
 
@@ -57,15 +57,8 @@ class MissesOrSigmaDeleter(Deleter):
         self.threshold = gate_threshold(gate_probability, max(self.dims, 1))
 
     def deleted(self, tracks):
-        lost = tracks.confirmed & (tracks.misses >= self.cfg.delete_after_misses)
-        limit = self.cfg.max_position_sigma_m
-        P = tracks.P
-        maybe = P[:, 0, 0] + P[:, 1, 1] > limit ** 2  # the largest eigenvalue is below the trace
-        if np.count_nonzero(maybe):
-            wide = np.zeros(len(tracks), dtype=bool)
-            wide[maybe] = np.sqrt(max_eigenvalue_2x2(P[maybe, :2, :2])) > limit
-            lost |= wide
-        return lost
+        return _lost(tracks.confirmed, tracks.misses, tracks.P, self.cfg.delete_after_misses,
+                     self.cfg.max_position_sigma_m)
 
     def duplicates(self, tracks):
         drop = np.zeros(len(tracks), dtype=bool)
@@ -83,3 +76,20 @@ class MissesOrSigmaDeleter(Deleter):
             keep_a = (tracks.confirmed[a], -tracks.ids[a]) >= (tracks.confirmed[b], -tracks.ids[b])
             drop[b if keep_a else a] = True
         return drop
+
+
+@kernel
+def _lost(confirmed, misses, P, misses_limit, sigma_limit_m):
+    """`deleted` track by track: confirmed with `misses_limit` misses, or a position sigma
+    over `sigma_limit_m` (the largest eigenvalue by `gating.max_eigenvalue_2x2`'s closed
+    form, its operations in order, tried only where the trace, its upper bound, is over)."""
+    lost = np.empty(len(confirmed), np.bool_)
+    for t in range(len(confirmed)):
+        c00, c01, c10, c11 = P[t, 0, 0], P[t, 0, 1], P[t, 1, 0], P[t, 1, 1]
+        wide = False
+        if c00 + c11 > sigma_limit_m ** 2:
+            half_trace = (c00 + c11) / 2
+            largest = half_trace + np.sqrt(np.maximum(half_trace ** 2 - (c00 * c11 - c01 * c10), 0.0))
+            wide = np.sqrt(largest) > sigma_limit_m
+        lost[t] = (confirmed[t] and misses[t] >= misses_limit) or wide
+    return lost

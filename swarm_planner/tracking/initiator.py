@@ -20,6 +20,7 @@ from bridge.config import bounds
 from swarm_planner.tracking.clusters import components
 from swarm_planner.tracking.filters import Filter
 from swarm_planner.tracking.gating import gated_pairs_within_one_set
+from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.kalman import information_sums, inverse
 from swarm_planner.tracking.measurement import Scan
 from swarm_planner.tracking.tracks import TrackTable
@@ -83,7 +84,17 @@ class MOfNInitiator(Initiator):
         return k
 
     def confirmed(self, tracks):
-        return ~tracks.confirmed & (tracks.hits() >= self.cfg.confirm_m)
+        return _tentative_reaching(tracks.confirmed, tracks.hits(), self.cfg.confirm_m)
 
     def abandoned(self, tracks):
-        return ~tracks.confirmed & (tracks.opportunities >= self.cfg.confirm_n)
+        return _tentative_reaching(tracks.confirmed, tracks.opportunities, self.cfg.confirm_n)
+
+
+@kernel
+def _tentative_reaching(confirmed, count, at_least):
+    """~confirmed & (count >= at_least) in one pass: a scan's few tracks pay numpy's fixed
+    cost per operation, not per track."""
+    out = np.empty(len(confirmed), np.bool_)
+    for t in range(len(confirmed)):
+        out[t] = not confirmed[t] and count[t] >= at_least
+    return out

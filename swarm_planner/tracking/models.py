@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
+from swarm_planner.tracking.jit import fma, kernel
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ class LinearMotionModel(MotionModel):
 
     def predict(self, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         F, Q = self.FQ(dt)
-        return x @ F.T, F @ P @ F.T + Q
+        return x @ F.T, congruence(F[None], P, Q)
 
     def FQ(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """F and Q for a step of dt, cached (scans come at a few fixed periods)."""
@@ -203,8 +204,33 @@ class CoordinatedTurnModel(MotionModel):
 
     def predict(self, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         fx, J = self.transition(x, dt)
-        P = J @ P @ np.swapaxes(J, 1, 2) + self.Q(dt)
+        P = congruence(J, P, self.Q(dt))
         return fx, 0.5 * (P + np.swapaxes(P, 1, 2))
 
     def _prior_sigma(self, d: int, speed_sigma_mps: float) -> float:
         return speed_sigma_mps if d < 4 else self.initial_turn_rate_sigma
+
+
+@kernel
+def congruence(F, P, Q):
+    """F P F^T + Q for each track's P (T, d, d): F (T, d, d) one per track or (1, d, d) one
+    for all. numpy's `F @ P @ F.T + Q` in one compiled pass, bit for bit: BLAS forms each
+    product entry as a chain of fused multiply-adds over the inner index from zero, and so
+    does this; the stack of small products costs numpy a BLAS call per track and product."""
+    T, d = P.shape[0], P.shape[1]
+    out, FP = np.empty((T, d, d)), np.empty((d, d))
+    for t in range(T):
+        f = F[0] if len(F) == 1 else F[t]
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for k in range(d):
+                    acc = fma(f[a, k], P[t, k, b], acc)
+                FP[a, b] = acc
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for k in range(d):
+                    acc = fma(FP[a, k], f[b, k], acc)
+                out[t, a, b] = acc + Q[a, b]
+    return out

@@ -208,12 +208,10 @@ class MultiTargetTracker:
 
 def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
     """Tracks within some batch's sensed disc; a batch without a stated radius covers all."""
-    if not len(pos) or not len(scan.radius_m):
-        return np.zeros(len(pos), dtype=bool)
-    if np.count_nonzero(np.isnan(scan.radius_m)):
-        return np.ones(len(pos), dtype=bool)
     if len(pos) * len(scan.radius_m) <= COMPILED_PAIRS:
         return _covered_by_every_boat(pos, scan.boat_ne_m, scan.radius_m)
+    if np.count_nonzero(np.isnan(scan.radius_m)):
+        return np.ones(len(pos), dtype=bool)
     covered = np.zeros(len(pos), dtype=bool)
     covered[ball_pairs(scan.boat_ne_m, pos, scan.radius_m, row_major=False)[1]] = True  # of (boat, track) pairs
     return covered
@@ -223,6 +221,9 @@ def _covered(pos: np.ndarray, scan: Scan) -> np.ndarray:
 def _covered_by_every_boat(pos, boat_ne_m, radius_m):
     """`_covered` by trying every (track, boat) pair, the squares summed as `ball_pairs` sums them."""
     covered = np.zeros(len(pos), np.bool_)
+    if np.isnan(radius_m).any():
+        covered[:] = True
+        return covered
     for i in range(len(pos)):
         for b in range(len(boat_ne_m)):
             d0, d1 = boat_ne_m[b, 0] - pos[i, 0], boat_ne_m[b, 1] - pos[i, 1]

@@ -65,10 +65,10 @@ class TrackTable:
         return self.hit_count
 
     def keep(self, mask: np.ndarray) -> None:
-        rows = mask.nonzero()[0]  # then takes: a third of a boolean index's cost on a few rows
-        self.life, self.x = self.life.take(rows, axis=0), self.x.take(rows, axis=0)
-        self.P, self.confirmed = self.P.take(rows, axis=0), self.confirmed.take(rows)
-        self.extra = {name: values.take(rows, axis=0) for name, values in self.extra.items()}
+        self.life, self.x, self.P, self.confirmed = _kept(self.life, self.x, self.P, self.confirmed, mask)
+        if self.extra:
+            rows = mask.nonzero()[0]  # then takes: a third of a boolean index's cost on a few rows
+            self.extra = {name: values.take(rows, axis=0) for name, values in self.extra.items()}
 
 
 @kernel
@@ -97,3 +97,17 @@ def _appended(life, x, P, confirmed, new_x, new_P, first_id, now_us):
         row[_ID], row[_HISTORY], row[_HIT_COUNT], row[_OPPORTUNITIES] = first_id + i, 1, 1, 1
         row[_MISSES], row[_BORN_US], row[_CONFIRMED_US] = 0, now_us, -1
     return grown_life, grown_x, grown_P, grown_confirmed
+
+
+@kernel
+def _kept(life, x, P, confirmed, mask):
+    """The table's arrays cut to the rows `mask` keeps, in one pass."""
+    n = np.count_nonzero(mask)
+    kept_life, kept_x = np.empty((n, life.shape[1]), np.int64), np.empty((n, x.shape[1]))
+    kept_P, kept_confirmed = np.empty((n, P.shape[1], P.shape[2])), np.empty(n, np.bool_)
+    k = 0
+    for r in range(len(mask)):
+        if mask[r]:
+            kept_life[k], kept_x[k], kept_P[k], kept_confirmed[k] = life[r], x[r], P[r], confirmed[r]
+            k += 1
+    return kept_life, kept_x, kept_P, kept_confirmed

@@ -10,7 +10,8 @@ It runs every model with both associators over a few scans of two boats watching
 targets, two of them crossing, so that every compiled path is reached: gating, contests,
 fused updates, new tracks from both boats, duplicates, JPDA's joint events, and coverage.
 The detections are fed twice, as writable arrays (a mission in one process) and as
-read-only ones (decoded from the network), which numba compiles apart.
+read-only ones (decoded from the network), which numba compiles apart; so are a neighbour's
+shared tracks, which a boat's picture predicts to now (`picture.py`).
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ import numpy as np
 from bridge.payload import DetectionBatch, MeasurementModel
 from swarm_planner.tracking.imm import ImmConfig
 from swarm_planner.tracking.jpda import JpdaConfig
+from swarm_planner.tracking.kalman import predict
 from swarm_planner.tracking.measurement import SensorModel
-from swarm_planner.tracking.models import CaConfig, CtConfig, CvConfig
+from swarm_planner.tracking.models import CaConfig, CtConfig, CvConfig, LinearMotionModel
 from swarm_planner.tracking.tracker import MultiTargetTracker, TrackerConfig
 
 SCANS = 16
@@ -66,6 +68,9 @@ def warm() -> int:
                     tracker.process(t_us, batches)
                     tracker.process(t_us + 1, batches[:1])  # one boat's scan alone
                 runs += 1
+    x, P = np.zeros((2, 4)), np.repeat(np.eye(4)[None], 2, axis=0)  # a neighbour's tracks, as decoded
+    x.flags.writeable = P.flags.writeable = False
+    predict(LinearMotionModel(1, 0.5), x, P, 0.5)
     return runs
 
 

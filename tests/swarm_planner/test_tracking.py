@@ -15,7 +15,7 @@ from scipy import stats
 
 from bridge.payload import DetectionBatch, MeasurementModel
 from swarm_planner.tracking import gating
-from swarm_planner.tracking.deleter import MissesOrSigmaConfig
+from swarm_planner.tracking.deleter import MissesOrSigmaConfig, MissesOrSigmaDeleter
 from swarm_planner.tracking.fusion import covariance_intersection, fuse_pictures
 from swarm_planner.tracking.gating import (
     ball_pairs,
@@ -25,11 +25,13 @@ from swarm_planner.tracking.gating import (
     pair_mahalanobis_sq,
     pairs_within_one_set,
 )
+from swarm_planner.tracking.initiator import MOfNConfig, MOfNInitiator
 from swarm_planner.tracking.kalman import inverse, predict, update_many, update_one
 from swarm_planner.tracking.measurement import position_measurements
 from swarm_planner.tracking.metrics import TrackScorer, gospa, ospa
-from swarm_planner.tracking.models import LinearMotionModel
+from swarm_planner.tracking.models import CoordinatedTurnModel, LinearMotionModel, congruence
 from swarm_planner.tracking.tracker import MultiTargetTracker, TrackerConfig
+from swarm_planner.tracking.tracks import TrackTable
 
 CV = LinearMotionModel(1, 0.05)
 
@@ -162,6 +164,60 @@ def test_stack_inverse_is_linalg_inv_bit_for_bit_repeated_or_not(seed, k, dim, r
         got = inverse(A)
         assert got.shape == A.shape and not got.flags.writeable
         assert np.array_equal(got, np.linalg.inv(A))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 40), st.sampled_from(["cv", "ca", "cv_turn", "ct"]),
+       st.floats(0.001, 5.0))
+def test_model_predictions_are_numpys_matrix_products_bit_for_bit(seed, n_tracks, kind, dt):
+    """The compiled F P F^T + Q chains its fused multiply-adds as BLAS does: the tracker's
+    numbers are numpy's `F @ P @ F.T + Q`, byte for byte (signs of zero included)."""
+    rng = np.random.default_rng(seed)
+    model = CoordinatedTurnModel(0.3, 0.01, 0.1) if kind == "ct" else \
+        LinearMotionModel(2 if kind == "ca" else 1, 0.3, 0.1 if kind == "cv_turn" else None)
+    x = rng.normal(size=(n_tracks, model.dim)) * rng.choice([1.0, 100.0])
+    x[:, -1] *= 0.3  # turn rates of a few tenths of a rad/s
+    A = rng.normal(size=(n_tracks, model.dim, model.dim))
+    P = A @ A.transpose(0, 2, 1)
+    P[:, 0, 1] = P[:, 1, 0] = 0.0  # exact zeros in the products too
+    if kind == "ct":
+        F, Q = model.transition(x, dt)[1], model.Q(dt)
+        expected = F @ P @ np.swapaxes(F, 1, 2) + Q
+    else:
+        F, Q = model.FQ(dt)
+        F = F[None]
+        expected = F[0] @ P @ F[0].T + Q
+    got = congruence(F, P, Q)
+    assert got.shape == expected.shape and got.tobytes() == expected.tobytes()
+    strided = np.stack([P, P], axis=1)[:, 1]  # an IMM's mode, a view into its stack
+    assert congruence(F, strided, Q).tobytes() == expected.tobytes()
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 30), st.integers(1, 6), st.floats(0.5, 40.0))
+def test_lifecycle_masks_are_their_rules_track_by_track(seed, n_tracks, limit, sigma_limit_m):
+    """M-of-N's confirmed and abandoned, the deleter's lost (misses or a wide position
+    sigma) and the table's keep, each against its rule written as array expressions."""
+    rng = np.random.default_rng(seed)
+    tr = TrackTable(4)
+    A = rng.normal(size=(n_tracks, 4, 4)) * rng.uniform(0.1, 30.0, size=(n_tracks, 1, 1))
+    tr.add(rng.normal(size=(n_tracks, 4)), A @ A.transpose(0, 2, 1), 0)
+    tr.life[:, 2:5] = rng.integers(0, 8, size=(n_tracks, 3))  # hit counts, opportunities, misses
+    tr.confirmed = rng.random(n_tracks) < 0.5
+    initiator = MOfNInitiator(MOfNConfig(confirm_m=limit, confirm_n=max(limit, 4)))
+    deleter = MissesOrSigmaDeleter(MissesOrSigmaConfig(delete_after_misses=limit, max_position_sigma_m=sigma_limit_m))
+    tentative = ~tr.confirmed
+    assert np.array_equal(initiator.confirmed(tr), tentative & (tr.hit_count >= limit))
+    assert np.array_equal(initiator.abandoned(tr), tentative & (tr.opportunities >= max(limit, 4)))
+    sigma_m = np.sqrt(np.linalg.eigvalsh(tr.P[:, :2, :2])[:, -1]) if n_tracks else np.zeros(0)
+    lost = deleter.deleted(tr)
+    clear = np.abs(sigma_m - sigma_limit_m) > 1e-9 * sigma_limit_m  # eigvalsh's rounding aside
+    assert np.array_equal(lost[clear], ((tr.confirmed & (tr.misses >= limit)) | (sigma_m > sigma_limit_m))[clear])
+    keep = rng.random(n_tracks) < 0.6
+    before = (tr.life.copy(), tr.x.copy(), tr.P.copy(), tr.confirmed.copy())
+    tr.keep(keep)
+    for got, was in zip((tr.life, tr.x, tr.P, tr.confirmed), before):
+        assert np.array_equal(got, was[keep])
 
 
 @pytest.mark.parametrize("p", [0.5, 0.9, 0.95, 0.99, 0.999, 0.9999])
