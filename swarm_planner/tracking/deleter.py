@@ -61,21 +61,15 @@ class MissesOrSigmaDeleter(Deleter):
                      self.cfg.max_position_sigma_m)
 
     def duplicates(self, tracks):
-        drop = np.zeros(len(tracks), dtype=bool)
         if len(tracks) < 2 or self.dims == 0:
-            return drop
+            return np.zeros(len(tracks), dtype=bool)
         i, j = gated_pairs_within_one_set(tracks.x[:, :2], tracks.P[:, :2, :2], self.threshold)
         if self.dims == 4 and len(i):
             y = tracks.x[j, :4] - tracks.x[i, :4]
             S = tracks.P[i, :4, :4] + tracks.P[j, :4, :4]
             close = np.einsum("ki,ki->k", y, np.linalg.solve(S, y[:, :, None])[:, :, 0]) < self.threshold
             i, j = i[close], j[close]
-        for a, b in zip(i.tolist(), j.tolist()):  # few pairs
-            if drop[a] or drop[b]:
-                continue
-            keep_a = (tracks.confirmed[a], -tracks.ids[a]) >= (tracks.confirmed[b], -tracks.ids[b])
-            drop[b if keep_a else a] = True
-        return drop
+        return _younger_of_each(i, j, tracks.confirmed, tracks.ids)
 
 
 @kernel
@@ -93,3 +87,17 @@ def _lost(confirmed, misses, P, misses_limit, sigma_limit_m):
             wide = np.sqrt(largest) > sigma_limit_m
         lost[t] = (confirmed[t] and misses[t] >= misses_limit) or wide
     return lost
+
+
+@kernel
+def _younger_of_each(i, j, confirmed, ids):
+    """Tracks to drop (T,) for the duplicate pairs (i, j), taken in order: of a pair neither
+    of which is dropped yet, the tentative one goes, else the younger (the larger id)."""
+    drop = np.zeros(len(confirmed), np.bool_)
+    for p in range(len(i)):
+        a, b = i[p], j[p]
+        if drop[a] or drop[b]:
+            continue
+        keep_a = confirmed[a] > confirmed[b] or (confirmed[a] == confirmed[b] and ids[a] <= ids[b])
+        drop[b if keep_a else a] = True
+    return drop

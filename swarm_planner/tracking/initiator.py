@@ -65,9 +65,10 @@ class MOfNInitiator(Initiator):
         self.window = cfg.confirm_n
 
     def initiate(self, tracks, filt, scan, free, threshold, now_us):
-        z, R, group = scan.z[free], scan.R[free], scan.group[free]
-        if not len(z):
+        rows = free.nonzero()[0]  # then takes: a third of a boolean index's cost on a few rows
+        if not len(rows):
             return 0
+        z, R, group = scan.z.take(rows, axis=0), scan.R.take(rows, axis=0), scan.group.take(rows)
         k, label = len(z), None
         if len(scan.radius_m) > 1 and group.min() != group.max():  # one boat's are all different targets
             i, j = gated_pairs_within_one_set(z, R, threshold, group)

@@ -65,26 +65,38 @@ def update_many(x: np.ndarray, P: np.ndarray, track_of: np.ndarray,
     comes back within rounding of itself): one path, fewer array operations."""
     if len(z) == 0:
         return x, P
-    touched = np.bincount(track_of).nonzero()[0]
-    if len(touched) < len(track_of):  # a track with several: fuse them
+    if _repeats(track_of):  # a track with several: fuse them
+        touched = np.bincount(track_of).nonzero()[0]
         info, vec = information_sums(len(touched), np.searchsorted(touched, track_of), z, R)
         R = inverse_2x2(info)[0]
         z, track_of = np.einsum("kij,kj->ki", R, vec), touched
-    x, P = x.copy(), P.copy()
-    _gain_updates(x, P, track_of, z, R)
-    return x, P
+    return _gain_updated(x, P, track_of, z, R)
 
 
 @kernel
-def _gain_updates(x, P, rows, z, R):
-    """In place, each track `rows[k]` (distinct) takes measurement k: `pair_innovations`
-    then `pair_posteriors`, their operations in their order (S^-1 as `inverse_2x2`)."""
+def _repeats(rows):
+    """Whether some row (>= 0) comes more than once: bincount's answer without its array."""
+    seen = np.zeros(rows.max() + 1, np.bool_)
+    for r in rows:
+        if seen[r]:
+            return True
+        seen[r] = True
+    return False
+
+
+@kernel
+def _gain_updated(x, P, rows, z, R):
+    """Copies of x, P where each track `rows[k]` (distinct) took measurement k:
+    `pair_innovations` then `pair_posteriors`, their operations in their order (S^-1 as
+    `inverse_2x2`)."""
+    x_new, P_new = x.copy(), P.copy()
     xr, Pr = np.empty(x.shape[1]), np.empty(P.shape[1:])
     for k in range(len(rows)):
         r = rows[k]
         _, s00, s01, s10, s11 = innovation_inverse(P[r], R[k])
         _gain_form(x[r], P[r], z[k, 0] - x[r, 0], z[k, 1] - x[r, 1], s00, s01, s10, s11, xr, Pr)
-        x[r], P[r] = xr, Pr
+        x_new[r], P_new[r] = xr, Pr
+    return x_new, P_new
 
 
 @kernel(inline="always")

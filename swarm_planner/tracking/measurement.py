@@ -33,7 +33,7 @@ def position_measurements(batch: DetectionBatch) -> tuple[np.ndarray, np.ndarray
     return pos, J @ cov @ np.swapaxes(J, 1, 2)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)  # not frozen: its init costs 0.9 us a scan, a plain one 0.25
 class Scan:
     """Every detection batch of one scan, stacked: z (D, 2) m and R (D, 2, 2) m^2 in the
     north-east frame, `group` (D,) the batch each detection came from, and per batch the

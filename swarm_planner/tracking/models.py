@@ -83,17 +83,11 @@ class MotionModel(ABC):
               speed_sigma_mps: float) -> tuple[np.ndarray, np.ndarray]:
         """New tracks at positions pos (k, 2), pos_cov (k, 2, 2), at rest with the velocity's
         standard deviation `speed_sigma_mps` per axis (the other states: `_prior_sigma`)."""
-        k = len(pos)
-        x = np.zeros((k, self.dim))
-        x[:, :2] = pos
         rest = self._rest.get(speed_sigma_mps)
         if rest is None:
             rest = self._rest[speed_sigma_mps] = np.diag(
                 [0.0, 0.0] + [self._prior_sigma(d, speed_sigma_mps) ** 2 for d in range(2, self.dim)])
-        P = np.empty((k, self.dim, self.dim))
-        P[:] = rest
-        P[:, :2, :2] = pos_cov
-        return x, P
+        return _at_rest(pos, pos_cov, rest)
 
     def _prior_sigma(self, d: int, speed_sigma_mps: float) -> float:
         return speed_sigma_mps
@@ -209,6 +203,19 @@ class CoordinatedTurnModel(MotionModel):
 
     def _prior_sigma(self, d: int, speed_sigma_mps: float) -> float:
         return speed_sigma_mps if d < 4 else self.initial_turn_rate_sigma
+
+
+@kernel
+def _at_rest(pos, pos_cov, rest):
+    """States (k, d) at positions pos (k, 2), the rest zero, and covariances (k, d, d):
+    pos_cov (k, 2, 2) on the position block, `rest` (d, d) elsewhere."""
+    k, dim = len(pos), len(rest)
+    x, P = np.zeros((k, dim)), np.empty((k, dim, dim))
+    for i in range(k):
+        x[i, 0], x[i, 1] = pos[i, 0], pos[i, 1]
+        P[i] = rest
+        P[i, :2, :2] = pos_cov[i]
+    return x, P
 
 
 @kernel

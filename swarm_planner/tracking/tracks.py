@@ -45,15 +45,14 @@ class TrackTable:
     def __len__(self) -> int:
         return len(self.life)
 
-    def add(self, x: np.ndarray, P: np.ndarray, now_us: int, extra: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        """Append tentative tracks (one hit each); returns their ids."""
+    def add(self, x: np.ndarray, P: np.ndarray, now_us: int, extra: dict[str, np.ndarray] | None = None) -> None:
+        """Append tentative tracks (one hit each), their ids from `next_id` on."""
         first = self.next_id
         self.next_id += len(x)
         self.life, self.x, self.P, self.confirmed = _appended(self.life, self.x, self.P, self.confirmed, x, P,
                                                               first, now_us)
         for name, values in (extra or {}).items():
             self.extra[name] = np.concatenate([self.extra[name], values])
-        return self.life[len(self.life) - len(x):, _ID].copy()
 
     def record(self, rows: np.ndarray, hit: np.ndarray, window: int) -> None:
         """One opportunity for `rows` (ascending, distinct), a hit or a miss each, in a history
