@@ -22,9 +22,9 @@ from typing import Literal
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from bridge.jit import kernel
 from swarm_planner.tracking.filters import Filter
 from swarm_planner.tracking.gating import gated_pairs
-from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.measurement import Scan
 from swarm_planner.tracking.tracks import TrackTable
 

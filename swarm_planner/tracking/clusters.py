@@ -12,7 +12,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from swarm_planner.tracking.jit import kernel
+from bridge.jit import kernel
 
 SMALL_EDGES = 64
 

@@ -24,11 +24,11 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
+from bridge.jit import kernel
 from swarm_planner.tracking.gating import (
     gate_threshold,
     gated_pairs_within_one_set,
 )
-from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.tracks import TrackTable
 
 

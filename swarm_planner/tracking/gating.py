@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import gammaincinv
 
-from swarm_planner.tracking.jit import kernel
+from bridge.jit import kernel
 
 
 def gate_threshold(probability: float, dof: int = 2) -> float:

@@ -17,10 +17,10 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
+from bridge.jit import kernel
 from swarm_planner.tracking.clusters import components
 from swarm_planner.tracking.filters import Filter
 from swarm_planner.tracking.gating import gated_pairs_within_one_set
-from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.kalman import information_sums, inverse
 from swarm_planner.tracking.measurement import Scan
 from swarm_planner.tracking.tracks import TrackTable

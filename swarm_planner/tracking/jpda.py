@@ -45,10 +45,10 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
+from bridge.jit import kernel
 from swarm_planner.tracking.association import Associator
 from swarm_planner.tracking.clusters import union_find
 from swarm_planner.tracking.gating import gated_pairs
-from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.kalman import LOG_2PI, innovation_inverse
 from swarm_planner.tracking.measurement import SensorModel
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bridge.jit import kernel
 from swarm_planner.tracking.gating import repeated
-from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.models import MotionModel
 
 LOG_2PI = float(np.log(2 * np.pi))

@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
-from swarm_planner.tracking.jit import fma, kernel
+from bridge.jit import fma, kernel
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bridge.config import bounds
+from bridge.jit import kernel
 from bridge.payload import DetectionBatch
 from swarm_planner.tracking.association import Associator, GnnAssociator, GnnConfig
 from swarm_planner.tracking.deleter import Deleter, MissesOrSigmaConfig, MissesOrSigmaDeleter
@@ -38,7 +39,6 @@ from swarm_planner.tracking.filters import Filter, KalmanFilter
 from swarm_planner.tracking.gating import COMPILED_PAIRS, ball_pairs, gate_threshold
 from swarm_planner.tracking.imm import ImmConfig, ImmFilter
 from swarm_planner.tracking.initiator import Initiator, MOfNConfig, MOfNInitiator
-from swarm_planner.tracking.jit import kernel
 from swarm_planner.tracking.jpda import JpdaAssociator, JpdaConfig
 from swarm_planner.tracking.measurement import Scan, SensorModel
 from swarm_planner.tracking.models import (

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_planner.tracking.jit import kernel
+from bridge.jit import kernel
 
 #: columns of the lifecycle array
 _COLUMNS = ("ids", "history", "hit_count", "opportunities", "misses", "born_us", "confirmed_us")
