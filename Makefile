@@ -10,8 +10,8 @@ $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
-	# numba compiles the tracker's kernels once and caches them, so no run waits for it
-	$(BIN)/python -m swarm_planner.tracking.warm
+	# numba compiles the fleet's and the tracker's kernels once and caches them, so no run waits for it
+	$(BIN)/python -m usv_swarm.warm
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -27,7 +27,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from autopilot_sim.hull import clamp
+from bridge.jit import clamp, kernel, maximum
 
 #: 3S lithium pack: 12.6 V full (ArduPilot SITL's SIM_BATT_VOLTAGE), 3.3 V/cell empty.
 FULL_VOLTAGE_V = 12.6
@@ -58,13 +58,9 @@ class FleetBattery:
 
     def step(self, throttle, dt_s: float) -> None:
         """Draw the current of `throttle` (N,) for `dt_s` seconds."""
-        i = IDLE_CURRENT_A + (self.max_current_a - IDLE_CURRENT_A) * np.abs(throttle)
-        self.current_a = i
-        self.consumed_mah += i * dt_s / 3.6
-        soc = clamp(1.0 - self.consumed_mah / self.capacity_mah, 0.0, 1.0)
-        self.resting_voltage_v = self.full_voltage_v * (EMPTY_RATIO + (1.0 - EMPTY_RATIO) * soc)
-        self.voltage_v = np.maximum(self.resting_voltage_v - i * self.resistance_ohm, 0.0)
-        self.consumed_wh += self.voltage_v * i * dt_s / 3600.0
+        self.current_a, self.resting_voltage_v, self.voltage_v = _drawn(
+            throttle, dt_s, self.max_current_a, self.capacity_mah, self.full_voltage_v, self.resistance_ohm,
+            self.consumed_mah, self.consumed_wh)
 
     def remaining_pct(self, i: int) -> int:
         """Remaining capacity of boat `i`, percent 0..100 (BATTERY_STATUS.battery_remaining);
@@ -79,6 +75,23 @@ class FleetBattery:
         if i is not None:
             return float(self.capacity_mah[i] - self.consumed_mah[i]) if self.capacity_known[i] else math.inf
         return np.where(self.capacity_known, self.capacity_mah - self.consumed_mah, np.inf)
+
+
+@kernel
+def _drawn(throttle, dt_s, max_current_a, capacity_mah, full_voltage_v, resistance_ohm, consumed_mah, consumed_wh):
+    """The module's electrical model, boat by boat, in one pass: (current, resting voltage,
+    terminal voltage), `consumed_mah` and `consumed_wh` added to in place."""
+    n = len(throttle)
+    current_a, resting_v, voltage_v = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        i = IDLE_CURRENT_A + (max_current_a[k] - IDLE_CURRENT_A) * np.abs(throttle[k])
+        consumed_mah[k] += i * dt_s / 3.6
+        soc = clamp(1.0 - consumed_mah[k] / capacity_mah[k], 0.0, 1.0)
+        resting_v[k] = full_voltage_v[k] * (EMPTY_RATIO + (1.0 - EMPTY_RATIO) * soc)
+        voltage_v[k] = maximum(resting_v[k] - i * resistance_ohm[k], 0.0)
+        consumed_wh[k] += voltage_v[k] * i * dt_s / 3600.0
+        current_a[k] = i
+    return current_a, resting_v, voltage_v
 
 
 class BatteryFailsafe(IntEnum):

@@ -23,7 +23,7 @@ from enum import IntEnum
 import numpy as np
 
 from autopilot_sim.dynamics import FleetDynamics
-from autopilot_sim.hull import clamp, wrap_pi
+from bridge.jit import clamp, kernel, maximum, minimum, sign
 
 
 class TargetKind(IntEnum):
@@ -75,81 +75,87 @@ class FleetController:
         #: Waypoint navigation drives backwards (DO_SET_REVERSE; `RoverAutopilot.set_reversed`).
         self.reversed = np.zeros(n, dtype=bool)
 
-    def _turn_rate_for(self, error_rad: np.ndarray) -> np.ndarray:
-        """ArduPilot's square-root controller (`sqrt_controller`, AP_Math/control.cpp): the
-        turn rate P * e near the course, and sqrt(2 a (|e| - a / (2 P^2))) farther out, so
-        the boat can stop turning at `ATC_STR_ACC_MAX` exactly on the new course."""
-        p, accel = self.heading_p, self.turn_accel_max_rps2
-        mag = np.abs(error_rad)
-        linear_rad = np.where(p > 0, accel / np.maximum(p * p, 1e-9), 0.0)
-        far = (accel > 0) & (mag > linear_rad)
-        root = np.sqrt(2.0 * accel * np.maximum(mag - 0.5 * linear_rad, 0.0))
-        return np.where(far, np.sign(error_rad) * root, p * error_rad)
-
     def step(self, dyn: FleetDynamics, est_n_m, est_e_m, dt_s: float, armed=None) -> None:
         """Write every boat's `dyn.demand` (throttle, yaw-rate command); a disarmed
         boat (`armed` False) gets no thrust whatever its target."""
         kind = self.kind if armed is None else np.where(armed, self.kind, _MOTORS_OFF)
-        # Which kinds are present this tick: the terms of absent kinds are skipped, not
-        # computed and then masked away (a GUIDED velocity swarm has no point to go to).
-        present = np.bincount(kind, minlength=6).tolist()
-        yaw = dyn.yaw_rad
-        guided = (kind == _HEADING_SPEED) | (kind == _TURN_RATE_SPEED)
-        speed = np.where(guided, clamp(self.speed_mps, -self.speed_max_mps, self.speed_max_mps), 0.0)
-        if present[_WAYPOINT] or present[_LOITER]:
-            dn = self.point_n_m - est_n_m
-            de = self.point_e_m - est_e_m
-            dist = np.hypot(dn, de)
-            bearing = np.arctan2(de, dn)
-            to_point = (kind == _WAYPOINT) | (kind == _LOITER)
-            backing = (kind == _WAYPOINT) & self.reversed
-            course = np.where(backing, wrap_pi(bearing + math.pi), bearing) if backing.any() else bearing
-            heading = np.where(to_point, course, self.heading_rad)
+        dyn.demand.throttle, dyn.demand.yaw_rate_rps, self.arrived = _control(
+            kind, dt_s, est_n_m, est_e_m, dyn.yaw_rad, dyn.yaw_rate_rps, dyn.surge_mps, dyn.max_speed_mps,
+            dyn.reverse_ratio, self.speed_mps, self.speed_max_mps, self.heading_rad, self.turn_rate_rps,
+            self.point_n_m, self.point_e_m, self.reversed, self.accel_max_mps2, self.heading_p,
+            self.turn_rate_max_rps, self.turn_accel_max_rps2, self.speed_p, self.speed_i, self.wp_radius_m,
+            self.loiter_radius_m, self.speed_slewed_mps, self.speed_integral, self.turn_rate_slewed_rps)
+
+
+@kernel
+def _control(kind, dt_s, est_n_m, est_e_m, yaw_rad, yaw_rate_rps, surge_mps, max_speed_mps, reverse_ratio, speed_mps,
+             speed_max_mps, heading_rad, turn_rate_rps, point_n_m, point_e_m, reversed_, accel_max_mps2, heading_p,
+             turn_rate_max_rps, turn_accel_max_rps2, speed_p, speed_i, wp_radius_m, loiter_radius_m, speed_slewed_mps,
+             speed_integral, turn_rate_slewed_rps):
+    """The module's controllers, boat by boat: (throttle, yaw-rate command, arrived), the
+    slewed speed, speed integral and slewed turn rate updated in place."""
+    n = len(kind)
+    throttle, rate_out, arrived = np.empty(n), np.empty(n), np.zeros(n, np.bool_)
+    for b in range(n):
+        k, yaw = kind[b], yaw_rad[b]
+        speed = clamp(speed_mps[b], -speed_max_mps[b], speed_max_mps[b]) \
+            if k == _HEADING_SPEED or k == _TURN_RATE_SPEED else 0.0
+        heading, loiter_in = heading_rad[b], False
+        if k == _WAYPOINT or k == _LOITER:
+            dn, de = point_n_m[b] - est_n_m[b], point_e_m[b] - est_e_m[b]
+            dist, bearing = np.hypot(dn, de), np.arctan2(de, dn)
+            backing = k == _WAYPOINT and reversed_[b]
+            heading = (bearing + math.pi + math.pi) % (2 * math.pi) - math.pi if backing else bearing
             # Stop-at-the-point speed profile, and slowing for large heading errors.
-            stopping = np.sqrt(2.0 * self.accel_max_mps2 * np.maximum(dist, 0.0))
-            align = clamp(np.cos(wrap_pi(course - yaw)), 0.1, 1.0)
-            wp_speed = np.minimum(self.speed_max_mps, stopping) * np.where(backing, -align, align)
-            loiter_out = dist > self.loiter_radius_m
-            loiter_speed = np.where(loiter_out, np.minimum(self.speed_max_mps,
-                                                           0.5 * (dist - self.loiter_radius_m) + 0.3) * align, 0.0)
-            speed = np.where(kind == _WAYPOINT, wp_speed, np.where(kind == _LOITER, loiter_speed, speed))
-            self.arrived = (kind == _WAYPOINT) & (dist <= self.wp_radius_m)
-            loiter_in = (kind == _LOITER) & ~loiter_out
-        else:
-            heading = self.heading_rad
-            self.arrived = np.zeros(self.n, dtype=bool)
-            loiter_in = None
+            stopping = np.sqrt(2.0 * accel_max_mps2[b] * maximum(dist, 0.0))
+            align = clamp(np.cos((heading - yaw + math.pi) % (2 * math.pi) - math.pi), 0.1, 1.0)
+            if k == _WAYPOINT:
+                speed = minimum(speed_max_mps[b], stopping) * (-align if backing else align)
+                arrived[b] = dist <= wp_radius_m[b]
+            elif dist > loiter_radius_m[b]:
+                speed = minimum(speed_max_mps[b], 0.5 * (dist - loiter_radius_m[b]) + 0.3) * align
+            else:
+                speed, loiter_in = 0.0, True
 
-        step_max = self.accel_max_mps2 * dt_s
-        self.speed_slewed_mps += clamp(speed - self.speed_slewed_mps, -step_max, step_max)
-        target = self.speed_slewed_mps
-        err = target - dyn.surge_mps
-        self.speed_integral = clamp(self.speed_integral + err * dt_s, -2.0, 2.0)
-        ratio = target / dyn.max_speed_mps
-        ff = np.where(ratio >= 0, ratio * ratio, -ratio * ratio / np.maximum(dyn.reverse_ratio, 1e-3))
-        thr = ff + self.speed_p * err + self.speed_i * self.speed_integral
+        step_max = accel_max_mps2[b] * dt_s
+        speed_slewed_mps[b] += clamp(speed - speed_slewed_mps[b], -step_max, step_max)
+        target = speed_slewed_mps[b]
+        err = target - surge_mps[b]
+        speed_integral[b] = clamp(speed_integral[b] + err * dt_s, -2.0, 2.0)
+        ratio = target / max_speed_mps[b]
+        ff = ratio * ratio if ratio >= 0 else -ratio * ratio / maximum(reverse_ratio[b], 1e-3)
+        thr = ff + speed_p[b] * err + speed_i[b] * speed_integral[b]
 
-        hold_heading = np.where(kind == _STOP, yaw, heading) if present[_STOP] else heading
-        rate = clamp(self._turn_rate_for(wrap_pi(hold_heading - yaw) - TURN_LEAD_S * dyn.yaw_rate_rps),
-                     -self.turn_rate_max_rps, self.turn_rate_max_rps)
-        if present[_TURN_RATE_SPEED]:
-            rate = np.where(kind == _TURN_RATE_SPEED,
-                            clamp(self.turn_rate_rps, -self.turn_rate_max_rps, self.turn_rate_max_rps), rate)
-        if loiter_in is not None:
-            rate = np.where(loiter_in, 0.0, rate)
+        hold = yaw if k == _STOP else heading
+        error_rad = (hold - yaw + math.pi) % (2 * math.pi) - math.pi - TURN_LEAD_S * yaw_rate_rps[b]
+        limit = turn_rate_max_rps[b]
+        rate = clamp(_turn_rate_for(error_rad, heading_p[b], turn_accel_max_rps2[b]), -limit, limit)
+        if k == _TURN_RATE_SPEED:
+            rate = clamp(turn_rate_rps[b], -limit, limit)
+        if loiter_in:
+            rate = 0.0
         # The turn rate itself is slewed by ATC_STR_ACC_MAX (AR_AttitudeControl's
         # get_steering_out_rate): what sets how long a boat takes to swing onto a new course.
-        rate_step = self.turn_accel_max_rps2 * dt_s
-        self.turn_rate_slewed_rps += clamp(rate - self.turn_rate_slewed_rps, -rate_step, rate_step)
-        rate = np.where(self.turn_accel_max_rps2 > 0, self.turn_rate_slewed_rps, rate)
+        rate_step = turn_accel_max_rps2[b] * dt_s
+        turn_rate_slewed_rps[b] += clamp(rate - turn_rate_slewed_rps[b], -rate_step, rate_step)
+        if turn_accel_max_rps2[b] > 0:
+            rate = turn_rate_slewed_rps[b]
 
         thr = clamp(thr, -1.0, 1.0)
-        if present[_MOTORS_OFF]:
-            off = kind == _MOTORS_OFF
-            self.speed_integral[off] = 0.0
-            self.speed_slewed_mps[off] = dyn.surge_mps[off]
-            self.turn_rate_slewed_rps[off] = dyn.yaw_rate_rps[off]
-            thr = np.where(off, 0.0, thr)
-            rate = np.where(off, 0.0, rate)
-        dyn.demand.throttle = thr
-        dyn.demand.yaw_rate_rps = rate
+        if k == _MOTORS_OFF:
+            speed_integral[b], speed_slewed_mps[b], turn_rate_slewed_rps[b] = 0.0, surge_mps[b], yaw_rate_rps[b]
+            thr, rate = 0.0, 0.0
+        throttle[b], rate_out[b] = thr, rate
+    return throttle, rate_out, arrived
+
+
+@kernel(inline="always")
+def _turn_rate_for(error_rad, p, accel):
+    """ArduPilot's square-root controller (`sqrt_controller`, AP_Math/control.cpp): the
+    turn rate P * e near the course, and sqrt(2 a (|e| - a / (2 P^2))) farther out, so
+    the boat can stop turning at `ATC_STR_ACC_MAX` exactly on the new course."""
+    mag = np.abs(error_rad)
+    linear_rad = accel / maximum(p * p, 1e-9) if p > 0 else 0.0
+    if accel > 0 and mag > linear_rad:
+        return sign(error_rad) * np.sqrt(2.0 * accel * maximum(mag - 0.5 * linear_rad, 0.0))
+    return p * error_rad

@@ -26,6 +26,7 @@ import numpy as np
 
 from autopilot_sim.hull import HullParams
 from autopilot_sim.servo import ServoFunction
+from bridge.jit import kernel
 
 #: ArduPilot SERVOn_FUNCTION values a boat model drives.
 GROUND_STEERING = int(ServoFunction.GROUND_STEERING)
@@ -83,6 +84,8 @@ class BoatModel(ABC):
 
     def __init__(self, idx: np.ndarray, hulls: list[HullParams]) -> None:
         self.idx = idx
+        #: The fleet rows of this model's boats, in its order (for the compiled steps).
+        self.rows = np.arange(len(hulls)) if isinstance(idx, slice) else np.asarray(idx, dtype=np.int64)
         f = lambda name: np.array([getattr(h, name) for h in hulls], dtype=float)  # noqa: E731
         self.max_speed_mps = f("max_speed_mps")
         self.accel_mps2 = f("thrust_accel_mps2")
@@ -94,11 +97,6 @@ class BoatModel(ABC):
         self.wind_ratio = f("wind_drift_ratio")
         #: Actuator outputs of the last step, by servo function (-1..1).
         self.outputs: dict[int, np.ndarray] = {fn: np.zeros(len(hulls)) for fn in self.servo_functions}
-
-    @property
-    def drag_k(self) -> np.ndarray:
-        """Quadratic hull drag (1/m): full thrust balances drag at `max_speed_mps`."""
-        return self.accel_mps2 / self.max_speed_mps**2
 
     def set_param(self, k: int, name: str, value: float) -> None:
         """Set SIM_* parameter `name` of this model's `k`-th boat, clamped to its bounds."""
@@ -119,28 +117,34 @@ class BoatModel(ABC):
         """Advance this model's boats by `dt_s` under `demand`, drifting with the water
         current and `wind_ratio` of the wind (m/s, NED)."""
 
-    # ---- shared pieces of hull physics
+    def drift_ne_mps(self, current_ne_mps: tuple[float, float],
+                     wind_ne_mps: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """Per boat, the water current plus `wind_ratio` of the wind (m/s, north and east)."""
+        return (current_ne_mps[0] + self.wind_ratio * wind_ne_mps[0],
+                current_ne_mps[1] + self.wind_ratio * wind_ne_mps[1])
 
-    def _surge(self, dt_s: float, s: HullState, i, thrust_frac: np.ndarray) -> np.ndarray:
-        """du/dt = a_max T - k u|u|, T the (signed) thrust fraction, astern scaled by the
-        reverse ratio; returns the new surge speed of boats `i`. Drag is stepped
-        semi-implicitly, u' = (u + a_max T dt) / (1 + k |u| dt): the same equation to first
-        order in dt with the same full-throttle speed, but stable for any a_max / u_max (the
-        explicit step diverges once k |u| dt > 1, e.g. SIM_HULL_ACCEL 1000 gave NaN speeds)."""
-        thrust = self.accel_mps2 * np.where(thrust_frac >= 0.0, thrust_frac, thrust_frac * self.reverse_ratio)
-        u = s.surge_mps[i]
-        return (u + thrust * dt_s) / (1.0 + self.drag_k * np.abs(u) * dt_s)
 
-    def _integrate(self, dt_s: float, s: HullState, i, u: np.ndarray, rate: np.ndarray,
-                   current_ne_mps: tuple[float, float], wind_ne_mps: tuple[float, float]) -> None:
-        """Heading, velocity over ground (surge along the heading plus drift) and position."""
-        yaw = (s.yaw_rad[i] + rate * dt_s + math.pi) % (2 * math.pi) - math.pi
-        vn = u * np.cos(yaw) + (current_ne_mps[0] + self.wind_ratio * wind_ne_mps[0])
-        ve = u * np.sin(yaw) + (current_ne_mps[1] + self.wind_ratio * wind_ne_mps[1])
-        s.surge_mps[i] = u
-        s.yaw_rate_rps[i] = rate
-        s.yaw_rad[i] = yaw
-        s.vn_mps[i] = vn
-        s.ve_mps[i] = ve
-        s.north_m[i] += vn * dt_s
-        s.east_m[i] += ve * dt_s
+# ---- shared pieces of hull physics, one boat at a time inside a model's compiled step
+
+@kernel(inline="always")
+def surge_after(dt_s, u, thrust_frac, accel_mps2, reverse_ratio, max_speed_mps):
+    """du/dt = a_max T - k u|u|, T the (signed) thrust fraction, astern scaled by the
+    reverse ratio, k = a_max / u_max^2 (full thrust balances drag at u_max); the new surge
+    speed. Drag is stepped semi-implicitly, u' = (u + a_max T dt) / (1 + k |u| dt): the same
+    equation to first order in dt with the same full-throttle speed, but stable for any
+    a_max / u_max (the explicit step diverges once k |u| dt > 1, e.g. SIM_HULL_ACCEL 1000
+    gave NaN speeds)."""
+    thrust = accel_mps2 * (thrust_frac if thrust_frac >= 0.0 else thrust_frac * reverse_ratio)
+    return (u + thrust * dt_s) / (1.0 + accel_mps2 / max_speed_mps ** 2 * np.abs(u) * dt_s)
+
+
+@kernel(inline="always")
+def integrate_at(b, dt_s, u, rate, drift_n_mps, drift_e_mps, surge, yaw_rate, yaw, vn, ve, north, east):
+    """Boat `b`'s heading, velocity over ground (surge along the heading plus drift) and
+    position, written into the fleet's state arrays."""
+    heading = (yaw[b] + rate * dt_s + math.pi) % (2 * math.pi) - math.pi
+    v_n = u * np.cos(heading) + drift_n_mps
+    v_e = u * np.sin(heading) + drift_e_mps
+    surge[b], yaw_rate[b], yaw[b], vn[b], ve[b] = u, rate, heading, v_n, v_e
+    north[b] += v_n * dt_s
+    east[b] += v_e * dt_s

@@ -20,8 +20,10 @@ from autopilot_sim.boat_models.base import (
     BoatModel,
     Demand,
     HullState,
+    integrate_at,
+    surge_after,
 )
-from autopilot_sim.hull import clamp
+from bridge.jit import clamp, kernel, minimum, sign
 
 
 class SkidMotorboatModel(BoatModel):
@@ -40,20 +42,34 @@ class SkidMotorboatModel(BoatModel):
 
     def step(self, dt_s: float, s: HullState, demand: Demand, current_ne_mps: tuple[float, float],
              wind_ne_mps: tuple[float, float]) -> None:
-        i = self.idx
-        steer = clamp(demand.yaw_rate_rps[i] / self.max_rate_rps, -1.0, 1.0)
-        thr = clamp(demand.throttle[i], -1.0, 1.0)
-        over = np.abs(thr) + np.abs(steer)
-        thr = np.where(over > 1.0, np.sign(thr) * (1.0 - np.abs(steer)), thr)
-        gain = np.minimum(dt_s / self.thr_tau_s, 1.0)
-        self.left += (thr + steer - self.left) * gain
-        self.right += (thr - steer - self.right) * gain
-        mean = 0.5 * (self.left + self.right)
-        s.throttle[i] = mean
-        u = self._surge(dt_s, s, i, mean)
-        rate_cmd = 0.5 * (self.left - self.right) * self.max_rate_rps
-        rate = s.yaw_rate_rps[i]
-        rate = rate + (rate_cmd - rate) * np.minimum(dt_s / self.yaw_tau_s, 1.0)
-        self._integrate(dt_s, s, i, u, rate, current_ne_mps, wind_ne_mps)
+        drift_n, drift_e = self.drift_ne_mps(current_ne_mps, wind_ne_mps)
+        _step(dt_s, self.rows, demand.throttle, demand.yaw_rate_rps, s.throttle, s.surge_mps, s.yaw_rate_rps,
+              s.yaw_rad, s.vn_mps, s.ve_mps, s.north_m, s.east_m, self.accel_mps2, self.max_speed_mps,
+              self.reverse_ratio, self.thr_tau_s, self.max_rate_rps, self.yaw_tau_s, drift_n, drift_e,
+              self.left, self.right)
         self.outputs[THROTTLE_LEFT] = self.left.copy()
         self.outputs[THROTTLE_RIGHT] = self.right.copy()
+
+
+@kernel
+def _step(dt_s, rows, thr_demand, rate_demand, throttle, surge, yaw_rate, yaw, vn, ve, north, east,
+          accel_mps2, max_speed_mps, reverse_ratio, thr_tau_s, max_rate_rps, yaw_tau_s, drift_n_mps, drift_e_mps,
+          left, right):
+    """The module's mixer and model for the fleet rows `rows` (its parameters and thruster
+    states in the same order), the state arrays and thrusters stepped in place."""
+    for k in range(len(rows)):
+        b = rows[k]
+        steer = clamp(rate_demand[b] / max_rate_rps[k], -1.0, 1.0)
+        thr = clamp(thr_demand[b], -1.0, 1.0)
+        if np.abs(thr) + np.abs(steer) > 1.0:  # steering keeps priority
+            thr = sign(thr) * (1.0 - np.abs(steer))
+        gain = minimum(dt_s / thr_tau_s[k], 1.0)
+        left[k] += (thr + steer - left[k]) * gain
+        right[k] += (thr - steer - right[k]) * gain
+        mean = 0.5 * (left[k] + right[k])
+        throttle[b] = mean
+        u = surge_after(dt_s, surge[b], mean, accel_mps2[k], reverse_ratio[k], max_speed_mps[k])
+        rate_cmd = 0.5 * (left[k] - right[k]) * max_rate_rps[k]
+        rate = yaw_rate[b]
+        rate = rate + (rate_cmd - rate) * minimum(dt_s / yaw_tau_s[k], 1.0)
+        integrate_at(b, dt_s, u, rate, drift_n_mps[k], drift_e_mps[k], surge, yaw_rate, yaw, vn, ve, north, east)

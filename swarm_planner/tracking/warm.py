@@ -1,10 +1,10 @@
-"""Compile the tracker's kernels ahead of a first mission: `python -m swarm_planner.tracking.warm`.
+"""What compiles the tracker's kernels ahead of a first mission (`python -m usv_swarm.warm` runs it).
 
 numba compiles a kernel at its first call and caches the machine code on disk (in
 `__pycache__` beside the source, or the user's cache when that is read-only), where every
 later process finds it at once. Without this, a fresh install's first mission spends some 15 s
 compiling (6 s of it numba's own start), and each process that meets a kernel not yet
-compiled pays that again. `make`'s set-up runs this once.
+compiled pays that again.
 
 It runs every model with both associators over a few scans of two boats watching three
 targets, two of them crossing, so that every compiled path is reached: gating, contests,
@@ -15,8 +15,6 @@ shared tracks, which a boat's picture predicts to now (`picture.py`).
 """
 
 from __future__ import annotations
-
-import sys
 
 import numpy as np
 
@@ -73,12 +71,3 @@ def warm() -> int:
     predict(LinearMotionModel(1, 0.5), x, P, 0.5)
     return runs
 
-
-def main() -> None:
-    runs = warm()
-    print(f"swarm_planner.tracking.warm: the tracker's kernels are compiled and cached ({runs} tracker runs)",
-          file=sys.stderr)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,5 +1,5 @@
-"""The set-up's warm-up (`python -m swarm_planner.tracking.warm`) compiles what missions use,
-so that no mission stops to compile a tracker kernel."""
+"""The set-up's warm-up (`python -m usv_swarm.warm`) compiles what runs use, so that no
+mission stops to compile a kernel of the fleet's or the tracker's."""
 
 import importlib
 import pkgutil
@@ -7,30 +7,34 @@ import pkgutil
 import pytest
 from numba.core.registry import CPUDispatcher
 
-import swarm_planner.tracking as tracking
+import autopilot_sim
+import swarm_planner
 from bridge.config import from_dict
-from swarm_planner.tracking.warm import warm
 from tests.integration.small import SMALL
 from usv_swarm.inprocess import run_mission
 from usv_swarm.mission_config import MissionConfig
+from usv_swarm.warm import warm
 
 
 def _compiled() -> dict[str, set[str]]:
-    """Every tracker kernel's compiled (or loaded) signatures in this process."""
+    """Every kernel's compiled (or loaded) signatures in this process, of the packages that
+    have kernels."""
     out = {}
-    for info in pkgutil.iter_modules(tracking.__path__):
-        module = importlib.import_module(f"swarm_planner.tracking.{info.name}")
-        for name, value in vars(module).items():
-            if isinstance(value, CPUDispatcher) and value.__module__ == module.__name__:
-                out[f"{info.name}.{name}"] = set(map(str, value.signatures))
+    for package in (autopilot_sim, swarm_planner):
+        for info in pkgutil.walk_packages(package.__path__, f"{package.__name__}."):
+            module = importlib.import_module(info.name)
+            for name, value in vars(module).items():
+                if isinstance(value, CPUDispatcher) and value.__module__ == module.__name__:
+                    out[f"{info.name}.{name}"] = set(map(str, value.signatures))
     return out
 
 
 @pytest.mark.parametrize("mode", ["central", "per_boat"])
-def test_a_mission_after_the_warm_up_compiles_no_tracker_kernel(mode, tmp_path):
+def test_a_mission_after_the_warm_up_compiles_no_kernel(mode, tmp_path):
     warm()
     before = _compiled()
-    assert sum(map(bool, before.values())) >= 10  # the gating, GNN, JPDA, Kalman and track-table kernels
+    assert sum(map(bool, before.values())) >= 15  # the fleet's, the gating, GNN, JPDA, Kalman and track-table kernels
+    assert before["autopilot_sim.control._control"] and before["autopilot_sim.boat_models.skid._step"]
     cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20}, source="test")
     assert run_mission(cfg, tmp_path / "run", figures=False)["status"] == "complete"
     after = _compiled()
