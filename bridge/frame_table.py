@@ -4,12 +4,11 @@ A fleet's links bring the same few messages from hundreds of boats each tick, on
 link. A `FrameParser` per link spends Python on every frame; here the chunks of a tick are
 joined and walked together:
 
-- frame by frame in lock-step across the chunks (one numpy step per frame position, so a
-  chunk of three frames takes three, and one of more than `MAX_FRAMES_PER_CHUNK` is left to
-  its parser), each header checked as the parser checks it: the MAVLink 2 start marker,
-  flags, a length that fits, an id the dialect knows;
-- the CRC-16/MCRF4XX of every frame with its CRC_EXTRA, over all frames at once
-  (`crc_x25_rows`), one C call a frame for the rare frames longer than `VECTOR_CRC_MAX_BYTES`.
+- frame by frame, chunk after chunk, in one compiled pass (`_walk`; a chunk of more than
+  `MAX_FRAMES_PER_CHUNK` frames, a burst such as a parameter list, is left to its parser),
+  each header checked as the parser checks it: the MAVLink 2 start marker, flags, a length
+  that fits, an id the dialect knows;
+- the CRC-16/MCRF4XX of every frame with its CRC_EXTRA (`mavlink_batch.frame_check`).
 
 A chunk is `whole` when it is exactly a run of such frames, every CRC good: its frames are
 then exactly what a parser with an empty buffer returns for it (a parser takes a valid frame
@@ -24,10 +23,10 @@ same frames), and `frames` builds `Frame`s for what is handled message by messag
 
 from __future__ import annotations
 
-import fastcrc
 import numpy as np
 
-from bridge.mavlink_batch import batch_layout, crc_x25_rows
+from bridge.jit import kernel
+from bridge.mavlink_batch import batch_layout, frame_check
 from bridge.mavlink_codec import (
     HEADER_LEN_V2,
     IFLAG_SIGNED,
@@ -37,12 +36,9 @@ from bridge.mavlink_codec import (
     Frame,
 )
 
-#: Frames of up to this many checked bytes (header after the marker, payload, CRC_EXTRA) get
-#: the vectorised CRC; longer ones (parameter lists, FTP, text) one fastcrc call each.
-VECTOR_CRC_MAX_BYTES = 64
-#: A chunk of more frames than this is left to its parser: the walk takes one step per frame
-#: position, so a burst (a parameter list, a flood) in one chunk would cost a numpy step a
-#: frame here, several times a parser's cost.
+#: A chunk of more frames than this is left to its parser: a burst (a parameter list, a
+#: flood) is read as a stream, frame after frame, where a tick's telemetry is a few frames a
+#: link.
 MAX_FRAMES_PER_CHUNK = 16
 #: Bytes past the joined chunks, so header and payload reads never run off the end.
 _PAD = bytes(HEADER_LEN_V2 + 256 + 2)
@@ -52,7 +48,6 @@ _EXTRA = np.zeros(_MAX_ID + 2, dtype=np.uint8)
 for _msgid, _cls in MESSAGE_CLASSES.items():
     _KNOWN[_msgid] = True
     _EXTRA[_msgid] = _cls.crc_extra
-_crc16 = fastcrc.crc16.mcrf4xx
 _new_frame = tuple.__new__
 
 
@@ -66,46 +61,11 @@ class FrameTable:
         buf = np.frombuffer(blob + _PAD, dtype=np.uint8)
         self._buf = buf
         sizes = np.fromiter(map(len, chunks), dtype=np.int64, count=len(chunks))
-        ends = np.cumsum(sizes)
-        whole = sizes > 0
-        owner = np.flatnonzero(whole)
-        pos = (ends - sizes)[owner]
-        starts, owners, totals = [], [], []
-        for _ in range(MAX_FRAMES_PER_CHUNK):  # the k-th frame of every chunk still going, at once
-            if not pos.size:
-                break
-            plen = buf[pos + 1].astype(np.int64)
-            flags = buf[pos + 2]
-            total = HEADER_LEN_V2 + 2 + plen + np.where(flags == IFLAG_SIGNED, SIGNATURE_LEN, 0)
-            ok = (buf[pos] == MAGIC_V2) & (flags <= IFLAG_SIGNED) & (total <= ends[owner] - pos)
-            if not ok.all():
-                whole[owner[~ok]] = False
-                pos, owner, total = pos[ok], owner[ok], total[ok]
-            starts.append(pos)
-            owners.append(owner)
-            totals.append(total)
-            pos = pos + total
-            going = pos < ends[owner]
-            pos, owner = pos[going], owner[going]
-        whole[owner] = False  # chunks of more frames than that: left to their parsers
-        start = np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)
-        chunk = np.concatenate(owners) if owners else np.zeros(0, dtype=np.int64)
-        length = np.concatenate(totals) if totals else np.zeros(0, dtype=np.int64)
-        order = np.argsort(start, kind="stable")  # chunks lie in order in the blob
-        start, chunk, length = start[order], chunk[order], length[order]
+        start, length, chunk, whole = _walk(buf, sizes, _KNOWN, _EXTRA)
         msgid = (buf[start + 7].astype(np.int64) | (buf[start + 8].astype(np.int64) << 8)
                  | (buf[start + 9].astype(np.int64) << 16))
-        slot = np.minimum(msgid, _MAX_ID + 1)
-        known = _KNOWN[slot]
-        plen = buf[start + 1].astype(np.int64)
-        crc_at = start + HEADER_LEN_V2 + plen
-        got = buf[crc_at].astype(np.int64) | (buf[crc_at + 1].astype(np.int64) << 8)
-        good = known & (_crcs(buf, blob, start, plen, _EXTRA[slot]) == got)
-        whole[chunk[~good]] = False
-        keep = whole[chunk]
         self.whole = whole
-        self.start, self.length, self.chunk = start[keep], length[keep], chunk[keep]
-        self.msgid = msgid[keep]
+        self.start, self.length, self.chunk, self.msgid = start, length, chunk, msgid
         s = self.start
         self.seq, self.sysid, self.compid = buf[s + 4], buf[s + 5], buf[s + 6]
         self.signed = buf[s + 2] == IFLAG_SIGNED
@@ -139,19 +99,35 @@ class FrameTable:
         return {name: payload[name] for name in layout.field_names}
 
 
-def _crcs(buf: np.ndarray, blob: bytes, start: np.ndarray, plen: np.ndarray, extra: np.ndarray) -> np.ndarray:
-    """The MAVLink frame check of every frame at `start`: CRC-16/MCRF4XX of its header after
-    the marker and its payload, then its CRC_EXTRA byte."""
-    rows = len(start)
-    crc = np.empty(rows, dtype=np.int64)
-    checked = HEADER_LEN_V2 - 1 + plen + 1  # bytes through the CRC_EXTRA
-    short = checked <= VECTOR_CRC_MAX_BYTES
-    for r in np.flatnonzero(~short).tolist():
-        s, e = int(start[r]), int(start[r] + HEADER_LEN_V2 + plen[r])
-        crc[r] = _crc16(bytes((int(extra[r]),)), _crc16(blob[s + 1:e]))
-    sel = np.flatnonzero(short)
-    if sel.size:
-        n = checked[sel] - 1  # bytes before the CRC_EXTRA
-        data = buf[(start[sel] + 1)[:, None] + np.arange(int(n.max()))]
-        crc[sel] = crc_x25_rows(data, n, extra[sel])
-    return crc
+@kernel
+def _walk(buf, sizes, known, extra):
+    """(start, length, chunk) of the frames of the whole chunks, in byte order, and `whole`
+    per chunk: the chunks lie end to end in `buf` (`sizes` bytes each, padding after), each
+    walked from its start, frame by frame; its first frame that fails a check (marker,
+    flags, a length that fits, a known id, the CRC) or one past `MAX_FRAMES_PER_CHUNK`
+    makes the chunk not whole and drops its frames."""
+    cap = len(buf) // (HEADER_LEN_V2 + 2) + 1
+    start, length, chunk = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64)
+    whole = sizes > 0
+    m, end = 0, 0
+    for c in range(len(sizes)):
+        pos, end = end, end + sizes[c]
+        first, count = m, 0
+        while pos < end:
+            plen, flags = np.int64(buf[pos + 1]), buf[pos + 2]
+            total = HEADER_LEN_V2 + 2 + plen + (SIGNATURE_LEN if flags == IFLAG_SIGNED else 0)
+            if count == MAX_FRAMES_PER_CHUNK or buf[pos] != MAGIC_V2 or flags > IFLAG_SIGNED or total > end - pos:
+                whole[c] = False
+                break
+            slot = min(np.int64(buf[pos + 7]) | (np.int64(buf[pos + 8]) << 8) | (np.int64(buf[pos + 9]) << 16),
+                       _MAX_ID + 1)
+            crc_at = pos + HEADER_LEN_V2 + plen
+            if not known[slot] or frame_check(buf, pos + 1, crc_at, extra[slot]) != (
+                    np.int64(buf[crc_at]) | (np.int64(buf[crc_at + 1]) << 8)):
+                whole[c] = False
+                break
+            start[m], length[m], chunk[m] = pos, total, c
+            m, count, pos = m + 1, count + 1, pos + total
+        if not whole[c]:
+            m = first
+    return start[:m], length[:m], chunk[:m], whole

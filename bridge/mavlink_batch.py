@@ -7,11 +7,9 @@ built as arrays instead of one pymavlink object each:
   layout), filled column by column, so each field is cast once for all rows exactly as
   `struct.pack` casts it (float32 rounding, little-endian integers);
 - MAVLink 2 trailing-zero truncation per row (at least one payload byte);
-- headers with each row's own sequence number, system and component id;
-- CRC-16/MCRF4XX over header and payload plus the message's CRC_EXTRA: vectorised over the
-  rows (`crc_x25_rows`, a byte-pair table: two bytes per numpy step, rows of any lengths at
-  once) for big batches, one C call per row below `VECTOR_CRC_MIN_ROWS`, where numpy's fixed
-  cost per step dominates.
+- headers with each row's own sequence number, system and component id, and the
+  CRC-16/MCRF4XX over header and payload plus the message's CRC_EXTRA, in one compiled pass
+  over the rows (`_framed`; `frame_check` is pymavlink's X.25 accumulation).
 
 Rows come out as a list of frame bytes, byte-identical to pymavlink's `pack` of the same
 values (tested with hypothesis over messages, ids, sequence numbers and values). Signed frames
@@ -23,65 +21,31 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import fastcrc
 import numpy as np
 
+from bridge.jit import kernel
 from bridge.mavlink_codec import HEADER_LEN_V2, MAGIC_V2, MESSAGE_CLASSES
 
 _STRUCT_TO_NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4",
                     "Q": "<u8", "q": "<i8", "f": "<f4", "d": "<f8"}
 
 
-def _byte_table() -> np.ndarray:
-    """CRC-16/MCRF4XX (reflected 0x1021, i.e. 0x8408) of each byte from a zero register."""
-    table = np.zeros(256, dtype=np.uint32)
-    for b in range(256):
-        crc = b
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
-        table[b] = crc
-    return table
+@kernel(inline="always")
+def x25_accumulate(crc, byte):
+    """One byte into a CRC-16/MCRF4XX register (MAVLink's X.25 frame check, as
+    `mavcrc.x25crc.accumulate`)."""
+    tmp = byte ^ (crc & 0xFF)
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
 
 
-_T1 = _byte_table()
-_crc16 = fastcrc.crc16.mcrf4xx
-#: From this many rows of one message the numpy CRC beats a C CRC call per row (fastcrc,
-#: pymavlink's own CRC library): a numpy step per byte pair costs a few microseconds whatever
-#: the rows, so it pays only for hundreds of them (about 500 measured on this 2-core machine,
-#: where fastcrc takes 21 us for 20 rows).
-VECTOR_CRC_MIN_ROWS = 512
-# Two bytes at once: for a 16-bit register, crc' = T2[crc ^ (b0 | b1 << 8)].
-_w = np.arange(65536, dtype=np.uint32)
-_step = (_w >> 8) ^ _T1[_w & 0xFF]
-_T2 = ((_step >> 8) ^ _T1[_step & 0xFF]).astype(np.uint32)
-del _w, _step
-
-
-def crc_x25_rows(data: np.ndarray, lengths: np.ndarray, extra: int | np.ndarray) -> np.ndarray:
-    """CRC-16/MCRF4XX of `data[i, :lengths[i]]` followed by the byte `extra` (one for all
-    rows, or one per row), for every row of `data` (uint8, rows x width); the MAVLink frame
-    check. Rows are taken longest first, so each numpy step (a byte pair) runs over the rows
-    still going: rows of any mix of lengths in one pass."""
-    rows = data.shape[0]
-    out = np.empty(rows, dtype=np.uint16)
-    if not rows:
-        return out
-    n = np.asarray(lengths, dtype=np.int64) + 1  # with the extra byte
-    order = np.argsort(-n, kind="stable")
-    n = n[order]
-    width = int(n[0])
-    block = np.zeros((rows, width), dtype=np.uint32)
-    block[:, :min(width, data.shape[1])] = data[order, :width]
-    block[np.arange(rows), n - 1] = np.broadcast_to(extra, (rows,))[order]
-    crc = np.full(rows, 0xFFFF, dtype=np.uint32)
-    pairs = n // 2
-    going = np.searchsorted(-pairs, -np.arange(int(pairs[0])), side="left")  # rows with more than k pairs
-    for k, m in enumerate(going.tolist()):
-        crc[:m] = _T2[crc[:m] ^ (block[:m, 2 * k] | (block[:m, 2 * k + 1] << 8))]
-    odd = np.flatnonzero(n % 2 == 1)
-    crc[odd] = (crc[odd] >> 8) ^ _T1[(crc[odd] ^ block[odd, n[odd] - 1]) & 0xFF]
-    out[order] = crc
-    return out
+@kernel(inline="always")
+def frame_check(buf, start, end, extra):
+    """The frame check of buf[start:end] followed by the byte `extra`, from 0xFFFF."""
+    crc = 0xFFFF
+    for i in range(start, end):
+        crc = x25_accumulate(crc, np.int64(buf[i]))
+    return x25_accumulate(crc, np.int64(extra))
 
 
 @dataclass(frozen=True)
@@ -114,13 +78,7 @@ def encode_rows(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: 
                 compid: np.ndarray | int) -> list[bytes]:
     """Unsigned MAVLink 2 frames of message `msgid`, one per row: `columns` maps every field
     name to an array (or a scalar for all rows); `seq`, `sysid`, `compid` per row."""
-    frame, ends, extra = _unchecked(msgid, columns, seq, sysid, compid)
-    if len(ends) >= VECTOR_CRC_MIN_ROWS:
-        return FrameBlock(_checked(frame, ends, extra), ends + 2).frames()
-    width = frame.shape[1]  # few rows: each frame cut and its CRC appended, no array steps
-    blob = memoryview(frame.tobytes())
-    return [blob[i * width:i * width + e].tobytes() + crc.to_bytes(2, "little")
-            for i, (e, crc) in enumerate(zip(ends.tolist(), _row_crcs(blob, width, ends, extra)))]
+    return FrameBlock.encode(msgid, columns, seq, sysid, compid).frames()
 
 
 @dataclass(frozen=True)
@@ -143,57 +101,41 @@ class FrameBlock:
     def encode(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: np.ndarray,
                compid: np.ndarray | int) -> FrameBlock:
         """The unsigned MAVLink 2 frames of `encode_rows`, as a block."""
-        frame, ends, extra = _unchecked(msgid, columns, seq, sysid, compid)
-        return FrameBlock(_checked(frame, ends, extra), ends + 2)
+        layout = batch_layout(msgid)
+        if layout is None:
+            raise ValueError(f"message {msgid} has array or string fields: no batched layout")
+        rows = len(seq)
+        payload = np.zeros(rows, dtype=layout.dtype)
+        for name in layout.field_names:  # each field cast as struct.pack casts it
+            payload[name] = columns[name]
+        raw = payload.view(np.uint8).reshape(rows, layout.dtype.itemsize)
+        data, lengths = _framed(raw, np.asarray(seq), np.asarray(sysid), np.broadcast_to(compid, (rows,)), msgid,
+                                layout.crc_extra)
+        return FrameBlock(data, lengths)
 
 
-def _unchecked(msgid: int, columns: dict[str, object], seq: np.ndarray, sysid: np.ndarray,
-               compid: np.ndarray | int) -> tuple[np.ndarray, np.ndarray, int]:
-    """The frames of `encode_rows` without their CRC, a row each (a row as wide as the
-    longest frame), each row's end of payload, and the message's CRC_EXTRA."""
-    layout = batch_layout(msgid)
-    if layout is None:
-        raise ValueError(f"message {msgid} has array or string fields: no batched layout")
-    rows = len(seq)
-    payload = np.zeros(rows, dtype=layout.dtype)
-    for name in layout.field_names:
-        payload[name] = columns[name]
-    raw = payload.view(np.uint8).reshape(rows, layout.dtype.itemsize)
-    nonzero = raw != 0
-    last = layout.dtype.itemsize - np.argmax(nonzero[:, ::-1], axis=1)
-    plen = np.where(nonzero.any(axis=1), last, 1).astype(np.intp)
-    frame = np.zeros((rows, HEADER_LEN_V2 + layout.dtype.itemsize + 2), dtype=np.uint8)
-    frame[:, 0] = MAGIC_V2
-    frame[:, 1] = plen
-    frame[:, 4] = seq
-    frame[:, 5] = sysid
-    frame[:, 6] = compid
-    frame[:, 7] = msgid & 0xFF
-    frame[:, 8] = (msgid >> 8) & 0xFF
-    frame[:, 9] = msgid >> 16
-    frame[:, HEADER_LEN_V2:HEADER_LEN_V2 + layout.dtype.itemsize] = raw
-    return frame, HEADER_LEN_V2 + plen, layout.crc_extra
-
-
-def _checked(frame: np.ndarray, ends: np.ndarray, extra: int) -> np.ndarray:
-    """`frame` (from `_unchecked`) with each row's CRC written after its payload: vectorised
-    for `VECTOR_CRC_MIN_ROWS` rows and more, one C call a row below."""
-    rows, width = frame.shape
-    if rows >= VECTOR_CRC_MIN_ROWS:
-        crc = crc_x25_rows(frame[:, 1:], ends - 1, extra).astype(np.int64)
-    else:
-        crc = np.array(_row_crcs(memoryview(frame.tobytes()), width, ends, extra), dtype=np.int64)
-    r = np.arange(rows)
-    frame[r, ends] = crc & 0xFF
-    frame[r, ends + 1] = crc >> 8
-    return frame
-
-
-def _row_crcs(blob: memoryview, width: int, ends: np.ndarray, extra: int) -> list[int]:
-    """The frame check of each row of a `_unchecked` matrix's bytes (`width` a row), one C
-    call a row."""
-    extra_byte = bytes((extra,))
-    return [_crc16(extra_byte, _crc16(blob[i * width + 1:i * width + e])) for i, e in enumerate(ends.tolist())]
+@kernel
+def _framed(raw, seq, sysid, compid, msgid, crc_extra):
+    """Frames of the payload rows `raw` (rows x payload size, uint8, in wire order): a
+    matrix of rows x (header + payload + CRC) holding row i's frame in its first lengths[i]
+    bytes, zeros after. Each payload is cut after its last non-zero byte (MAVLink 2's
+    truncation, at least one byte kept), and its frame check written after it."""
+    rows, size = raw.shape
+    data = np.zeros((rows, HEADER_LEN_V2 + size + 2), np.uint8)
+    lengths = np.empty(rows, np.int64)
+    for r in range(rows):
+        plen = size
+        while plen > 1 and raw[r, plen - 1] == 0:
+            plen -= 1
+        frame = data[r]
+        frame[0], frame[1], frame[4], frame[5], frame[6] = MAGIC_V2, plen, seq[r], sysid[r], compid[r]
+        frame[7], frame[8], frame[9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
+        frame[HEADER_LEN_V2:HEADER_LEN_V2 + plen] = raw[r, :plen]
+        end = HEADER_LEN_V2 + plen
+        crc = frame_check(frame, 1, end, crc_extra)
+        frame[end], frame[end + 1] = crc & 0xFF, crc >> 8
+        lengths[r] = end + 2
+    return data, lengths
 
 
 def decode_rows(frames: list) -> dict[str, np.ndarray]:

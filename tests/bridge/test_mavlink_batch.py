@@ -1,5 +1,5 @@
 """Batched MAVLink 2 encoding: byte-identical to pymavlink for every batchable message, any
-ids, sequence numbers and values; the vectorised CRC against fastcrc."""
+ids, sequence numbers and values; the compiled frame check against fastcrc."""
 
 from __future__ import annotations
 
@@ -9,13 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.mavlink_batch import (
-    VECTOR_CRC_MIN_ROWS,
-    batch_layout,
-    crc_x25_rows,
-    decode_rows,
-    encode_rows,
-)
+from bridge.mavlink_batch import batch_layout, decode_rows, encode_rows, frame_check
 from bridge.mavlink_codec import MESSAGE_CLASSES, FrameParser, decode
 
 BATCHABLE = sorted(i for i in MESSAGE_CLASSES if batch_layout(i) is not None)
@@ -67,14 +61,14 @@ def test_batched_frames_equal_pymavlink_pack(case):
 
 
 @settings(max_examples=25, deadline=None)
-@given(batches(), st.integers(0, 40))
-def test_big_batches_take_the_vectorised_crc_and_give_the_same_frames(case, extra_rows):
-    """A batch of `VECTOR_CRC_MIN_ROWS` rows or more is checked by the numpy CRC, a smaller
-    one by a C call per row: both give pymavlink's bytes (rows drawn, then repeated)."""
+@given(batches(), st.integers(100, 700))
+def test_a_big_batch_gives_each_row_the_frame_it_gets_alone(case, rows):
+    """A fleet's batch (rows drawn, then repeated to hundreds): each row's frame is the one
+    its row alone gives, and pymavlink's."""
     msgid, values, ids = case
     cls = MESSAGE_CLASSES[msgid]
     layout = batch_layout(msgid)
-    reps = -(-(VECTOR_CRC_MIN_ROWS + extra_rows) // len(values))
+    reps = -(-rows // len(values))
     values, ids = values * reps, ids * reps
     columns = {name: np.array([v[name] for v in values], dtype=layout.dtype[name]) for name in layout.field_names}
     seq, sysid, compid = (np.array(c) for c in zip(*ids))
@@ -89,15 +83,12 @@ def test_big_batches_take_the_vectorised_crc_and_give_the_same_frames(case, extr
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.binary(min_size=0, max_size=60), min_size=1, max_size=8), st.integers(0, 255))
-def test_vectorised_crc_equals_fastcrc(chunks, extra):
-    width = max(len(c) for c in chunks)
-    data = np.zeros((len(chunks), width), dtype=np.uint8)
-    for i, c in enumerate(chunks):
-        data[i, :len(c)] = np.frombuffer(c, dtype=np.uint8)
-        data[i, len(c):] = 0xAA  # bytes past a row's length must not count
-    got = crc_x25_rows(data, np.array([len(c) for c in chunks]), extra)
-    assert got.tolist() == [fastcrc.crc16.mcrf4xx(c + bytes((extra,))) for c in chunks]
+@given(st.binary(min_size=0, max_size=300), st.integers(0, 255), st.data())
+def test_the_compiled_frame_check_equals_fastcrc(data, extra, draw):
+    start = draw.draw(st.integers(0, len(data)))
+    end = draw.draw(st.integers(start, len(data)))
+    got = frame_check(np.frombuffer(data, dtype=np.uint8), start, end, extra)
+    assert got == fastcrc.crc16.mcrf4xx(data[start:end] + bytes((extra,)))
 
 
 @settings(max_examples=200, deadline=None)
