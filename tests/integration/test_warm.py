@@ -1,5 +1,5 @@
 """The set-up's warm-up (`python -m usv_swarm.warm`) compiles what runs use, so that no
-mission stops to compile a kernel of the fleet's or the tracker's."""
+mission stops to compile a kernel (the fleet's, MAVLink's or the tracker's)."""
 
 import importlib
 import pkgutil
@@ -8,6 +8,7 @@ import pytest
 from numba.core.registry import CPUDispatcher
 
 import autopilot_sim
+import bridge
 import swarm_planner
 from bridge.config import from_dict
 from tests.integration.small import SMALL
@@ -20,7 +21,7 @@ def _compiled() -> dict[str, set[str]]:
     """Every kernel's compiled (or loaded) signatures in this process, of the packages that
     have kernels."""
     out = {}
-    for package in (autopilot_sim, swarm_planner):
+    for package in (bridge, autopilot_sim, swarm_planner):
         for info in pkgutil.walk_packages(package.__path__, f"{package.__name__}."):
             module = importlib.import_module(info.name)
             for name, value in vars(module).items():
@@ -35,6 +36,7 @@ def test_a_mission_after_the_warm_up_compiles_no_kernel(mode, tmp_path):
     before = _compiled()
     assert sum(map(bool, before.values())) >= 15  # the fleet's, the gating, GNN, JPDA, Kalman and track-table kernels
     assert before["autopilot_sim.control._control"] and before["autopilot_sim.boat_models.skid._step"]
+    assert before["bridge.mavlink_batch._framed"] and before["bridge.frame_table._walk"]
     cfg = from_dict(MissionConfig, {**SMALL, "mode": mode, "duration_s": 20}, source="test")
     assert run_mission(cfg, tmp_path / "run", figures=False)["status"] == "complete"
     after = _compiled()
