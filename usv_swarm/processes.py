@@ -447,12 +447,13 @@ def _split(sysids: list[int], n: int) -> list[list[int]]:
 
 def _planner_context():
     """Where planner processes come from: forked from a server process that has imported
-    this module once, so that each starts with its imports done instead of spending most of
-    a CPU second on them (a run with a planner process a boat spawned 20), the server
+    this module once and loaded the tracker's kernels (`planner_preload`), so that each
+    starts with its imports done and the kernels' code in memory instead of spending more
+    than a CPU second on them (a run with a planner process a boat spawned 20), the server
     started now, importing while the boats' side is built. Like spawn, and unlike a fork of
     the coordinator, a child holds none of the coordinator's sessions, sockets or threads."""
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload([__name__])
+    ctx.set_forkserver_preload([__name__, "usv_swarm.planner_preload"])
     forkserver.ensure_running()
     return ctx
 

@@ -42,3 +42,24 @@ def test_a_mission_after_the_warm_up_compiles_no_kernel(mode, tmp_path):
     after = _compiled()
     new = {name: sorted(after[name] - before[name]) for name in after if after[name] - before[name]}
     assert not new, f"kernels a mission compiled after the warm-up: {new}"
+
+
+def _signatures_at_start(conn) -> None:
+    """In a planner process: how many layouts of a tracker kernel it holds before any call."""
+    from swarm_planner.tracking import gating
+    conn.send(len(gating._every_pair_gated.signatures))
+
+
+def test_planner_processes_start_with_the_tracker_kernels_loaded():
+    """Forked from a server that loaded them (`usv_swarm.planner_preload`): no planner
+    process spends its first scans loading or compiling kernels."""
+    from usv_swarm.processes import _planner_context
+    ctx = _planner_context()
+    ours, theirs = ctx.Pipe()
+    child = ctx.Process(target=_signatures_at_start, args=(theirs,))
+    child.start()
+    try:
+        assert ours.poll(60), "the planner process said nothing"
+        assert ours.recv() > 0
+    finally:
+        child.join(10)
