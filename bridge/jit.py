@@ -1,11 +1,11 @@
-"""Compiled kernels (the tracker's, the fleet's): numba's `njit`, its machine code cached on disk where a
-cache can be written.
+"""Compiled kernels (the tracker's, the fleet's, MAVLink's): numba's `njit`, its machine code
+cached on disk where a cache can be written.
 
 numba keeps a kernel's code beside its source (`__pycache__`), or else in the user's cache
 (`NUMBA_CACHE_DIR` overrides both), and every later process loads it at once. Where neither
-can be written (a read-only install, no home directory), numba's `cache=True` refuses to
-decorate at all; a kernel then compiles in each process instead: slower to start, the same
-results.
+can be written (a read-only install, no home directory), numba has no cache locator for the
+kernel (its own `cache=True` would refuse to decorate at all); the kernel then compiles in
+each process instead: slower to start, the same results.
 
 numba tells a stale cache by its kernel's own source file alone, so a kernel would keep the
 code of an inlined helper (`clamp` below, `_d2` in gating) edited in another file. Here a
