@@ -35,7 +35,7 @@ class TargetKind(IntEnum):
     LOITER = 5          # hold within LOIT_RADIUS of a point
 
 
-# Plain ints for the vectorised comparisons (IntEnum attribute lookups cost in a 50 Hz loop).
+# Plain ints for the compiled loop's comparisons (numba takes them as constants).
 _HEADING_SPEED = int(TargetKind.HEADING_SPEED)
 _LOITER = int(TargetKind.LOITER)
 _MOTORS_OFF = int(TargetKind.MOTORS_OFF)

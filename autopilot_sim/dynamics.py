@@ -1,8 +1,8 @@
 """The whole fleet's hull dynamics: shared state arrays, and the boat models that step them.
 
 Boats are grouped by model (`autopilot_sim.boat_models`); each group steps its boats once per
-tick on the fleet's arrays, so a fleet of one model costs a handful of numpy calls per tick
-whatever its size, and a mixed fleet one handful per model.
+tick on the fleet's arrays, so a fleet of one model costs one compiled call per tick
+whatever its size, and a mixed fleet one per model.
 """
 
 from __future__ import annotations

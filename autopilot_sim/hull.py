@@ -56,8 +56,8 @@ HULL_PRESETS: dict[str, HullParams] = {
 
 def clamp(x, lo, hi):
     """np.clip(x, lo, hi) - the same values, NaN kept - as two ufunc calls: np.clip passes
-    through four Python-level layers, several microseconds a call on a fleet's small arrays,
-    and the controller clamps a dozen of them every tick."""
+    through four Python-level layers, several microseconds a call on small arrays (the
+    compiled loops use `bridge.jit.clamp`, its rule for one value)."""
     return np.minimum(np.maximum(x, lo), hi)
 
 

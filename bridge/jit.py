@@ -8,9 +8,10 @@ kernel (its own `cache=True` would refuse to decorate at all); the kernel then c
 each process instead: slower to start, the same results.
 
 numba tells a stale cache by its kernel's own source file alone, so a kernel would keep the
-code of an inlined helper (`clamp` below, `_d2` in gating) edited in another file. Here a
-cached kernel also carries a digest of every source file with kernels (those that import
-this module), and any change to one compiles them all afresh.
+code of an inlined helper (`clamp` below, `_d2` in gating) edited in another file, or a
+constant it baked in (the dialect's largest message id). Here a cached kernel also carries a
+digest of the packages' sources and of the numpy and pymavlink versions, and any change
+compiles them all afresh (`python -m usv_swarm.warm` does it ahead).
 
 `fma` is the fused multiply-add (a b + c rounded once) that BLAS's matrix products chain
 over the inner index: a kernel that sums its products that way reproduces numpy's `@` bit
@@ -22,6 +23,7 @@ from __future__ import annotations
 import functools
 import hashlib
 from collections.abc import Callable
+from importlib import metadata
 from pathlib import Path
 
 from numba import njit, types
@@ -30,9 +32,12 @@ from numba.extending import intrinsic
 
 
 def kernel(fn: Callable | None = None, **options) -> Callable:
-    """`@kernel` or `@kernel(inline="always", ...)`: `njit(**options)`, its machine code cached
-    on disk (against the digest of the kernels' sources) or, where there is nowhere to keep
-    it, compiled in each process."""
+    """`@kernel` or `@kernel(inline="always", ...)`: `njit(**options)` with numpy's error
+    model (a float division by zero gives inf or NaN, as the arrays did, where numba's
+    default raises), its machine code cached on disk (against the digest of the kernels'
+    sources) or, where there is nowhere to keep it, compiled in each process."""
+    options.setdefault("error_model", "numpy")
+
     def compiled(f: Callable) -> Callable:
         dispatcher = njit(**options)(f)
         try:
@@ -46,16 +51,18 @@ def kernel(fn: Callable | None = None, **options) -> Callable:
 
 @functools.cache
 def kernel_sources_digest() -> str:
-    """SHA-256 over the packages' source files that hold kernels (they import this module),
-    and this one: what a cached kernel must have been compiled from."""
+    """SHA-256 over every source file of the packages below the application (a kernel may
+    inline a helper, or bake in a constant, of any of them) and the versions of numpy and
+    pymavlink (dialect tables kernels read): what a cached kernel must have been compiled
+    from. numba's own version is in its cache index already."""
     packages = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
+    for dist in ("numpy", "pymavlink"):
+        digest.update(f"{dist}=={metadata.version(dist)}".encode())
     for package in ("bridge", "autopilot_sim", "swarm_planner"):
         for path in sorted((packages / package).rglob("*.py")):
-            text = path.read_bytes()
-            if b"bridge.jit" in text or path == Path(__file__).resolve():
-                digest.update(path.relative_to(packages).as_posix().encode())
-                digest.update(hashlib.sha256(text).digest())
+            digest.update(path.relative_to(packages).as_posix().encode())
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
     return digest.hexdigest()
 
 

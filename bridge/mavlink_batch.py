@@ -109,20 +109,31 @@ class FrameBlock:
         for name in layout.field_names:  # each field cast as struct.pack casts it
             payload[name] = columns[name]
         raw = payload.view(np.uint8).reshape(rows, layout.dtype.itemsize)
-        data, lengths = _framed(raw, np.asarray(seq), np.asarray(sysid), np.broadcast_to(compid, (rows,)), msgid,
-                                layout.crc_extra)
+        ids = np.empty((3, rows), dtype=np.int64)
+        ids[0], ids[1], ids[2] = seq, sysid, compid  # each an array of the rows, or one for all
+        data, lengths, bad = _framed(raw, ids, msgid, layout.crc_extra)
+        if bad >= 0:
+            name = ("seq", "sysid", "compid")[bad // rows]
+            raise ValueError(f"message {msgid}, row {bad % rows}: {name} {ids.flat[bad]} is not a byte (0-255)")
         return FrameBlock(data, lengths)
 
 
 @kernel
-def _framed(raw, seq, sysid, compid, msgid, crc_extra):
-    """Frames of the payload rows `raw` (rows x payload size, uint8, in wire order): a
-    matrix of rows x (header + payload + CRC) holding row i's frame in its first lengths[i]
-    bytes, zeros after. Each payload is cut after its last non-zero byte (MAVLink 2's
+def _framed(raw, ids, msgid, crc_extra):
+    """Frames of the payload rows `raw` (rows x payload size, uint8, in wire order) with
+    each row's sequence number, system and component id (`ids`, 3 x rows): a matrix of rows x
+    (header + payload + CRC) holding row i's frame in its first lengths[i] bytes, zeros
+    after, and -1 (or the flat index in `ids` of the first id that is no byte, the frames
+    then unfinished). Each payload is cut after its last non-zero byte (MAVLink 2's
     truncation, at least one byte kept), and its frame check written after it."""
     rows, size = raw.shape
     data = np.zeros((rows, HEADER_LEN_V2 + size + 2), np.uint8)
     lengths = np.empty(rows, np.int64)
+    for which in range(3):
+        for r in range(rows):
+            if not 0 <= ids[which, r] <= 255:
+                return data, lengths, which * rows + r
+    seq, sysid, compid = ids[0], ids[1], ids[2]
     for r in range(rows):
         plen = size
         while plen > 1 and raw[r, plen - 1] == 0:
@@ -135,7 +146,7 @@ def _framed(raw, seq, sysid, compid, msgid, crc_extra):
         crc = frame_check(frame, 1, end, crc_extra)
         frame[end], frame[end + 1] = crc & 0xFF, crc >> 8
         lengths[r] = end + 2
-    return data, lengths
+    return data, lengths, -1
 
 
 def decode_rows(frames: list) -> dict[str, np.ndarray]:

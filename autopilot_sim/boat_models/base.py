@@ -85,6 +85,8 @@ class BoatModel(ABC):
     def __init__(self, idx: np.ndarray, hulls: list[HullParams]) -> None:
         self.idx = idx
         #: The fleet rows of this model's boats, in its order (for the compiled steps).
+        if isinstance(idx, slice) and idx != slice(None):
+            raise ValueError(f"a model's boats are an index array or slice(None), not {idx}")
         self.rows = np.arange(len(hulls)) if isinstance(idx, slice) else np.asarray(idx, dtype=np.int64)
         f = lambda name: np.array([getattr(h, name) for h in hulls], dtype=float)  # noqa: E731
         self.max_speed_mps = f("max_speed_mps")

@@ -94,3 +94,17 @@ _FINITE = st.floats(min_value=-1e150, max_value=1e150, allow_nan=False)
 def test_fma_rounds_the_exact_a_b_plus_c_once(a, b, c):
     exact = Fraction(a) * Fraction(b) + Fraction(c)
     assert _fused(a, b, c) == float(exact)  # float(Fraction) rounds to nearest, ties to even
+
+
+@kernel
+def _ratio(a, b):
+    return a / b
+
+
+def test_a_kernel_divides_by_zero_as_numpy_does():
+    """numpy's error model: inf and NaN, as the arrays a kernel replaces gave, where numba's
+    default would raise ZeroDivisionError (a hull whose top speed squares to 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        expected = np.array([1.0, -1.0, 0.0]) / np.zeros(3)
+    got = [_ratio(a, 0.0) for a in (1.0, -1.0, 0.0)]
+    assert got[:2] == expected[:2].tolist() and math.isnan(got[2]) and math.isnan(expected[2])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import fastcrc
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -107,3 +108,17 @@ def test_batched_decode_gives_the_fields_decode_gives(case):
         for name in layout.field_names:
             want = getattr(msg, name)
             assert got[name][k] == want or (want != want and got[name][k] != got[name][k]), (name, k)
+
+
+def test_ids_broadcast_from_one_value_and_an_id_that_is_no_byte_is_refused():
+    """One sysid or compid for every row is every row's; a sequence number, system or
+    component id outside 0-255 is an error naming it, not a frame with its low byte."""
+    msgid = M.MAVLINK_MSG_ID_HEARTBEAT
+    layout = batch_layout(msgid)
+    columns = {name: np.zeros(3, dtype=layout.dtype[name]) for name in layout.field_names}
+    frames = encode_rows(msgid, columns, np.arange(3), 7, 190)
+    assert [f[5] for f in frames] == [7, 7, 7] and [f[6] for f in frames] == [190, 190, 190]
+    for seq, sysid, compid, name in ((np.arange(3), 7, 300, "compid"), (np.arange(3), np.array([1, -1, 2]), 1, "sysid"),
+                                     (np.array([0, 1, 256]), 1, 1, "seq")):
+        with pytest.raises(ValueError, match=name):
+            encode_rows(msgid, columns, seq, sysid, compid)
