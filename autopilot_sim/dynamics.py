@@ -34,8 +34,7 @@ class FleetDynamics(HullState):
         self._owner: list[tuple[BoatModel, int]] = [None] * n  # type: ignore[list-item]
         for name in dict.fromkeys(models):
             members = np.flatnonzero(np.array([m == name for m in models]))
-            idx = slice(None) if len(members) == n else members
-            model = model_class(name)(idx, [hulls[i] for i in members])
+            model = model_class(name)(members, [hulls[i] for i in members])
             self.groups.append(model)
             for k, i in enumerate(members):
                 self._owner[int(i)] = (model, k)
@@ -44,8 +43,8 @@ class FleetDynamics(HullState):
         self.max_speed_mps = np.zeros(n)
         self.reverse_ratio = np.zeros(n)
         for g in self.groups:
-            self.max_speed_mps[g.idx] = g.max_speed_mps
-            self.reverse_ratio[g.idx] = g.reverse_ratio
+            self.max_speed_mps[g.rows] = g.max_speed_mps
+            self.reverse_ratio[g.rows] = g.reverse_ratio
 
     def model_of(self, i: int) -> BoatModel:
         return self._owner[i][0]

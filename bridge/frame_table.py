@@ -61,9 +61,7 @@ class FrameTable:
         buf = np.frombuffer(blob + _PAD, dtype=np.uint8)
         self._buf = buf
         sizes = np.fromiter(map(len, chunks), dtype=np.int64, count=len(chunks))
-        start, length, chunk, whole = _walk(buf, sizes, _KNOWN, _EXTRA)
-        msgid = (buf[start + 7].astype(np.int64) | (buf[start + 8].astype(np.int64) << 8)
-                 | (buf[start + 9].astype(np.int64) << 16))
+        start, length, chunk, msgid, whole = _walk(buf, sizes, _KNOWN, _EXTRA)
         self.whole = whole
         self.start, self.length, self.chunk, self.msgid = start, length, chunk, msgid
         s = self.start
@@ -101,13 +99,14 @@ class FrameTable:
 
 @kernel
 def _walk(buf, sizes, known, extra):
-    """(start, length, chunk) of the frames of the whole chunks, in byte order, and `whole`
+    """(start, length, chunk, msgid) of the frames of the whole chunks, in byte order, and `whole`
     per chunk: the chunks lie end to end in `buf` (`sizes` bytes each, padding after), each
     walked from its start, frame by frame; its first frame that fails a check (marker,
     flags, a length that fits, a known id, the CRC) or one past `MAX_FRAMES_PER_CHUNK`
     makes the chunk not whole and drops its frames."""
     cap = len(buf) // (HEADER_LEN_V2 + 2) + 1
-    start, length, chunk = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64)
+    start, length = np.empty(cap, np.int64), np.empty(cap, np.int64)
+    chunk, msgid = np.empty(cap, np.int64), np.empty(cap, np.int64)
     whole = sizes > 0
     m, end = 0, 0
     for c in range(len(sizes)):
@@ -119,8 +118,8 @@ def _walk(buf, sizes, known, extra):
             if count == MAX_FRAMES_PER_CHUNK or buf[pos] != MAGIC_V2 or flags > IFLAG_SIGNED or total > end - pos:
                 whole[c] = False
                 break
-            slot = min(np.int64(buf[pos + 7]) | (np.int64(buf[pos + 8]) << 8) | (np.int64(buf[pos + 9]) << 16),
-                       _MAX_ID + 1)
+            msgid[m] = np.int64(buf[pos + 7]) | (np.int64(buf[pos + 8]) << 8) | (np.int64(buf[pos + 9]) << 16)
+            slot = min(msgid[m], _MAX_ID + 1)
             crc_at = pos + HEADER_LEN_V2 + plen
             if not known[slot] or frame_check(buf, pos + 1, crc_at, extra[slot]) != (
                     np.int64(buf[crc_at]) | (np.int64(buf[crc_at + 1]) << 8)):
@@ -130,4 +129,4 @@ def _walk(buf, sizes, known, extra):
             m, count, pos = m + 1, count + 1, pos + total
         if not whole[c]:
             m = first
-    return start[:m], length[:m], chunk[:m], whole
+    return start[:m], length[:m], chunk[:m], msgid[:m], whole

@@ -2,7 +2,7 @@
 
 As in ArduPilot's SITL (`libraries/SITL/SIM_Aircraft.cpp`: one `update(input)` per model over
 a base that owns the state), `FleetDynamics` holds every boat's state in shared arrays (NED,
-SI units) and each model steps the boats it was given (`idx`) from the controllers' demand,
+SI units) and each model steps the boats it was given (`rows`) from the controllers' demand,
 keeping only its actuators' own state (thruster lags):
 
 - `demand.throttle` (-1..1, + ahead), `demand.yaw_rate_rps` (+ clockwise seen from above);
@@ -72,8 +72,8 @@ class HullState:
 
 
 class BoatModel(ABC):
-    """One hull type for the boats at `idx` (an index array, or `slice(None)` when the model
-    has the whole fleet: views, not copies), their HullParams in the same order."""
+    """One hull type for the fleet's boats at `rows` (an index array), their HullParams in
+    the same order."""
 
     #: The name a scenario selects it by (`fleet.boats[i].model`).
     name: ClassVar[str]
@@ -82,12 +82,9 @@ class BoatModel(ABC):
     #: ArduPilot parameters whose defaults this frame changes (its `.parm` file's values).
     param_defaults: ClassVar[dict[str, float]] = {}
 
-    def __init__(self, idx: np.ndarray, hulls: list[HullParams]) -> None:
-        self.idx = idx
-        #: The fleet rows of this model's boats, in its order (for the compiled steps).
-        if isinstance(idx, slice) and idx != slice(None):
-            raise ValueError(f"a model's boats are an index array or slice(None), not {idx}")
-        self.rows = np.arange(len(hulls)) if isinstance(idx, slice) else np.asarray(idx, dtype=np.int64)
+    def __init__(self, rows: np.ndarray, hulls: list[HullParams]) -> None:
+        #: The fleet rows of this model's boats, in its order.
+        self.rows = np.asarray(rows, dtype=np.int64)
         f = lambda name: np.array([getattr(h, name) for h in hulls], dtype=float)  # noqa: E731
         self.max_speed_mps = f("max_speed_mps")
         self.accel_mps2 = f("thrust_accel_mps2")

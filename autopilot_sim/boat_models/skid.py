@@ -35,8 +35,8 @@ class SkidMotorboatModel(BoatModel):
                       "CRUISE_SPEED": 3.0, "CRUISE_THROTTLE": 75, "ATC_STR_RAT_FF": 0.2,
                       "ATC_ACCEL_MAX": 2.5}
 
-    def __init__(self, idx: np.ndarray, hulls) -> None:
-        super().__init__(idx, hulls)
+    def __init__(self, rows: np.ndarray, hulls) -> None:
+        super().__init__(rows, hulls)
         self.left = np.zeros(len(hulls))
         self.right = np.zeros(len(hulls))
 

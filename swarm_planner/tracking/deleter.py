@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from bridge.config import bounds
-from bridge.jit import kernel
+from bridge.jit import kernel, maximum
 from swarm_planner.tracking.gating import (
     gate_threshold,
     gated_pairs_within_one_set,
@@ -83,7 +83,7 @@ def _lost(confirmed, misses, P, misses_limit, sigma_limit_m):
         wide = False
         if c00 + c11 > sigma_limit_m ** 2:
             half_trace = (c00 + c11) / 2
-            largest = half_trace + np.sqrt(np.maximum(half_trace ** 2 - (c00 * c11 - c01 * c10), 0.0))
+            largest = half_trace + np.sqrt(maximum(half_trace ** 2 - (c00 * c11 - c01 * c10), 0.0))
             wide = np.sqrt(largest) > sigma_limit_m
         lost[t] = (confirmed[t] and misses[t] >= misses_limit) or wide
     return lost
