@@ -166,6 +166,17 @@ def check_apart() -> None:
                 raise RuntimeError(f"{name}.{attr} comes from the work tree's {origin}: an import was not renamed")
 
 
+def warm_old() -> None:
+    """Compile the old revision's kernels before anything is timed (its copy is fresh, so
+    its numba cache is empty; the work tree's is warm), where the revision has a warm-up."""
+    import importlib
+    try:
+        warm = importlib.import_module("old_usv_swarm.warm")
+    except ModuleNotFoundError:
+        return
+    warm.warm()
+
+
 def load(prefix: str) -> dict:
     import importlib
     names = {"config": "bridge.config", "inprocess": "usv_swarm.inprocess", "mission_config": "usv_swarm.mission_config",
@@ -197,6 +208,7 @@ def main() -> None:
             rows = [fleet(args)]
             check_apart()
         elif args.what == "mission":
+            warm_old()
             rows = [mission(args, old, new)]
         else:
             rows = [tracker(c, old, new) for c in args.cases]
