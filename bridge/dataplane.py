@@ -221,8 +221,10 @@ class StreamSubscription:
         if before_us is None:
             out, self._staged = staged, []
         else:
-            out = [e for e in staged if e[0].time_us < before_us]
-            self._staged = [e for e in staged if e[0].time_us >= before_us]
+            out, later = [], []
+            for e in staged:
+                (out if e[0].time_us < before_us else later).append(e)
+            self._staged = later
         # Decided and counted when handed out: when a sample is read depends on the deployment.
         counters = self._plane.counters[self.stream]
         if self.deaf and out:
@@ -272,37 +274,45 @@ class StreamSubscription:
         return taken
 
     def _read(self) -> list:
-        out: list = []
         links = self._links
-        now_us = self._plane.links.now_us() if links is not None else 0
-        for src, boat, sample in self._admitted():
-            if links is not None and boat and links.offer(src, sample.key, sample.payload, now_us):
-                continue
-            self._take(sample.key, sample.payload, out)
-        if links is not None:
-            for key, payload, intact in links.due(now_us):
-                if intact:
-                    self._take(key, payload, out)
-                else:  # the radio's frame check fails: dropped, as a MAVLink CRC error
-                    self._plane.counters[self.stream].reject("link_corrupted")
+        if links is None:
+            return self._take([(sample.key, sample.payload, True) for _, _, sample in self._admitted()])
+        now_us = self._plane.links.now_us()
+        out = self._take([(sample.key, sample.payload, True) for sample in links.offer_many(self._admitted(), now_us)])
+        due = links.due(now_us)
+        if due:
+            out.extend(self._take(due))
         return out
 
-    def _take(self, key: str, payload: bytes, out: list) -> None:
-        plane = self._plane
-        counters = plane.counters[self.stream]
-        try:
-            seq, msg = plane.decoder.decode(payload)
-        except codec.PayloadError as exc:
-            counters.reject(exc.reason)
-            return
-        if not isinstance(msg, self._type):
-            counters.reject("wrong_type")
-            return
-        if key != plane.canonical_key(self.stream, msg.sysid):  # usv/f/abc/state, another sysid...
-            counters.reject("key_mismatch")
-            return
-        self.received_from[msg.sysid] = self.received_from.get(msg.sysid, 0) + 1
-        out.append((msg, key, seq))
+    def _take(self, samples: list) -> list:
+        """(message, key, seq) of `samples` ((key, payload, intact) each) that decode to this
+        stream's type from the sysid their key names; the rest counted by reason (a sample
+        that failed the radio's frame check is dropped, as a MAVLink CRC error)."""
+        out: list = []
+        if not samples:
+            return out
+        plane, stream, kind = self._plane, self.stream, self._type
+        counters, decode, canonical = plane.counters[stream], plane.decoder.decode, plane.canonical_key
+        received = self.received_from
+        for key, payload, intact in samples:
+            if not intact:
+                counters.reject("link_corrupted")
+                continue
+            try:
+                seq, msg = decode(payload)
+            except codec.PayloadError as exc:
+                counters.reject(exc.reason)
+                continue
+            if not isinstance(msg, kind):
+                counters.reject("wrong_type")
+                continue
+            sysid = msg.sysid
+            if key != canonical(stream, sysid):  # usv/f/abc/state, another sysid...
+                counters.reject("key_mismatch")
+                continue
+            received[sysid] = received.get(sysid, 0) + 1
+            out.append((msg, key, seq))
+        return out
 
     def wait(self, timeout_s: float) -> bool:
         return self._sub.wait(timeout_s)

@@ -121,16 +121,38 @@ class LinkEmulator:
         self._queued: deque[tuple[int, int]] = deque()  # (start of serialisation, bytes) still waiting
         self._queued_bytes = 0
         self._max_delivered_seq = -1
+        #: A model of delay, jitter and Bernoulli loss alone (the common radio): `submit`
+        #: takes a short path with the same draws, in the same order.
+        self._plain = (not model.outages_s and not model.ranged and model.loss != "gilbert_elliott"
+                       and model.bandwidth_bps <= 0 and model.reorder_prob == 0 and model.corrupt_prob == 0
+                       and model.duplicate_prob == 0)
+        #: The Bernoulli loss probability (None: no loss draw), and whether a jitter is drawn.
+        self._loss_prob = model.loss_prob if model.loss == "bernoulli" else None
+        self._jitters = model.jitter != "none"
+        #: Whether `submit` reads the distance (`LinkModel.ranged`), without the property's call.
+        self.ranged = model.ranged
 
     # ------------------------------------------------------------ in
 
     def submit(self, data: bytes, now_us: int, distance_m: float | None = None, tag=None) -> None:
         """Offer a packet at `now_us`; `distance_m` between the ends (range models), `tag`
         travels with it (a transport's peer)."""
-        m, c = self.model, self.counters
+        c = self.counters
         c.sent += 1
         seq = self._seq
-        self._seq += 1
+        self._seq = seq + 1
+        if self._plain:
+            p = self._loss_prob
+            if p is not None and self.rng.random() < p:
+                c.lost += 1
+                return
+            due = now_us + int(round((self.model.delay_s + (self._jitter() if self._jitters else 0.0)) * 1e6))
+            if due < self._last_due_us:
+                due = self._last_due_us
+            self._last_due_us = due
+            self._push(due, seq, data, now_us, tag)
+            return
+        m = self.model
         if m.outages_s and any(a * 1e6 <= now_us < b * 1e6 for a, b in m.outages_s):
             c.outage_drops += 1
             return
@@ -205,6 +227,9 @@ class LinkEmulator:
             return 0.0
         if m.jitter == "normal":  # the same draw as normal(0, jitter_s), at two thirds of its cost
             fresh = m.jitter_s * self.rng.standard_normal()
+            if m.jitter_correlation == 0:  # 0 * last + 1 * fresh is fresh, bit for bit
+                self._last_jitter_s = fresh
+                return max(fresh, -m.delay_s)
         elif m.jitter == "uniform":
             fresh = self.rng.uniform(-m.jitter_s, m.jitter_s)
         else:  # Pareto: heavy right tail, scale jitter_s (netem's "pareto" is similar in spirit)
@@ -332,7 +357,7 @@ class EmulatedTransport:
     def _distance_for(self, em: LinkEmulator) -> float | None:
         """The distance between the ends, asked only for a range model (any other ignores
         it, and asking costs a position look-up per packet)."""
-        return self._distance_m() if em.model.ranged else None
+        return self._distance_m() if em.ranged else None
 
     def _flush(self, now: int) -> None:
         if self.outbound is not None:
@@ -392,3 +417,4 @@ class EmulatedTransport:
 
     def close(self) -> None:
         self.inner.close()
+

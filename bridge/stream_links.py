@@ -128,29 +128,36 @@ class StreamReceiver:
         self._by_sender[sender] = em
         return em
 
-    def offer(self, sender: int, key: str, payload: bytes, now_us: int) -> bool:
-        """Put a sample received at `now_us` on its link; False if the link is ideal
-        (deliver it now)."""
-        em = self._by_sender.get(sender, _UNOPENED)
-        if em is _UNOPENED:
-            em = self._emulator(sender)
-        if em is None:
-            return False
-        sent_us = now_us
-        if self._stamped and len(payload) >= ENVELOPE.size:
-            stamp = _STAMP.unpack_from(payload, _STAMP_OFFSET)[0]
-            if stamp == now_us:  # sent this tick: enters at the next
-                self._held.append((em, sender, stamp, key, payload))
-                return True
-            if now_us - MAX_STAMP_AGE_US <= stamp < now_us:
-                sent_us = stamp
-        self._submit(em, sender, sent_us, key, payload)
-        return True
+    def offer_many(self, entries: list, now_us: int) -> list:
+        """Put the samples received at `now_us` on their links, in order: `entries` are
+        (sender sysid, from a boat key, sample) as a subscription admits them. Returns the
+        samples to deliver now (an ideal link, or a key that is no boat's)."""
+        now_out: list = []
+        by_sender, held, stamped = self._by_sender, self._held, self._stamped
+        oldest_us = now_us - MAX_STAMP_AGE_US
+        for sender, boat, sample in entries:
+            em = by_sender.get(sender, _UNOPENED) if boat else None
+            if em is _UNOPENED:
+                em = self._emulator(sender)
+            if em is None:
+                now_out.append(sample)
+                continue
+            payload = sample.payload
+            sent_us = now_us
+            if stamped and len(payload) >= ENVELOPE.size:
+                stamp = _STAMP.unpack_from(payload, _STAMP_OFFSET)[0]
+                if stamp == now_us:  # sent this tick: enters at the next
+                    held.append((em, sender, stamp, sample.key, payload))
+                    continue
+                if oldest_us <= stamp < now_us:
+                    sent_us = stamp
+            self._submit(em, sender, sent_us, sample.key, payload)
+        return now_out
 
     def _submit(self, em: LinkEmulator, sender: int, sent_us: int, key: str, payload: bytes) -> None:
         # only a range model reads the distance: the others skip the position look-up
-        distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if em.model.ranged else None
-        em.submit(payload, sent_us, distance_m, tag=(key, payload))
+        distance_m = self.links.distance_m(sender, self.links.receiver, sent_us) if em.ranged else None
+        em.submit(payload, sent_us, distance_m, (key, payload))
         due_us = em.next_due_us
         if due_us is not None and due_us < self._entry_us.get(sender, NO_ENTRY_US):
             heapq.heappush(self._due, (due_us, sender))

@@ -366,3 +366,32 @@ def test_a_capped_link_is_not_idle_while_packets_wait_and_a_peer_leaves_after_it
     rx.admit_in = 1
     assert [d for _, d in rx.poll()] == [b"", b"one"]  # the leaving passes once "one" entered the link
     assert rx.idle()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(["none", "normal", "uniform", "pareto"]), st.floats(0.0, 0.5), st.floats(0.0, 0.2),
+       st.sampled_from([0.0, 0.4]), st.sampled_from(["none", "bernoulli"]), st.floats(0.0, 1.0),
+       st.lists(st.integers(0, 30_000), min_size=1, max_size=80), st.integers(0, 2**32 - 1))
+def test_the_short_path_of_a_plain_model_delivers_as_the_full_one(jitter, delay_s, jitter_s, correlation, loss,
+                                                                  loss_prob, gaps_us, seed):
+    """A model of delay, jitter and Bernoulli loss alone takes `submit`'s short path: the same
+    draws, deliveries, latencies and counters as the full path it skips."""
+    model = LinkModel(delay_s=delay_s, jitter=jitter, jitter_s=jitter_s, jitter_correlation=correlation,
+                      loss=loss, loss_prob=loss_prob)
+    short, full = (LinkEmulator(model, RngStreams(seed).stream("link/test")) for _ in range(2))
+    assert short._plain
+    full._plain = False  # the full path, for the same model
+    got = {id(short): [], id(full): []}
+    now_us = 0
+    for k, gap in enumerate(gaps_us):
+        now_us += gap
+        for em in (short, full):
+            em.submit(bytes([k % 256]) * 8, now_us, None, tag=k)
+            got[id(em)].extend(em.due(now_us))
+    for em in (short, full):
+        got[id(em)].extend(em.due(10**15))
+    assert got[id(short)] == got[id(full)]
+    assert list(short.latencies_us) == list(full.latencies_us)
+    assert vars(short.counters) == vars(full.counters)
+    assert short.rng.random() == full.rng.random()  # the same number of draws
+
