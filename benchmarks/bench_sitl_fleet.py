@@ -24,6 +24,8 @@ from types import SimpleNamespace
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from bridge.heap import frozen_heap
+
 TARGETS_RTF = {20: 300.0, 1000: 10.0, 10000: 1.0}
 STREAMED = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
             M.MAVLINK_MSG_ID_ATTITUDE)
@@ -148,10 +150,11 @@ def run(n: int, sim_s: float) -> dict:
     host = bench.host
     ticks = int(sim_s * host.cfg.loop_rate_hz)
     start = bench.frames()
-    wall0 = time.perf_counter()
-    for _ in range(ticks):
-        bench.tick()
-    wall = time.perf_counter() - wall0
+    with frozen_heap():  # as `usv-swarm sitl` runs its fleet
+        wall0 = time.perf_counter()
+        for _ in range(ticks):
+            bench.tick()
+        wall = time.perf_counter() - wall0
     frames = bench.frames() - start
     moving = sum(1 for s in host.fleet.dyn.surge_mps if s > 1.5)
     host.close()

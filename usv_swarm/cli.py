@@ -20,6 +20,7 @@ def _sitl(args: argparse.Namespace) -> int:
     from autopilot_sim.scenario import FleetConfig
     from autopilot_sim.sitl_host import SitlHost
     from bridge.clock import WallClock
+    from bridge.heap import frozen_heap
 
     seed = args.seed
     fleet_data: dict = {}
@@ -64,7 +65,8 @@ def _sitl(args: argparse.Namespace) -> int:
         print(f"data plane: zenoh {', '.join(where)} fleet={factory.cfg.fleet}; {_security_line(factory)}",
               flush=True)
     try:
-        host.run(stop_requested)
+        with frozen_heap():  # the fleet built above lives for the run
+            host.run(stop_requested)
     finally:
         host.close()
         if factory is not None:

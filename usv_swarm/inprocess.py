@@ -24,6 +24,7 @@ from bridge.clock import Stopwatch, WallClock
 from bridge.config import to_dict
 from bridge.dataplane import DataPlaneFactory
 from bridge.endpoint import parse_endpoint
+from bridge.heap import frozen_heap
 from bridge.link_accounting import LINK_CSV, IterationMeter, LinkEntry, class_totals, link_rows
 from bridge.mavlink_vehicle import GcsLink
 from bridge.net import TcpClientTransport, open_transport
@@ -204,15 +205,16 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
             end = RunEnd("failed", f"boats {never_ready} never got ready within {cfg.ready_timeout_s:g} s")
         end_us = m.now_us + int(cfg.duration_s * 1e6)
         step_s = cfg.planner.iteration_s
-        while m.now_us < end_us and end.status == "complete":
-            if should_stop():
-                end = RunEnd("interrupted", "stopped by a signal (SIGINT/SIGTERM)")
-                break
-            m.run_for(min(step_s, (end_us - m.now_us) / 1e6))
-            if progress is not None:
-                progress(m.now_us / 1e6, cfg.duration_s, m.now_us / 1e6 / max(watch.elapsed_s, 1e-9))
-            if observer is not None:
-                observer.iteration(m.record())
+        with frozen_heap():  # the mission built above lives for the run
+            while m.now_us < end_us and end.status == "complete":
+                if should_stop():
+                    end = RunEnd("interrupted", "stopped by a signal (SIGINT/SIGTERM)")
+                    break
+                m.run_for(min(step_s, (end_us - m.now_us) / 1e6))
+                if progress is not None:
+                    progress(m.now_us / 1e6, cfg.duration_s, m.now_us / 1e6 / max(watch.elapsed_s, 1e-9))
+                if observer is not None:
+                    observer.iteration(m.record())
     except KeyboardInterrupt:
         end = RunEnd("interrupted", "stopped by a signal (SIGINT/SIGTERM)")
     except Exception as exc:  # the run is over: its files say why, and the caller gets the summary

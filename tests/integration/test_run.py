@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import gc
 import json
 import signal
 import subprocess
@@ -67,6 +68,7 @@ def test_a_run_writes_a_complete_well_formed_directory(tmp_path):
 
 def test_same_seed_is_bit_identical_and_another_seed_differs(tmp_path):
     a, sa = _run(tmp_path, "a")
+    assert gc.get_freeze_count() == 0  # the run's heap is thawed: a sweep worker's next run collects it
     b, sb = _run(tmp_path, "b")
     c, sc = _run(tmp_path, "c", seed=5)
     assert _without_wall(sa) == _without_wall(sb)
