@@ -17,6 +17,8 @@ minutes:
   client per boat), stepped one sim second at a time in turn; it also says whether the
   boats' states and every client's frame count are identical.
 
+Both sides' numba kernels are compiled before `mission` and `fleet` are timed (`usv_swarm.warm`).
+
     python benchmarks/ab_compare.py REV fleet [--boats 1000] [--sim-s 10]
     python benchmarks/ab_compare.py REV mission [--mode per_boat] [--duration-s 40] [--radio LOSS DELAY]
     python benchmarks/ab_compare.py REV tracker [single|20|200|jpda|imm ...]
@@ -166,15 +168,15 @@ def check_apart() -> None:
                 raise RuntimeError(f"{name}.{attr} comes from the work tree's {origin}: an import was not renamed")
 
 
-def warm_old() -> None:
-    """Compile the old revision's kernels before anything is timed (its copy is fresh, so
-    its numba cache is empty; the work tree's is warm), where the revision has a warm-up."""
+def warm() -> None:
+    """Compile both sides' kernels before anything is timed: the old revision's copy is fresh
+    (its numba cache empty), and the work tree's cache is stale wherever the change edited
+    a kernel's sources. A revision without `usv_swarm.warm` is timed as it comes."""
     import importlib
-    try:
-        warm = importlib.import_module("old_usv_swarm.warm")
-    except ModuleNotFoundError:
-        return
-    warm.warm()
+    import importlib.util
+    for prefix in ("old_", ""):
+        if importlib.util.find_spec(f"{prefix}usv_swarm.warm") is not None:
+            importlib.import_module(f"{prefix}usv_swarm.warm").warm()
 
 
 def load(prefix: str) -> dict:
@@ -203,15 +205,16 @@ def main() -> None:
         extract_old(args.rev, Path(tmp))
         sys.path[:0] = [tmp, str(ROOT), str(ROOT / "benchmarks")]  # old_*, the work tree, bench_tracking
         old, new = load("old_"), load("")
-        check_apart()
+        if args.what != "tracker":  # the tracker's median of three passes leaves the first one's compiles out
+            warm()
+        check_apart()  # the modules the warm-ups imported too
         if args.what == "fleet":
             rows = [fleet(args)]
-            check_apart()
         elif args.what == "mission":
-            warm_old()
             rows = [mission(args, old, new)]
         else:
             rows = [tracker(c, old, new) for c in args.cases]
+        check_apart()
     for row in rows:
         print(json.dumps(row), flush=True)
 

@@ -10,11 +10,14 @@ core), memory per boat (tracemalloc, Python heap), and pymavlink's pack + parse 
 frames measured in the same run.
 
     python benchmarks/bench_sitl_fleet.py [--counts 20 1000 10000] [--json out.json]
+    python benchmarks/bench_sitl_fleet.py --heap-ab --counts 10000   # frozen set-up heap against walked
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import json
 import math
 import time
@@ -148,13 +151,8 @@ def run(n: int, sim_s: float) -> dict:
     mem_bytes = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
     host = bench.host
-    ticks = int(sim_s * host.cfg.loop_rate_hz)
     start = bench.frames()
-    with frozen_heap():  # as `usv-swarm sitl` runs its fleet
-        wall0 = time.perf_counter()
-        for _ in range(ticks):
-            bench.tick()
-        wall = time.perf_counter() - wall0
+    wall = timed(bench, sim_s)
     frames = bench.frames() - start
     moving = sum(1 for s in host.fleet.dyn.surge_mps if s > 1.5)
     host.close()
@@ -165,6 +163,32 @@ def run(n: int, sim_s: float) -> dict:
             "cpu_per_boat_at_1x_pct": round(100.0 / (rtf * n), 4),
             "pymavlink_us_per_frame": round(pymavlink_us_per_frame(), 2),
             "memory_per_boat_kB": round(mem_bytes / n / 1024, 1), "boats_moving": moving}
+
+
+def timed(bench: FleetBench, sim_s: float, frozen: bool = True) -> float:
+    """Wall seconds of `sim_s` of the fleet's ticks, its set-up heap frozen for the loop as
+    `usv-swarm sitl` runs it (`frozen`), or walked by the collector as before."""
+    with frozen_heap() if frozen else contextlib.nullcontext():
+        wall0 = time.perf_counter()
+        for _ in range(int(sim_s * bench.host.cfg.loop_rate_hz)):
+            bench.tick()
+        return time.perf_counter() - wall0
+
+
+def heap_ab(n: int, sim_s: float, rounds: int = 2) -> dict:
+    """A fleet of `n` boats built afresh and run with its set-up heap frozen and walked,
+    alternated `rounds` times each way: what freezing the heap saves a tick."""
+    ms = {True: [], False: []}
+    for r in range(rounds):
+        for frozen in ((False, True) if r % 2 == 0 else (True, False)):
+            bench = FleetBench(n)
+            ms[frozen].append(timed(bench, sim_s, frozen) / (sim_s * bench.host.cfg.loop_rate_hz) * 1e3)
+            bench.host.close()
+            del bench
+            gc.collect()
+    return {"boats": n, "sim_s": sim_s, "ms_per_tick_frozen": [round(x, 2) for x in ms[True]],
+            "ms_per_tick_walked": [round(x, 2) for x in ms[False]],
+            "walked_over_frozen": round(sum(ms[False]) / sum(ms[True]), 2)}
 
 
 def pymavlink_us_per_frame(rounds: int = 2000) -> float:
@@ -190,11 +214,13 @@ def main() -> None:
     ap.add_argument("--counts", type=int, nargs="+", default=[20, 1000, 10000])
     ap.add_argument("--sim-s", type=float, default=None, help="sim seconds per run (default by N)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--heap-ab", action="store_true",
+                    help="instead: each count run with its set-up heap frozen and walked, alternated")
     args = ap.parse_args()
     results = []
     for n in args.counts:
         sim_s = args.sim_s or (60.0 if n <= 20 else 20.0 if n <= 200 else 10.0 if n <= 1000 else 2.0)
-        r = run(n, sim_s)
+        r = heap_ab(n, sim_s) if args.heap_ab else run(n, sim_s)
         results.append(r)
         print(json.dumps(r), flush=True)
     if args.json:

@@ -126,10 +126,12 @@ class LinkEmulator:
         self._plain = (not model.outages_s and not model.ranged and model.loss != "gilbert_elliott"
                        and model.bandwidth_bps <= 0 and model.reorder_prob == 0 and model.corrupt_prob == 0
                        and model.duplicate_prob == 0)
-        #: The Bernoulli loss probability (None: no loss draw), and whether a jitter is drawn.
+        #: The Bernoulli loss probability (None: no loss draw), whether a jitter is drawn, the delay.
         self._loss_prob = model.loss_prob if model.loss == "bernoulli" else None
-        self._jitters = model.jitter != "none"
-        #: Whether `submit` reads the distance (`LinkModel.ranged`), without the property's call.
+        self._jitters = model.jitter != "none" and model.jitter_s != 0
+        self._delay_s = model.delay_s
+        #: Whether `submit` needs the distance between the ends (`LinkModel.ranged`): callers
+        #: skip the position look-up without the property's call.
         self.ranged = model.ranged
 
     # ------------------------------------------------------------ in
@@ -141,12 +143,12 @@ class LinkEmulator:
         c.sent += 1
         seq = self._seq
         self._seq = seq + 1
-        if self._plain:
+        if self._plain:  # steps 3, 5 and 8 of the module's list, as they run for such a model
             p = self._loss_prob
             if p is not None and self.rng.random() < p:
                 c.lost += 1
                 return
-            due = now_us + int(round((self.model.delay_s + (self._jitter() if self._jitters else 0.0)) * 1e6))
+            due = now_us + int(round((self._delay_s + (self._jitter() if self._jitters else 0.0)) * 1e6))
             if due < self._last_due_us:
                 due = self._last_due_us
             self._last_due_us = due
@@ -227,14 +229,14 @@ class LinkEmulator:
             return 0.0
         if m.jitter == "normal":  # the same draw as normal(0, jitter_s), at two thirds of its cost
             fresh = m.jitter_s * self.rng.standard_normal()
-            if m.jitter_correlation == 0:  # 0 * last + 1 * fresh is fresh, bit for bit
-                self._last_jitter_s = fresh
-                return max(fresh, -m.delay_s)
         elif m.jitter == "uniform":
             fresh = self.rng.uniform(-m.jitter_s, m.jitter_s)
         else:  # Pareto: heavy right tail, scale jitter_s (netem's "pareto" is similar in spirit)
             fresh = m.jitter_s * self.rng.pareto(m.pareto_shape)
-        j = m.jitter_correlation * self._last_jitter_s + (1.0 - m.jitter_correlation) * fresh
+        c = m.jitter_correlation
+        # uncorrelated, 0 * last + 1 * fresh is fresh (but for a zero's sign, which the delay's
+        # rounding to microseconds drops), without the arithmetic
+        j = fresh if c == 0 else c * self._last_jitter_s + (1.0 - c) * fresh
         self._last_jitter_s = j
         return max(j, -m.delay_s)  # never before it was sent
 
@@ -417,4 +419,3 @@ class EmulatedTransport:
 
     def close(self) -> None:
         self.inner.close()
-

@@ -41,8 +41,14 @@ def test_garbage_from_before_is_collected_not_frozen_and_new_cycles_still_go():
 
 def test_nested_loops_thaw_only_at_the_outermost_end_and_an_error_thaws_too():
     with pytest.raises(RuntimeError), frozen_heap():
+        inner = [_Node() for _ in range(100)]
+        outer_frozen = gc.get_freeze_count()
         with frozen_heap():
-            pass
+            assert gc.get_freeze_count() > outer_frozen  # what the inner loop's set-up built is frozen too
         assert gc.get_freeze_count() > 0  # the inner loop's end leaves the outer's heap frozen
+        del inner
         raise RuntimeError("the loop failed")
+    assert gc.get_freeze_count() == 0
+    with frozen_heap():  # the failed loop left nothing behind: the next one freezes and thaws
+        assert gc.get_freeze_count() > 0
     assert gc.get_freeze_count() == 0

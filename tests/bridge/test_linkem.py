@@ -395,3 +395,37 @@ def test_the_short_path_of_a_plain_model_delivers_as_the_full_one(jitter, delay_
     assert vars(short.counters) == vars(full.counters)
     assert short.rng.random() == full.rng.random()  # the same number of draws
 
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(["normal", "uniform", "pareto"]), st.sampled_from([0.0, 0.3, 0.9]), st.floats(0.0, 0.5),
+       st.floats(1e-4, 0.2), st.integers(0, 2**32 - 1))
+def test_jitter_follows_its_correlated_draw(jitter, correlation, delay_s, jitter_s, seed):
+    """Each packet's latency is delay + j, with j = c * (the last j) + (1 - c) * a fresh draw,
+    held at -delay at the least: computed here from a copy of the link's generator (packets a
+    second apart, so order never holds one back)."""
+    model = LinkModel(delay_s=delay_s, jitter=jitter, jitter_s=jitter_s, jitter_correlation=correlation)
+    em = LinkEmulator(model, RngStreams(seed).stream("link/test"))
+    twin = np.random.Generator(type(em.rng.bit_generator)())
+    twin.bit_generator.state = em.rng.bit_generator.state
+    last, want = 0.0, []
+    for k in range(30):
+        fresh = (jitter_s * twin.standard_normal() if jitter == "normal" else
+                 twin.uniform(-jitter_s, jitter_s) if jitter == "uniform" else jitter_s * twin.pareto(2.5))
+        last = correlation * last + (1.0 - correlation) * fresh
+        want.append(int(round((delay_s + max(last, -delay_s)) * 1e6)))
+        em.submit(b"x", k * 10_000_000)
+    em.due(10**15)
+    assert list(em.latencies_us) == want
+
+
+def test_every_link_model_field_is_known_to_the_short_path():
+    """`LinkEmulator` takes its short path unless a model has an outage, a range, bursty loss,
+    bandwidth, reordering, corruption or duplication; a new model field must be placed in
+    that rule (or among the ones it need not test) before it can be used."""
+    import dataclasses
+    needs_full_path = {"outages_s", "comm_range_m", "range_loss_start_m", "range_loss_at_range", "loss",
+                       "ge_good_to_bad", "ge_bad_to_good", "ge_loss_good", "ge_loss_bad", "bandwidth_bps",
+                       "queue_bytes", "reorder_prob", "reorder_gap_s", "corrupt_prob", "duplicate_prob"}
+    both_paths = {"delay_s", "jitter", "jitter_s", "jitter_correlation", "pareto_shape", "loss_prob",
+                  "max_in_flight_bytes"}
+    assert {f.name for f in dataclasses.fields(LinkModel)} == needs_full_path | both_paths

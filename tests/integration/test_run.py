@@ -68,7 +68,6 @@ def test_a_run_writes_a_complete_well_formed_directory(tmp_path):
 
 def test_same_seed_is_bit_identical_and_another_seed_differs(tmp_path):
     a, sa = _run(tmp_path, "a")
-    assert gc.get_freeze_count() == 0  # the run's heap is thawed: a sweep worker's next run collects it
     b, sb = _run(tmp_path, "b")
     c, sc = _run(tmp_path, "c", seed=5)
     assert _without_wall(sa) == _without_wall(sb)
@@ -76,6 +75,16 @@ def test_same_seed_is_bit_identical_and_another_seed_differs(tmp_path):
     for name in ("truth.csv", "tracks.csv", "assignments.csv"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     assert (a / "timeseries.csv").read_bytes() != (c / "timeseries.csv").read_bytes()
+
+
+def test_a_runs_loop_holds_its_set_up_frozen_and_thaws_it_after(tmp_path):
+    """The mission built before the loop is out of the cyclic collector's walks while it runs
+    (`bridge.heap`), and back in after, so a sweep worker's next run collects this one's."""
+    frozen = []
+    cfg = from_dict(MissionConfig, {**SMALL, "duration_s": 5}, source="test")
+    run_mission(cfg, tmp_path / "a", progress=lambda *_: frozen.append(gc.get_freeze_count()), figures=False)
+    assert len(frozen) == 5 and min(frozen) > 0  # frozen at every iteration of the loop
+    assert gc.get_freeze_count() == 0
 
 
 def test_mean_distance_falls_over_the_mission(tmp_path):
