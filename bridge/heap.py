@@ -2,11 +2,11 @@
 
 A fleet of thousands of boats is millions of long-lived objects (boats, links, parsers,
 telemetry rows). Python's collector walks every one of them at each full collection, a few
-times a minute, so a tick that triggers one takes many times its usual cost: at 10,000 boats
-the collector took a fifth to a third of the fleet benchmark's time. What exists when the loop starts
-lives until it ends, so it is frozen (`gc.freeze`) for the loop: the collector then walks only
-what the loop itself allocates (a link emulator opened on a first sample, the growing
-records). Reference counting still frees everything as usual; only cycles among the frozen
+times a minute, so a tick that triggers one takes many times its usual cost: at 10,000
+boats the collector took a fifth to a third of the fleet benchmark's time. What exists when
+the loop starts lives until it ends, so it is frozen (`gc.freeze`) for the loop: the
+collector then walks only what the loop itself allocates (a link emulator opened on a first
+sample, the growing records). Reference counting still frees everything as usual; only cycles among the frozen
 objects wait for the thaw at the end (for `usv-swarm sitl`, its exit).
 """
 
