@@ -23,7 +23,7 @@ from enum import IntEnum
 import numpy as np
 
 from autopilot_sim.dynamics import FleetDynamics
-from bridge.jit import clamp, kernel, maximum, minimum, sign
+from bridge.jit import clamp, kernel, maximum, minimum, sign, wrap_pi
 
 
 class TargetKind(IntEnum):
@@ -105,10 +105,10 @@ def _control(kind, dt_s, est_n_m, est_e_m, yaw_rad, yaw_rate_rps, surge_mps, max
             dn, de = point_n_m[b] - est_n_m[b], point_e_m[b] - est_e_m[b]
             dist, bearing = np.hypot(dn, de), np.arctan2(de, dn)
             backing = k == _WAYPOINT and reversed_[b]
-            heading = (bearing + math.pi + math.pi) % (2 * math.pi) - math.pi if backing else bearing
+            heading = wrap_pi(bearing + math.pi) if backing else bearing
             # Stop-at-the-point speed profile, and slowing for large heading errors.
             stopping = np.sqrt(2.0 * accel_max_mps2[b] * maximum(dist, 0.0))
-            align = clamp(np.cos((heading - yaw + math.pi) % (2 * math.pi) - math.pi), 0.1, 1.0)
+            align = clamp(np.cos(wrap_pi(heading - yaw)), 0.1, 1.0)
             if k == _WAYPOINT:
                 speed = minimum(speed_max_mps[b], stopping) * (-align if backing else align)
                 arrived[b] = dist <= wp_radius_m[b]
@@ -127,7 +127,7 @@ def _control(kind, dt_s, est_n_m, est_e_m, yaw_rad, yaw_rate_rps, surge_mps, max
         thr = ff + speed_p[b] * err + speed_i[b] * speed_integral[b]
 
         hold = yaw if k == _STOP else heading
-        error_rad = (hold - yaw + math.pi) % (2 * math.pi) - math.pi - TURN_LEAD_S * yaw_rate_rps[b]
+        error_rad = wrap_pi(hold - yaw) - TURN_LEAD_S * yaw_rate_rps[b]
         limit = turn_rate_max_rps[b]
         rate = clamp(_turn_rate_for(error_rad, heading_p[b], turn_accel_max_rps2[b]), -limit, limit)
         if k == _TURN_RATE_SPEED:

@@ -34,4 +34,3 @@ def warm() -> int:
                 fleet.step(ticks * 20_000, 0.02)
                 ticks += 1
     return ticks
-

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -129,3 +130,10 @@ def sign(x):
     if x < 0.0:
         return -1.0
     return 0.0 if x == 0.0 else x
+
+
+@kernel(inline="always")
+def wrap_pi(angle_rad):
+    """An angle wrapped to [-pi, pi), as `autopilot_sim.hull.wrap_pi` wraps one (numba's float
+    % is Python's: fmod and the same sign fix-up as numpy's remainder)."""
+    return (angle_rad + math.pi) % (2 * math.pi) - math.pi

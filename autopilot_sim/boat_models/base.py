@@ -26,7 +26,7 @@ import numpy as np
 
 from autopilot_sim.hull import HullParams
 from autopilot_sim.servo import ServoFunction
-from bridge.jit import kernel
+from bridge.jit import kernel, wrap_pi
 
 #: ArduPilot SERVOn_FUNCTION values a boat model drives.
 GROUND_STEERING = int(ServoFunction.GROUND_STEERING)
@@ -141,7 +141,7 @@ def surge_after(dt_s, u, thrust_frac, accel_mps2, reverse_ratio, max_speed_mps):
 def integrate_at(b, dt_s, u, rate, drift_n_mps, drift_e_mps, surge, yaw_rate, yaw, vn, ve, north, east):
     """Boat `b`'s heading, velocity over ground (surge along the heading plus drift) and
     position, written into the fleet's state arrays."""
-    heading = (yaw[b] + rate * dt_s + math.pi) % (2 * math.pi) - math.pi
+    heading = wrap_pi(yaw[b] + rate * dt_s)
     v_n = u * np.cos(heading) + drift_n_mps
     v_e = u * np.sin(heading) + drift_e_mps
     surge[b], yaw_rate[b], yaw[b], vn[b], ve[b] = u, rate, heading, v_n, v_e

@@ -70,4 +70,3 @@ def warm() -> int:
     x.flags.writeable = P.flags.writeable = False
     predict(LinearMotionModel(1, 0.5), x, P, 0.5)
     return runs
-

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from numba.core import caching
 
 from bridge import jit
-from bridge.jit import clamp, fma, kernel, maximum, minimum, sign
+from bridge.jit import clamp, fma, kernel, maximum, minimum, sign, wrap_pi
 
 
 def _double(a):
@@ -108,3 +108,21 @@ def test_a_kernel_divides_by_zero_as_numpy_does():
         expected = np.array([1.0, -1.0, 0.0]) / np.zeros(3)
     got = [_ratio(a, 0.0) for a in (1.0, -1.0, 0.0)]
     assert got[:2] == expected[:2].tolist() and math.isnan(got[2]) and math.isnan(expected[2])
+
+
+@kernel
+def _wrapped(a):
+    out = np.empty(len(a))
+    for k in range(len(a)):
+        out[k] = wrap_pi(a[k])
+    return out
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(_SPECIAL, st.floats(-1e6, 1e6)), min_size=1, max_size=40))
+def test_compiled_wrap_pi_is_the_hulls_bit_for_bit(angles):
+    """The kernels' angle wrap against `autopilot_sim.hull.wrap_pi` over numpy's remainder."""
+    from autopilot_sim.hull import wrap_pi as wrap_arrays
+    a = np.array(angles)
+    with np.errstate(invalid="ignore"):
+        assert _wrapped(a).tobytes() == wrap_arrays(a).tobytes()
