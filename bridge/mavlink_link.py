@@ -127,10 +127,15 @@ class MavlinkLink:
         self._staged.extend(self._read())
 
     def poll(self) -> list[tuple[PeerId, Frame]]:
-        if not self._staged and self._idle():
+        # The transport is read only when it may hold something: a lock-step reader behind
+        # its peer holds staged frames at most polls, and a read of nothing still costs a
+        # look at the socket.
+        idle = self._idle()
+        if idle and not self._staged:
             return []
         out, self._staged = self._staged, []
-        out.extend(self._read())
+        if not idle:
+            out.extend(self._read())
         cap = self.admit_frames
         if cap is not None and self._handed_out + len(out) > cap:
             keep = max(0, cap - self._handed_out)

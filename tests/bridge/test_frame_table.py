@@ -167,3 +167,46 @@ def test_an_admission_cap_hands_out_frames_up_to_its_count_and_keeps_the_rest_fo
     finally:
         for t in (server, *clients):
             t.close()
+
+
+def test_a_link_holding_staged_frames_reads_its_socket_only_when_its_readiness_group_saw_input():
+    """A planner process behind the boats holds staged frames at most of its polls: those
+    polls hand them out without a look at a socket that had nothing (a system call per link
+    and tick), and input that came is still read."""
+    from bridge.clock import poll_until
+    from bridge.endpoint import parse_endpoint
+    from bridge.net import TcpClientTransport, TcpReadiness, TcpServerTransport
+
+    class CountedClient(TcpClientTransport):
+        reads = 0
+
+        def poll(self):
+            self.reads += 1
+            return super().poll()
+
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    client = CountedClient(parse_endpoint(f"tcp:127.0.0.1:{server.local_address[1]}"))
+    group = TcpReadiness()
+    try:
+        group.add(client)
+        link = MavlinkLink(client)
+        assert poll_until(lambda: server.poll() == [] and len(server.peers()) == 1, 5.0)
+        enc = MavlinkEncoder(3, 1)
+        frames = [enc.encode(m) for m in _MESSAGES[:5]]
+        server.send(b"".join(frames))
+        assert poll_until(lambda: link.prefetch() or link.counters.frames_in == 5, 5.0)
+        link.admit_frames = 2
+        before = client.reads
+        assert [f.raw for _, f in link.poll()] == frames[:2]
+        assert link.poll() == []  # the cap holds the rest
+        link.admit_frames = 5
+        assert [f.raw for _, f in link.poll()] == frames[2:]
+        assert client.reads == before  # nothing came: the socket was not read
+        link.admit_frames = None
+        server.send(frames[0])
+        assert select.select(client.wait_fds(), [], [], 5.0)[0]
+        assert [f.raw for _, f in link.poll()] == frames[:1] and client.reads == before + 1
+    finally:
+        group.close()
+        for t in (server, client):
+            t.close()
