@@ -8,12 +8,13 @@ each tick the coordinator waits until the boats hold every command frame the pla
 reported sending, steps the boats, then announces `go` with the sim time and what the boats
 side has sent so far - MAVLink frames per boat link, data-plane samples per stream and source
 (plus what the planners reported publishing) - and the boats' true positions (the range of
-emulated links). Each planner waits until its links and subscriptions hold all of that,
-steps, and acknowledges with what it sent and its lookahead: the earliest sim time at which
-it may next send anything others wait for (its next planner iteration, setpoint refresh,
-heartbeat, and, if another planner process hears them, state or track share;
-`PlannerSide.quiet_until_us`). Until then it sends none of that, so the coordinator steps
-the boats on without waiting, and the planner acknowledges again only
+emulated links); a `go` gives only the counts that changed since the one before, which the
+planners add up (most ticks only a few boats send). Each planner waits until its links and
+subscriptions hold all of that, steps, and acknowledges with what it sent and its lookahead:
+the earliest sim time at which it may next send anything others wait for (its next planner
+iteration, setpoint refresh, heartbeat, and, if another planner process hears them, state or
+track share; `PlannerSide.quiet_until_us`). Until then it sends none of that, so the
+coordinator steps the boats on without waiting, and the planner acknowledges again only
 when its lookahead is reached or a `go` says `sync`. The two sides then run side by side,
 the planners a few ticks behind, and a run is still the same run as in process: the same
 seed gives the same summary.json and timeseries.csv.
@@ -132,27 +133,48 @@ def _stream_source(key: str) -> tuple[str, int]:
     return stream, int(source)
 
 
-def _by_stream(published: dict[str, int]) -> dict[str, dict[int, int]]:
-    """A `go`'s `published` (samples put so far per `stream/source` key) by stream, then
-    source sysid."""
-    out: dict[str, dict[int, int]] = {}
-    for key, n in published.items():
-        stream, source = _stream_source(key)
-        out.setdefault(stream, {})[source] = n
-    return out
+class _Told:
+    """Counts (MAVLink frames per boat, samples per `stream/source`) as the `go`s tell them:
+    each carries only the counts that changed since the one before, so a tick with little
+    news is a short message; a planner adds them up in order (`_Heard`)."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, int] = {}
+
+    def changes(self, counts: dict[str, int]) -> dict[str, int]:
+        last = self._last
+        out = {key: n for key, n in counts.items() if last.get(key) != n}
+        last.update(out)
+        return out
 
 
-def _admit(transports, links, mine: list[int], subs, frames: dict[str, int],
+class _Heard:
+    """What the `go`s taken so far tell, added up: frames per boat (sysid as a string) and
+    samples published by stream, then source sysid."""
+
+    def __init__(self) -> None:
+        self.frames: dict[str, int] = {}
+        self.published: dict[str, dict[int, int]] = {}
+
+    def take(self, go: dict) -> None:
+        self.frames.update(go["frames"])
+        for key, n in go["published"].items():
+            stream, source = _stream_source(key)
+            self.published.setdefault(stream, {})[source] = n
+
+
+def _admit(transports, links, names: list[str], subs, frames: dict[str, int],
            published: dict[str, dict[int, int]]) -> None:
     """Cap what the planner takes in a tick at what the boats and the planners had sent by
-    it (`go`'s `frames`, and `published` by stream): later frames and samples wait. The
-    count caps the frames that enter an emulated inbound radio, or on a plain link (which
-    loses nothing) the frames handed to the planner (`MavlinkLink.admit_frames`)."""
-    for t, lk, s in zip(transports, links, mine):
+    it (the `go`s' `frames`, and `published` by stream, added up: `_Heard`): later frames
+    and samples wait. The count caps the frames that enter an emulated inbound radio, or on
+    a plain link (which loses nothing) the frames handed to the planner
+    (`MavlinkLink.admit_frames`)."""
+    for t, lk, name in zip(transports, links, names):
         if isinstance(t, EmulatedTransport) and t.inbound is not None:
-            t.admit_in = frames[str(s)]
+            t.admit_in = frames[name]
         else:
-            lk.link.admit_frames = frames[str(s)]
+            lk.link.admit_frames = frames[name]
     for sub in subs:
         sub.admit_until(published.get(sub.stream, {}))
 
@@ -331,6 +353,8 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     (a `go` can only repeat what an acknowledgement said). Unless other planner processes
     hear them (`heard_elsewhere`), its samples then bind no lookahead: only its MAVLink does."""
     promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)], heard_elsewhere)
+    heard = _Heard()
+    names = [str(s) for s in mine]  # the boats' keys in the clock's messages
     own_sources = [(*_stream_source(key), pub) for key, pub in pubs.items()]
     tcp = TcpReadiness()  # which bare TCP links have input, in one system call per look
     try:
@@ -343,7 +367,8 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             if clock.stopped:
                 break
             go = clock.pending.pop(0)
-            frames, published = go["frames"], _by_stream(go["published"])
+            heard.take(go)
+            frames, published = heard.frames, heard.published
             for stream, source, pub in own_sources:  # all it sent by the last tick
                 published.setdefault(stream, {})[source] = pub.sent
             now["us"] = go["now_us"]  # what arrives now enters its link at this tick, as in process
@@ -352,9 +377,9 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
 
             # what each link and subscription must have brought, fixed for the tick (not
             # recounted at every poll of the wait)
-            due = [(lk, frames[str(s)]) for lk, s in zip(links, mine)]
+            due = [(lk, frames[name]) for lk, name in zip(links, names)]
             expected = list(zip(subs, _expected(subs, published)))
-            _admit(transports, links, mine, subs, frames, published)
+            _admit(transports, links, names, subs, frames, published)
 
             def ready(due=due, expected=expected):
                 with_work = tcp.due() if tcp.members else ()
@@ -371,7 +396,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             if clock.stopped:
                 break
             side.step(go["now_us"])
-            frames_sent = {str(s): _frames_sent(lk, t) for lk, t, s in zip(links, transports, mine)}
+            frames_sent = {name: _frames_sent(lk, t) for lk, t, name in zip(links, transports, names)}
             published_sent = {k: p.sent for k, p in pubs.items()}
             sent = [frames_sent, [lk.link.counters.frames_out for lk in links]]  # what the promise covers
             if heard_elsewhere:
@@ -549,6 +574,9 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                            {s: spec.radius_m for s, spec in boats.specs.items()})
         awaited = -1  # the acknowledgements whose command frames every link was seen to hold
         published_by_planners: dict[str, int] = {}
+        detection_keys = [(f"detections/{s}", p) for s, p in boats.publisher.detection_pubs.items()]
+        boat_keys = [str(s) for s in boats.sysids]
+        told_frames, told_published = _Told(), _Told()
         while host.now_us < end_us:
             supervisor.check()
             if awaited != acks:  # links only gain frames: with no new report, they still hold them
@@ -559,15 +587,16 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             if observer is not None and len(boats.recorder.rows) > told:
                 told = len(boats.recorder.rows)
                 observer.iteration(record)
-            published = {f"detections/{s}": p.sent for s, p in boats.publisher.detection_pubs.items()}
+            published = {key: p.sent for key, p in detection_keys}
             published["truth/0"] = boats.publisher.truth_pub.sent
             published.update(published_by_planners)
             settled = lookahead and boats.settled()
             sync = not (settled and was_settled) or host.now_us >= end_us  # the last tick: every report
             was_settled = settled
             syncs += sync
-            go = {"k": k, "now_us": host.now_us, "published": published, "sync": sync,
-                  "frames": {str(s): host.own_link(i).counters.frames_out for i, s in enumerate(boats.sysids)}}
+            frames = {key: host.own_link(i).counters.frames_out for i, key in enumerate(boat_keys)}
+            go = {"k": k, "now_us": host.now_us, "published": told_published.changes(published), "sync": sync,
+                  "frames": told_frames.changes(frames)}
             if ranged:  # range models in the planner processes need where the boats are
                 go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
             go_pub.put(json.dumps(go).encode())
