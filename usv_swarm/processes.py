@@ -64,6 +64,7 @@ from pathlib import Path
 import yaml
 
 from autopilot_sim.sitl_host import sysid_of
+from autopilot_sim.warm import warm as warm_fleet
 from bridge.clock import Stopwatch, WallClock, poll_until
 from bridge.config import from_dict, to_dict
 from bridge.dataplane import DataPlaneFactory
@@ -537,6 +538,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
     ack_sub = clock.subscribe(f"{ack_key}/*", woken=True)  # an acknowledgement wakes the waiting coordinator
     go_pub = clock.publisher(go_key, CLOCK_QOS)
     supervisor = Supervisor(should_stop)
+    warm_fleet()  # its kernels load while the fork server imports (starting a planner waits for it)
     for n, own in enumerate(groups):
         parent, child = ctx.Pipe()
         joined = dataclasses.replace(zcfg, dataplane=factory.client_config)  # the router's credentials too
