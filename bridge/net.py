@@ -213,7 +213,13 @@ class _TcpBase:
             self._write(peer, conn, data)  # type: ignore[arg-type]
 
     def _ready(self) -> set[int]:
-        """The keys of the sockets the kernel holds input (or a hang-up) for now."""
+        """The keys of the sockets the kernel holds input (or a hang-up) for: as the readiness
+        group's latest look found them, if it found any and no poll has taken them since
+        (a poll right after the group's look need not look again), else as the kernel says now."""
+        if self._group is not None:
+            seen = self._group.take_ready(self)
+            if seen is not None:
+                return seen
         return {key.data for key, _ in self._selector.select(0)}
 
     def _read_all(self, ready: set[int]) -> list[tuple[PeerId, bytes]]:
@@ -282,6 +288,8 @@ class TcpReadiness:
         self.members: set[_TcpBase] = set()
         self._seen: set[_TcpBase] | None = None  # `due()` at the latest look (None: none yet)
         self._asked: set[_TcpBase] = set()  # the members that asked `idle_for` since it
+        #: Per member, the keys of its sockets the latest look found ready, until a poll takes them.
+        self._ready: dict[_TcpBase, set[int]] = {}
 
     def add(self, transport: _TcpBase) -> None:
         if transport._group is not None:
@@ -292,7 +300,8 @@ class TcpReadiness:
         self.members.add(transport)
 
     def watch(self, sock: socket.socket, transport: _TcpBase) -> None:
-        self._selector.register(sock, selectors.EVENT_READ, transport)
+        """Watch `sock`, one of `transport`'s (registered with its own selector first)."""
+        self._selector.register(sock, selectors.EVENT_READ, (transport, transport._selector.get_key(sock).data))
 
     def unwatch(self, sock: socket.socket) -> None:
         self._selector.unregister(sock)
@@ -301,17 +310,28 @@ class TcpReadiness:
         """A closed transport leaves the group (its sockets already have)."""
         self.members.discard(transport)
         self._asked.discard(transport)
+        self._ready.pop(transport, None)
         if self._seen is not None:
             self._seen.discard(transport)
         transport._group = None
 
     def due(self) -> set[_TcpBase]:
         """The members a poll now would find work for."""
-        out = {key.data for key, _ in self._selector.select(0)}
+        ready: dict[_TcpBase, set[int]] = {}
+        for key, _ in self._selector.select(0):
+            transport, sock_key = key.data
+            ready.setdefault(transport, set()).add(sock_key)
+        self._ready = ready
+        out = set(ready)
         for t in self.members:
             if t.owes_poll():
                 out.add(t)
         return out
+
+    def take_ready(self, transport: _TcpBase) -> set[int] | None:
+        """The keys of `transport`'s sockets that the latest look found ready, for the first
+        poll after it (None: the look found none, or a poll took them)."""
+        return self._ready.pop(transport, None)
 
     def idle_for(self, transport: _TcpBase) -> bool:
         """Whether `transport` had no work at the group's latest look. A look serves one
@@ -330,7 +350,7 @@ class TcpReadiness:
         for t in self.members:
             t._group = None
         self.members.clear()
-        self._seen, self._asked = None, set()
+        self._seen, self._asked, self._ready = None, set(), {}
         self._selector.close()
 
 

@@ -291,6 +291,30 @@ def test_a_grouped_tcp_transport_is_idle_by_its_groups_latest_look_one_round_of_
     group.close()
 
 
+def test_the_first_poll_after_a_look_reads_the_sockets_it_found_ready_and_later_polls_ask_the_kernel():
+    """A link read right after its group's look (a tick's reads, a lock-step wait) need
+    not ask the kernel again: it reads the connections the look found ready; input that
+    came after the look is read at the next poll, which asks the kernel itself."""
+    group = TcpReadiness()
+    server = TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0"))
+    group.add(server)
+    first = socket.create_connection(("127.0.0.1", server.local_address[1]))
+    _accepted(server)
+    second = socket.create_connection(("127.0.0.1", server.local_address[1]))
+    _accepted(server)
+    first.sendall(b"early")
+    _input_on(server)
+    assert group.due() == {server}  # the look: the first connection ready
+    second.sendall(b"late")
+    got = server.poll()  # the look's connection only
+    assert [d for _, d in got] == [b"early"]
+    assert _collect(server, 4) == b"late"  # no look since: each poll asks the kernel
+    for c in (first, second):
+        c.close()
+    server.close()
+    group.close()
+
+
 def test_a_backlog_that_builds_after_a_look_makes_the_transport_not_idle_at_once():
     """A round's look can be older than a send: a member that owes a flush is not idle,
     whatever the look said, so its poll flushes the backlog in time."""
