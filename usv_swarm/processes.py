@@ -383,10 +383,14 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             _admit(transports, links, names, subs, frames, published)
 
             def ready(due=due, expected=expected):
-                with_work = tcp.due() if tcp.members else ()
-                for link, t, g in zip(links, transports, grouped):
-                    if not g or t in with_work:  # a bare TCP link with nothing is not read
-                        link.link.prefetch()
+                # a bare TCP link is read only while it lacks frames (and has input): one
+                # that holds the tick's frames already, read ahead at an earlier tick (the
+                # planner steps behind the boats), hands them out as staged at its poll
+                short = [g and _frames_in(lk.link) < n for (lk, n), g in zip(due, grouped)]
+                with_work = tcp.due() if any(short) else ()
+                for (lk, _), t, g, lacks in zip(due, transports, grouped, short):
+                    if not g or (lacks and t in with_work):
+                        lk.link.prefetch()
                 for sub in subs:
                     sub.prefetch()
                 return (all(_frames_in(lk.link) >= n for lk, n in due)
