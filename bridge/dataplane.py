@@ -203,6 +203,11 @@ class StreamSubscription:
         #: `unheard` (fault injection, `usv_swarm.faults`).
         self.deaf = False
 
+    @property
+    def emulated(self) -> bool:
+        """Whether what arrives goes through emulated links, entering them when it is read."""
+        return self._links is not None
+
     def prefetch(self) -> None:
         """Decode what has arrived and keep it for the next `poll` (`received_from` counts
         it at once, for lock-step waits)."""

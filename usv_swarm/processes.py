@@ -391,8 +391,9 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
                 for (lk, _), t, g, lacks in zip(due, transports, grouped, short):
                     if not g or (lacks and t in with_work):
                         lk.link.prefetch()
-                for sub in subs:
-                    sub.prefetch()
+                for sub, n in expected:  # the same for a subscription without links
+                    if sub.emulated or _received(sub) < n:
+                        sub.prefetch()
                 return (all(_frames_in(lk.link) >= n for lk, n in due)
                         and all(_received(sub) >= n for sub, n in expected))
 
