@@ -184,10 +184,10 @@ class StreamEngine:
         to end), signed ones (and messages with no batched layout) each through its
         encoder."""
         seq = tick.seq(pos)
-        if tick.blocks and columns is not None and not tick.signed[pos].any():
+        if columns is not None and not tick.signed[pos].any():  # no port signs: one batch for all
             block = FrameBlock.encode(msgid, columns, seq, tick.sysid[pos], tick.compid[pos])
             tick.sent[pos] += 1
-            return block
+            return block if tick.blocks else block.frames()
         frames: list[bytes | None] = [None] * len(pos)
         if columns is not None:
             plain = np.flatnonzero(~tick.signed[pos])
