@@ -164,14 +164,14 @@ class _Heard:
             self.published.setdefault(stream, {})[source] = n
 
 
-def _admit(transports, links, names: list[str], subs, frames: dict[str, int],
-           published: dict[str, dict[int, int]]) -> None:
+def _admit(rows, subs, frames: dict[str, int], published: dict[str, dict[int, int]]) -> None:
     """Cap what the planner takes in a tick at what the boats and the planners had sent by
     it (the `go`s' `frames`, and `published` by stream, added up: `_Heard`): later frames
     and samples wait. The count caps the frames that enter an emulated inbound radio, or on
     a plain link (which loses nothing) the frames handed to the planner
-    (`MavlinkLink.admit_frames`)."""
-    for t, lk, name in zip(transports, links, names):
+    (`MavlinkLink.admit_frames`): of the links of `rows` ((link, transport, grouped, name)
+    each; a cap holds until the count changes), and of every subscription."""
+    for lk, t, _, name in rows:
         if isinstance(t, EmulatedTransport) and t.inbound is not None:
             t.admit_in = frames[name]
         else:
@@ -356,6 +356,7 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
     promise = LookaheadPromise(side, [t for t in transports if isinstance(t, EmulatedTransport)], heard_elsewhere)
     heard = _Heard()
     names = [str(s) for s in mine]  # the boats' keys in the clock's messages
+    position = {name: k for k, name in enumerate(names)}
     own_sources = [(*_stream_source(key), pub) for key, pub in pubs.items()]
     tcp = TcpReadiness()  # which bare TCP links have input, in one system call per look
     try:
@@ -363,6 +364,8 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
         for t, g in zip(transports, grouped):
             if g:
                 tcp.add(t)
+        rows = list(zip(links, transports, grouped, names))
+        emulated = {k for k, g in enumerate(grouped) if not g}  # read at every wait
         while True:
             _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S, clock.sub.wait)
             if clock.stopped:
@@ -377,24 +380,26 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
                 positions.record(go["now_us"], *zip(*[(s, (n, e)) for s, n, e in go["positions"]]))
 
             # what each link and subscription must have brought, fixed for the tick (not
-            # recounted at every poll of the wait)
-            due = [(lk, frames[name]) for lk, name in zip(links, names)]
+            # recounted at every poll of the wait): a link whose count this `go` left as it
+            # was held its frames at the last wait already (counts only grow)
+            changed = [rows[k] for k in sorted(emulated.union(position[n] for n in go["frames"] if n in position))]
+            due = [(lk, t, g, frames[name]) for lk, t, g, name in changed]
             expected = list(zip(subs, _expected(subs, published)))
-            _admit(transports, links, names, subs, frames, published)
+            _admit(changed, subs, frames, published)
 
             def ready(due=due, expected=expected):
                 # a bare TCP link is read only while it lacks frames (and has input): one
                 # that holds the tick's frames already, read ahead at an earlier tick (the
                 # planner steps behind the boats), hands them out as staged at its poll
-                short = [g and _frames_in(lk.link) < n for (lk, n), g in zip(due, grouped)]
+                short = [g and _frames_in(lk.link) < n for lk, _, g, n in due]
                 with_work = tcp.due() if any(short) else ()
-                for (lk, _), t, g, lacks in zip(due, transports, grouped, short):
+                for (lk, t, g, _), lacks in zip(due, short):
                     if not g or (lacks and t in with_work):
                         lk.link.prefetch()
                 for sub, n in expected:  # the same for a subscription without links
                     if sub.emulated or _received(sub) < n:
                         sub.prefetch()
-                return (all(_frames_in(lk.link) >= n for lk, n in due)
+                return (all(_frames_in(lk.link) >= n for lk, _, _, n in due)
                         and all(_received(sub) >= n for sub, n in expected))
 
             # a stop while waiting (another participant was lost): report what we have
@@ -402,14 +407,15 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             if clock.stopped:
                 break
             side.step(go["now_us"])
-            frames_sent = {name: _frames_sent(lk, t) for lk, t, name in zip(links, transports, names)}
-            published_sent = {k: p.sent for k, p in pubs.items()}
-            sent = [frames_sent, [lk.link.counters.frames_out for lk in links]]  # what the promise covers
-            if heard_elsewhere:
-                sent.append(published_sent)
+            # what the promise covers, as sums: every count only grows, so the sums hold
+            # exactly when no count moved
+            sent = (sum(_frames_sent(lk, t) for lk, t in zip(links, transports)),
+                    sum(lk.link.counters.frames_out for lk in links),
+                    sum(p.sent for p in pubs.values()) if heard_elsewhere else 0)
             if promise.kept(go["now_us"], go["sync"], sent):
                 continue
-            ack.put(json.dumps({"k": go["k"], "frames": frames_sent, "published": published_sent,
+            ack.put(json.dumps({"k": go["k"], "frames": {name: _frames_sent(lk, t) for lk, t, _, name in rows},
+                                "published": {k: p.sent for k, p in pubs.items()},
                                 "quiet_until_us": promise.until_us}).encode())
     finally:
         tcp.close()
