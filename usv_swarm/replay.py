@@ -56,11 +56,15 @@ def ellipse_axes(p_nn: np.ndarray, p_ne: np.ndarray, p_ee: np.ndarray,
     plot with x east and y north. With C = [[p_ee, p_ne], [p_ne, p_nn]] in (x, y), the
     eigenvalues are l+- = (p_ee + p_nn)/2 +- sqrt(((p_ee - p_nn)/2)^2 + p_ne^2); the width
     2 sigma sqrt(l+) lies along the major axis at angle 0.5 atan2(2 p_ne, p_ee - p_nn) from
-    east (counter-clockwise), the height 2 sigma sqrt(l-) across it."""
+    east (counter-clockwise), the height 2 sigma sqrt(l-) across it. l- is taken as
+    det(C) / l+: for a thin ellipse mid - half cancels (at a condition number of 4e10 it put
+    the edge 1e-5 off its 2 sigma)."""
     mid = (p_ee + p_nn) / 2.0
     half = np.hypot((p_ee - p_nn) / 2.0, p_ne)
-    width = 2.0 * sigma * np.sqrt(np.maximum(mid + half, 0.0))
-    height = 2.0 * sigma * np.sqrt(np.maximum(mid - half, 0.0))
+    major = mid + half
+    minor = np.divide(p_ee * p_nn - p_ne * p_ne, major, out=np.zeros(np.shape(major)), where=major > 0)
+    width = 2.0 * sigma * np.sqrt(np.maximum(major, 0.0))
+    height = 2.0 * sigma * np.sqrt(np.clip(minor, 0.0, np.maximum(major, 0.0)))  # a circle's may round above
     return width, height, 0.5 * np.arctan2(2.0 * p_ne, p_ee - p_nn)
 
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
@@ -21,6 +21,7 @@ finite = st.floats(-50, 50, allow_nan=False)
 
 @settings(deadline=None)  # a shared, loaded machine: timing is not what these test
 @given(finite, finite, finite, st.floats(0.1, 20), st.floats(0, 2 * math.pi))
+@example(0.0, 46.0, 0.0, 0.1, 1.0)  # a thin ellipse (condition number 4e10), once 1e-5 off
 def test_an_ellipse_edge_is_two_sigma_away_and_its_width_is_the_major_axis(a, b, c, floor, theta):
     L = np.array([[abs(a) + floor, 0.0], [b, abs(c) + floor]])
     cov_ne = L @ L.T  # any symmetric positive-definite north-east covariance
