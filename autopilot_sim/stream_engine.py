@@ -180,17 +180,18 @@ class StreamEngine:
     def _encode(msgid: int, pos: np.ndarray, tick: _TickSeq, columns: dict | None,
                 messages: list | None) -> FrameBlock | list[bytes]:
         """Frames of one message for the due ports at `pos`, each with its next sequence
-        number: unsigned ports in one batch (a block, when all are and the tick is laid end
-        to end), signed ones (and messages with no batched layout) each through its
-        encoder."""
+        number: unsigned ports in one batch (all of them: a block when the tick is laid end to
+        end, else its frames), signed ones (and messages with no batched layout) each through
+        its encoder."""
         seq = tick.seq(pos)
-        if columns is not None and not tick.signed[pos].any():  # no port signs: one batch for all
+        signed = tick.signed[pos]
+        if columns is not None and not signed.any():
             block = FrameBlock.encode(msgid, columns, seq, tick.sysid[pos], tick.compid[pos])
             tick.sent[pos] += 1
             return block if tick.blocks else block.frames()
         frames: list[bytes | None] = [None] * len(pos)
         if columns is not None:
-            plain = np.flatnonzero(~tick.signed[pos])
+            plain = np.flatnonzero(~signed)
             if plain.size:
                 at = pos[plain]
                 batch_cols = {n: (v[plain] if isinstance(v, np.ndarray) and v.ndim else v) for n, v in columns.items()}

@@ -61,10 +61,10 @@ def ellipse_axes(p_nn: np.ndarray, p_ne: np.ndarray, p_ee: np.ndarray,
     the edge 1e-5 off its 2 sigma)."""
     mid = (p_ee + p_nn) / 2.0
     half = np.hypot((p_ee - p_nn) / 2.0, p_ne)
-    major = mid + half
+    major = np.maximum(mid + half, 0.0)
     minor = np.divide(p_ee * p_nn - p_ne * p_ne, major, out=np.zeros(np.shape(major)), where=major > 0)
-    width = 2.0 * sigma * np.sqrt(np.maximum(major, 0.0))
-    height = 2.0 * sigma * np.sqrt(np.clip(minor, 0.0, np.maximum(major, 0.0)))  # a circle's may round above
+    width = 2.0 * sigma * np.sqrt(major)
+    height = 2.0 * sigma * np.sqrt(np.clip(minor, 0.0, major))  # a circle's may round above
     return width, height, 0.5 * np.arctan2(2.0 * p_ne, p_ee - p_nn)
 
 
