@@ -254,6 +254,17 @@ class GcsLink:
         self.decode_errors = 0
         self._next_heartbeat_us = 0
         self._due_us = 0  # the earliest time `tick` may do anything (see `tick`)
+        #: An in-process transport nobody else watches tells when input arrives on it
+        #: (`on_input`): `step_links` then reads this link only after it did, or when
+        #: something of it is due. Any other transport is read at every step.
+        transport = link.transport
+        self._told = getattr(transport, "on_input", False) is None
+        self._input = True  # input may be waiting (what a link that is not told always is)
+        if self._told:
+            transport.on_input = self._heard
+
+    def _heard(self) -> None:
+        self._input = True
 
     def send(self, msg) -> None:
         self.link.send(self.encoder.encode(msg))
@@ -352,8 +363,16 @@ def step_links(links: list[GcsLink], now_us: int, table_min_chunks: int = TABLE_
     they all received this tick read first (`read_links`: many links split in one frame
     table): the position reports (most of the traffic) of every link decoded in one batch
     and placed in the fleet frame in one call per plane, then each link's frames handled in
-    arrival order, its heartbeat and its vehicles stepped."""
+    arrival order, its heartbeat and its vehicles stepped. A link with nothing to read and
+    nothing due (told of input by its transport, `GcsLink._told`) is left out: stepping it
+    would read nothing and tick nothing."""
+    links = [link for link in links if link._input or now_us >= link._due_us]
+    if not links:
+        return
     reads = read_links([link.link for link in links], table_min_chunks)  # many links: one frame table
+    for link in links:  # what came is read (a link holding frames back past its cap stays to be read)
+        if link._told and link.link.admit_frames is None:
+            link._input = False
     received = [[f for _peer, f in reads.frames(k) if f.msgid in HANDLED] for k in range(len(links))]
     positions = [(k, f) for k, frames in enumerate(received) for f in frames if f.msgid == GLOBAL_POSITION_INT]
     reports: list = []

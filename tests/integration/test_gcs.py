@@ -343,3 +343,52 @@ def test_links_tick_only_what_is_due_and_send_what_stepping_everything_sends(mon
     steps_due = sum(1 for g in stepped if g in due_driven[1])
     steps_every = sum(1 for g in stepped if g in every[1])
     assert 0 < steps_due < steps_every / 4  # refreshes every 0.27 s, retries every 0.9 s: not every tick
+
+
+class Polls(MavlinkLink):
+    """A link that counts its polls (what `step_links` reads of it)."""
+
+    def __init__(self, transport) -> None:
+        super().__init__(transport)
+        self.polls = 0
+
+    def poll(self):
+        self.polls += 1
+        return super().poll()
+
+
+def test_a_link_told_of_its_input_is_read_only_when_input_came_or_it_is_due():
+    """An in-process transport tells when input arrives (`on_input`): `step_links` reads a
+    link over one only on the ticks where something came or something of it is due, and
+    leaves nothing unread. The boats end exactly as with links read at every tick (behind a
+    `Tap`, which tells nothing), velocity commands and a planner restart included."""
+    ticks = 1500
+
+    def run(told: bool):
+        host = SitlHost(FleetConfig(count=3), 1, LockstepClock(), base_port=None)
+        ends, gcs = [], []
+        for i in range(3):
+            boat_end, gcs_end = InProcessTransport.pair()
+            host.attach(i, boat_end, SERIAL0)
+            ends.append(gcs_end)
+            gcs.append(GcsLink(Polls(gcs_end if told else Tap(gcs_end)), host.plane))
+        for k in range(ticks):
+            host.step()
+            now = host.now_us
+            if k == 900:
+                gcs[1].restart()
+            if k % 173 == 50:
+                for i, g in enumerate(gcs):
+                    for v in g.vehicles.values():
+                        v.command_velocity(0.5 + 0.1 * i, 0.01 * k, now)
+            step_links(gcs, now)
+            assert all(end.idle() for end in ends)  # what came this tick was read this tick
+        d = host.fleet.dyn
+        return np.stack([d.north_m, d.east_m, d.yaw_rad]), [g.link.polls for g in gcs], gcs
+
+    told_state, told_polls, told_gcs = run(True)
+    every_state, every_polls, _ = run(False)
+    np.testing.assert_array_equal(told_state, every_state)
+    assert all(v.ready for g in told_gcs for v in g.vehicles.values()) and all(len(g.vehicles) == 1 for g in told_gcs)
+    assert every_polls == [ticks] * 3
+    assert all(0 < n < ticks / 3 for n in told_polls)  # telemetry at 10 Hz, setpoints refreshed: not every tick
