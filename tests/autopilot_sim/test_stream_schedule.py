@@ -31,15 +31,17 @@ event = st.one_of(
 
 class Rig:
     """Three boats, the third signing its frames if `signed`; the first on two links
-    (channels 0 and 1): four ports. Its telemetry is laid end to end in one buffer at every
-    tick where none of the due ports signs (the threshold in ports lowered to one); with a
-    signing port due, a tick goes frame by frame."""
+    (channels 0 and 1): four ports. With `laid`, its telemetry is laid end to end in one
+    buffer at every tick where none of the due ports signs (the threshold in ports lowered to
+    one); otherwise, and with a signing port due, each port's frames are joined into its
+    chunk one by one."""
 
-    def __init__(self, signed: bool) -> None:
+    def __init__(self, signed: bool, laid: bool) -> None:
         self.signed = signed
         boats = (BoatConfig(), BoatConfig(), BoatConfig(signing_key_hex="42" * 32 if signed else ""))
         self.host = SitlHost(FleetConfig(boats=boats), seed=3, clock=LockstepClock(), base_port=None)
-        self.host.streams.laid_end_to_end_min_ports = 1
+        if laid:
+            self.host.streams.laid_end_to_end_min_ports = 1
         self.clients = []
         for index, channel in ((0, 0), (1, 0), (2, 0), (0, 1)):
             boat_end, client_end = InProcessTransport.pair()
@@ -86,9 +88,9 @@ def expected_sends(engine, now_us: int) -> tuple[list[list[int]], dict]:
 
 
 @settings(max_examples=12, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 149), event), max_size=25), st.booleans())
-def test_the_fleet_schedule_sends_what_the_per_port_rule_sends(events, signed):
-    rig = Rig(signed)
+@given(st.lists(st.tuples(st.integers(0, 149), event), max_size=25), st.booleans(), st.booleans())
+def test_the_fleet_schedule_sends_what_the_per_port_rule_sends(events, signed, laid):
+    rig = Rig(signed, laid)
     host, engine = rig.host, rig.host.streams
     checks = []
     real_send_due = engine.send_due
