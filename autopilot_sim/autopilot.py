@@ -398,7 +398,7 @@ class RoverAutopilot:
                 self.mission.current_seq = 1
             self._auto_done = False
             self._auto_start_item()
-        self.broadcast(telemetry.heartbeat(self))
+        self.broadcast(self.message(M.MAVLINK_MSG_ID_HEARTBEAT))
         return True
 
     def arm(self, force: bool) -> tuple[bool, str]:
@@ -572,7 +572,7 @@ class RoverAutopilot:
             self.send_text(M.MAV_SEVERITY_INFO, f"Reached waypoint #{seq} dist {int(round(dist))}m")
             self.mission.current_seq += 1
             self._auto_start_item()
-            self.broadcast(telemetry.mission_current(self, now_us))
+            self.broadcast(self.message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
         self._step_servo_repeat()
         self.gcs_failsafe.check(now_us)
         self.ekf_failsafe.check(now_us)

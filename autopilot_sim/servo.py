@@ -32,20 +32,26 @@ class ServoFunction(IntEnum):
     THROTTLE_RIGHT = 74
 
 
+#: Each output's number and parameter names (FUNCTION, REVERSED, MIN, TRIM, MAX), spelled once.
+_OUTPUT_PARAMS = tuple((n, *(f"SERVO{n}_{p}" for p in ("FUNCTION", "REVERSED", "MIN", "TRIM", "MAX")))
+                       for n in range(1, SERVO_OUTPUTS + 1))
+
+
 def pwm_outputs(params, actuators: dict[int, float], set_pwm: dict[int, int] | None = None) -> list[int]:
     """PWM (us) of outputs 1..16 from `actuators` (function -> value in [-1, 1]), and from
     `set_pwm` (output -> PWM, DO_SET_SERVO's) for outputs whose function leaves them free."""
     out = []
-    for n in range(1, SERVO_OUTPUTS + 1):
-        function = int(params.get(f"SERVO{n}_FUNCTION"))
+    get = params.get
+    for n, function_p, reversed_p, min_p, trim_p, max_p in _OUTPUT_PARAMS:
+        function = int(get(function_p))
         value = actuators.get(function)
         if value is None:
             out.append(set_pwm.get(n, 0) if set_pwm and function in SETTABLE_FUNCTIONS else 0)
             continue
         v = max(-1.0, min(1.0, float(value)))
-        if params.get(f"SERVO{n}_REVERSED"):
+        if get(reversed_p):
             v = -v
-        lo, trim, hi = params.get(f"SERVO{n}_MIN"), params.get(f"SERVO{n}_TRIM"), params.get(f"SERVO{n}_MAX")
+        lo, trim, hi = get(min_p), get(trim_p), get(max_p)
         out.append(int(round(trim + v * ((hi - trim) if v >= 0 else (trim - lo)))))
     return out
 

@@ -129,7 +129,8 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABIL
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_FTP)
 
 
-def heartbeat(b: RoverAutopilot):
+def _heartbeat_fields(b: RoverAutopilot) -> tuple[int, int, int, int]:
+    """HEARTBEAT's (type, base_mode, custom_mode, system_status) of one boat."""
     mode = b.mode
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if mode in MANUAL_INPUT_MODES:
@@ -145,7 +146,7 @@ def heartbeat(b: RoverAutopilot):
     else:
         status = M.MAV_STATE_ACTIVE
     mav_type = M.MAV_TYPE_SURFACE_BOAT if b.params.get("FRAME_CLASS") == 2 else M.MAV_TYPE_GROUND_ROVER
-    return M.MAVLink_heartbeat_message(mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(mode), status, 3)
+    return mav_type, base, int(mode), status
 
 
 def _heading_cdeg(yaw_rad: float) -> int:
@@ -322,24 +323,6 @@ def servo_output_raw(b: RoverAutopilot, now_us: int):
     return M.MAVLink_servo_output_raw_message(now_us & 0xFFFFFFFF, 0, *pwm)
 
 
-def rc_channels(b: RoverAutopilot, now_us: int):
-    """`send_rc_channels` with no RC receiver: no valid channels, every input 0, RSSI 255
-    (unknown). Boats are driven over MAVLink only."""
-    return M.MAVLink_rc_channels_message(now_us // 1000, 0, *([0] * 18), 255)
-
-
-def mission_current(b: RoverAutopilot, now_us: int):
-    """`send_mission_current`: current item, total items excluding home, mission state, and
-    mission_mode 1 while the mode flies the mission (AUTO)."""
-    total = max(len(b.mission.items) - 1, 0)
-    return M.MAVLink_mission_current_message(b.mission.current_seq, total, b.mission.state(b.mode),
-                                             int(b.mode == RoverMode.AUTO))
-
-
-def system_time(b: RoverAutopilot, now_us: int):
-    return M.MAVLink_system_time_message(int(b.epoch_unix_s * 1e6) + now_us, now_us // 1000)
-
-
 def home_position(b: RoverAutopilot, now_us: int):
     """Home (lat, lon, alt AMSL) and its offset from the EKF origin (x, y, z NED, m)."""
     lat, lon = b.plane.ned_to_latlon_e7(b.home_n_m, b.home_e_m)
@@ -433,12 +416,46 @@ def vfr_hud_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
             "throttle": np.rint(np.abs(f.dyn.throttle[i]) * 100), "alt": b0.plane.origin_alt_m, "climb": 0.0}
 
 
+def heartbeat_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
+    kind, base, mode, status = (np.array(c, dtype=np.int64) for c in zip(*[_heartbeat_fields(b) for b in boats]))
+    return {"type": kind, "autopilot": M.MAV_AUTOPILOT_ARDUPILOTMEGA, "base_mode": base, "custom_mode": mode,
+            "system_status": status, "mavlink_version": 3}
+
+
+def mission_current_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
+    """`send_mission_current`: current item, total items excluding home, mission state, and
+    mission_mode 1 while the mode flies the mission (AUTO)."""
+    n = len(boats)
+    return {"seq": np.fromiter((b.mission.current_seq for b in boats), dtype=np.int64, count=n),
+            "total": np.fromiter((max(len(b.mission.items) - 1, 0) for b in boats), dtype=np.int64, count=n),
+            "mission_state": np.fromiter((b.mission.state(b.mode) for b in boats), dtype=np.int64, count=n),
+            "mission_mode": np.fromiter((b.mode == RoverMode.AUTO for b in boats), dtype=np.int64, count=n)}
+
+
+def system_time_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
+    epoch_us = np.fromiter((int(b.epoch_unix_s * 1e6) for b in boats), dtype=np.int64, count=len(boats))
+    return {"time_unix_usec": epoch_us + now_us, "time_boot_ms": now_us // 1000}
+
+
+#: RC_CHANNELS as `send_rc_channels` fills it with no RC receiver: no valid channels, every
+#: input 0, RSSI 255 (unknown). Boats are driven over MAVLink only.
+_NO_RC = {"chancount": 0, **{f"chan{k}_raw": 0 for k in range(1, 19)}, "rssi": 255}
+
+
+def rc_channels_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
+    return {"time_boot_ms": now_us // 1000, **_NO_RC}
+
+
 #: Streamed messages built for many boats at once (each also serves a single request).
 ROW_BUILDERS = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int_rows,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned_rows,
     M.MAVLINK_MSG_ID_ATTITUDE: attitude_rows,
     M.MAVLINK_MSG_ID_VFR_HUD: vfr_hud_rows,
+    M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat_rows,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current_rows,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time_rows,
+    M.MAVLINK_MSG_ID_RC_CHANNELS: rc_channels_rows,
 }
 
 
@@ -461,20 +478,16 @@ def _one(msgid: int):
 BUILDERS = {
     M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     **{msgid: _one(msgid) for msgid in ROW_BUILDERS},
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
     M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_output_raw,
-    M.MAVLINK_MSG_ID_RC_CHANNELS: rc_channels,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
-    M.MAVLINK_MSG_ID_HEARTBEAT: lambda b, now_us: heartbeat(b),
 }

@@ -6,13 +6,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from autopilot_sim import telemetry
+from autopilot_sim.modes import RoverMode
 from autopilot_sim.params import ParamTable, build_specs
 from autopilot_sim.scenario import BoatConfig, EnvironmentConfig
 from autopilot_sim.servo import ServoFunction, pwm_outputs
+from bridge.mavlink_batch import FrameBlock
+from bridge.mavlink_codec import MavlinkEncoder
 from tests.autopilot_sim.conftest import Rig, make_host
 from tests.autopilot_sim.helpers import (
     POS_ONLY,
@@ -381,3 +386,34 @@ def test_battery_and_status_telemetry_are_deterministic():
             _close(rig)
     first = run()
     assert len(first) > 20 and first == run()
+
+
+def test_a_batch_gives_each_boat_the_frame_of_its_own_message():
+    """Every message built for many boats at once (`telemetry.ROW_BUILDERS`) gives each boat
+    of a mixed batch - HOLD, GUIDED and armed, a ground-rover frame, moving or not, its own
+    epoch - the frame its own message encodes to, and pymavlink reads the boat's values back."""
+    host = make_host(boats=(BoatConfig(), BoatConfig(params={"FRAME_CLASS": 1}), BoatConfig(east_m=30.0)))
+    host.run_for(2.0)
+    a, rover, b = host.boats
+    assert b.set_mode(RoverMode.GUIDED) and b.arm(force=True)[0]
+    b.guide_heading_and_speed(0.7, 1.5)
+    host.run_for(3.0)
+    now = host.now_us
+    parser = M.MAVLink(None)
+    for msgid, rows in telemetry.ROW_BUILDERS.items():
+        seq, sysid = [7, 200, 255], [boat.sysid for boat in host.boats]
+        batch = FrameBlock.encode(msgid, rows(host.boats, now), np.array(seq), np.array(sysid), 1).frames()
+        for boat, s, frame in zip(host.boats, seq, batch):
+            enc = MavlinkEncoder(boat.sysid, 1)
+            enc.seq = s
+            own = telemetry.message_of_row(msgid, rows([boat], now))
+            assert frame == enc.encode(own), (msgid, boat.sysid)
+            got = parser.parse_buffer(frame)[0]
+            assert got.get_msgId() == msgid and got.to_dict() == own.to_dict()
+    hb = [telemetry.message_of_row(M.MAVLINK_MSG_ID_HEARTBEAT, telemetry.heartbeat_rows([x], now)) for x in host.boats]
+    assert [h.type for h in hb] == [M.MAV_TYPE_SURFACE_BOAT, M.MAV_TYPE_GROUND_ROVER, M.MAV_TYPE_SURFACE_BOAT]
+    assert [h.custom_mode for h in hb] == [int(a.mode), int(rover.mode), int(RoverMode.GUIDED)]
+    assert [bool(h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) for h in hb] == [False, False, True]
+    st_ = telemetry.message_of_row(M.MAVLINK_MSG_ID_SYSTEM_TIME, telemetry.system_time_rows([b], now))
+    assert (st_.time_unix_usec, st_.time_boot_ms) == (int(b.epoch_unix_s * 1e6) + now, now // 1000)
+    host.close()
