@@ -153,7 +153,7 @@ def _heading_cdeg(yaw_rad: float) -> int:
     return int(round(math.degrees(yaw_rad) * 100.0)) % 36000
 
 
-def gps_raw_int(b: RoverAutopilot, now_us: int):
+def _gps_raw_int_fields(b: RoverAutopilot, now_us: int) -> tuple:
     """As SITL's u-blox reaches `AP_GPS::send_mavlink_gps_raw`: an RTK-fixed solution (the
     simulated PVT says carrier solution fixed) with 10 satellites once locked, 3 before;
     HDOP 1.21 and VDOP 2.00; horizontal and vertical accuracy the position noise (SIM_GPS_NOISE,
@@ -169,11 +169,10 @@ def gps_raw_int(b: RoverAutopilot, now_us: int):
     alt_mm = int(round(b.plane.origin_alt_m * 1000))
     acc_mm = int(round(b.params.get("SIM_GPS_NOISE") * 1000))
     vel_acc_mmps = int(round(math.hypot(b.gps_velocity_sigma_mps, b.gps_velocity_sigma_mps) * 1000))
-    return M.MAVLink_gps_raw_int_message(
-        now_us, M.GPS_FIX_TYPE_RTK_FIXED if ready else M.GPS_FIX_TYPE_NO_FIX,
-        int(round(float(lat))), int(round(float(lon))), alt_mm,
-        121, 200, int(round(math.hypot(vn, ve) * 100)), cog, 10 if ready else 3,
-        alt_mm, acc_mm, acc_mm, vel_acc_mmps, 0, 0)
+    return (now_us, M.GPS_FIX_TYPE_RTK_FIXED if ready else M.GPS_FIX_TYPE_NO_FIX,
+            int(round(float(lat))), int(round(float(lon))), alt_mm,
+            121, 200, int(round(math.hypot(vn, ve) * 100)), cog, 10 if ready else 3,
+            alt_mm, acc_mm, acc_mm, vel_acc_mmps, 0, 0)
 
 
 def sensor_bits(b: RoverAutopilot, now_us: int) -> tuple[int, int, int]:
@@ -206,7 +205,7 @@ def sensor_bits(b: RoverAutopilot, now_us: int) -> tuple[int, int, int]:
     return present, enabled, health
 
 
-def sys_status(b: RoverAutopilot, now_us: int):
+def _sys_status_fields(b: RoverAutopilot, now_us: int) -> tuple:
     present, enabled, health = sensor_bits(b, now_us)
     voltage_mv, current_ca, remaining = 0, -1, -1
     if b.params.get("BATT_MONITOR") != 0:
@@ -214,8 +213,7 @@ def sys_status(b: RoverAutopilot, now_us: int):
         voltage_mv = int(round(float(bat.voltage_v[i]) * 1000))
         current_ca = int(round(float(bat.current_a[i]) * 100))
         remaining = bat.remaining_pct(i)
-    return M.MAVLink_sys_status_message(present, enabled, health, 0, voltage_mv, current_ca,
-                                        remaining, 0, 0, 0, 0, 0, 0)
+    return (present, enabled, health, 0, voltage_mv, current_ca, remaining, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 def battery_status(b: RoverAutopilot, now_us: int):
@@ -233,19 +231,18 @@ def battery_status(b: RoverAutopilot, now_us: int):
         _CHARGE_STATE[b.battery_failsafe.monitor.level], [0, 0, 0, 0], 0, 0)
 
 
-def ekf_status_report(b: RoverAutopilot, now_us: int):
+def _ekf_status_report_fields(b: RoverAutopilot, now_us: int) -> tuple:
     """`NavEKF3_core::send_status_report`: flags, and the square roots of the innovation test
     ratios (1 = at the gate) for velocity and horizontal position, from the estimate's error
     against the EKF's nominal GPS noise; height and compass ratios are 0 (not modelled)."""
     f, i = b.fleet, b.index
     if not b.position_ready(now_us):
-        return M.MAVLink_ekf_status_report_message(_EKF_WAITING, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return (_EKF_WAITING, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     d = f.dyn
     pos_err = math.hypot(float(f.est_n_m[i] - d.north_m[i]), float(f.est_e_m[i] - d.east_m[i]))
     vel_err = math.hypot(float(f.est_vn_mps[i] - d.vn_mps[i]), float(f.est_ve_mps[i] - d.ve_mps[i]))
-    return M.MAVLink_ekf_status_report_message(
-        _EKF_READY, vel_err / (_GATE_SIGMAS * _EKF_VEL_NOISE_MPS),
-        pos_err / (_GATE_SIGMAS * _EKF_POS_NOISE_M), 0.0, 0.0, 0.0, 0.0)
+    return (_EKF_READY, vel_err / (_GATE_SIGMAS * _EKF_VEL_NOISE_MPS), pos_err / (_GATE_SIGMAS * _EKF_POS_NOISE_M),
+            0.0, 0.0, 0.0, 0.0)
 
 
 def nav_controller_output(b: RoverAutopilot, now_us: int):
@@ -316,11 +313,11 @@ def position_target_local_ned(b: RoverAutopilot, now_us: int):
     return None
 
 
-def servo_output_raw(b: RoverAutopilot, now_us: int):
+def _servo_output_raw_fields(b: RoverAutopilot, now_us: int) -> tuple:
     """Outputs 1..16 (port 0) from the boat model's actuators through SERVOn_* (`servo`),
     and the outputs DO_SET_SERVO set."""
     pwm = pwm_outputs(b.params, b.fleet.actuator_outputs(b.index), b.servo_pwm)
-    return M.MAVLink_servo_output_raw_message(now_us & 0xFFFFFFFF, 0, *pwm)
+    return (now_us & 0xFFFFFFFF, 0, *pwm)
 
 
 def home_position(b: RoverAutopilot, now_us: int):
@@ -446,6 +443,18 @@ def rc_channels_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
     return {"time_boot_ms": now_us // 1000, **_NO_RC}
 
 
+def _per_boat(msgid: int, fields):
+    """A row builder from `fields(boat, now_us)`, one boat's field values in the message's
+    field order: for messages whose values take per-boat Python (branches, parameters,
+    `math` on floats, which numpy's array functions need not round alike), still encoded
+    for all boats at once, without a pymavlink object per boat."""
+    names = MESSAGE_CLASSES[msgid].fieldnames
+
+    def rows(boats: list[RoverAutopilot], now_us: int) -> dict:
+        return {name: np.array(column) for name, column in zip(names, zip(*[fields(b, now_us) for b in boats]))}
+    return rows
+
+
 #: Streamed messages built for many boats at once (each also serves a single request).
 ROW_BUILDERS = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int_rows,
@@ -456,6 +465,10 @@ ROW_BUILDERS = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current_rows,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time_rows,
     M.MAVLINK_MSG_ID_RC_CHANNELS: rc_channels_rows,
+    M.MAVLINK_MSG_ID_SYS_STATUS: _per_boat(M.MAVLINK_MSG_ID_SYS_STATUS, _sys_status_fields),
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: _per_boat(M.MAVLINK_MSG_ID_GPS_RAW_INT, _gps_raw_int_fields),
+    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: _per_boat(M.MAVLINK_MSG_ID_EKF_STATUS_REPORT, _ekf_status_report_fields),
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _per_boat(M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, _servo_output_raw_fields),
 }
 
 
@@ -476,16 +489,12 @@ def _one(msgid: int):
 
 
 BUILDERS = {
-    M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
     **{msgid: _one(msgid) for msgid in ROW_BUILDERS},
     M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_output_raw,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
-    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
