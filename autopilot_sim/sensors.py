@@ -125,6 +125,12 @@ class Sensors:
             r = self._pair_rngs[key] = self._rng.stream(f"boat/{i}/sensor/target/{j}")
         return r
 
+    @property
+    def next_event_us(self) -> int:
+        """The earliest sim time at which `step` scans or releases a batch (pending batches
+        wait one fixed latency each, so the first one is the earliest)."""
+        return min(self._next_scan_us, self._pending[0][0]) if self._pending else self._next_scan_us
+
     def step(self, now_us: int, boats_true_ne_m: np.ndarray, boats_reported_ne_m: np.ndarray,
              targets_ne_m: np.ndarray) -> list[DetectionBatch]:
         """Scan if due at `now_us`; return the batches whose latency has elapsed."""

@@ -53,6 +53,12 @@ class World:
         self._next_step_us = self.step_us
         self.truth_changed = True
 
+    @property
+    def next_event_us(self) -> int:
+        """The earliest sim time at which `step` moves targets, scans or releases a batch:
+        a step before it changes nothing and returns nothing."""
+        return min(self._next_step_us, self.sensors.next_event_us)
+
     def step(self, now_us: int, boats_true_ne_m: np.ndarray,
              boats_reported_ne_m: np.ndarray) -> list[DetectionBatch]:
         """Move targets whose step is due, scan; return the detection batches released now.

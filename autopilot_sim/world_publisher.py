@@ -38,16 +38,26 @@ class WorldPublisher:
         #: Sysids of boats with no position fix: they cannot place what they sense, so their
         #: detection batches are not published (fault injection, GPS loss).
         self.unplaced: set[int] = set()
+        #: Whether targets moved at the last `step` (new truth went out).
+        self.truth_changed = False
 
     def step(self, now_us: int) -> None:
+        """The world stepped, its batches and truth published, and the boats' state when
+        due. On most ticks nothing of the world is due (`World.next_event_us`) and no state
+        either: then the boats' positions are not even looked at."""
+        world, speaks = self.world, self.state_pubs and now_us >= self._next_state_us
+        self.truth_changed = False
+        if not speaks and (world is None or (now_us < world.next_event_us and self.truth_pub.seq > 0)):
+            return
         f = self.snapshot()
-        if self.world is not None:
-            for batch in self.world.step(now_us, f.true_ne_m, f.reported_ne_m):
+        if world is not None:
+            for batch in world.step(now_us, f.true_ne_m, f.reported_ne_m):
                 if batch.sysid not in self.unplaced:
                     self.detection_pubs[batch.sysid].put(batch)
-            if self.world.truth_changed or self.truth_pub.seq == 0:  # and once at the start
-                self.truth_pub.put(self.world.truth(now_us))
-        if self.state_pubs and now_us >= self._next_state_us:
+            self.truth_changed = world.truth_changed
+            if world.truth_changed or self.truth_pub.seq == 0:  # and once at the start
+                self.truth_pub.put(world.truth(now_us))
+        if speaks:
             self._next_state_us = now_us + self.state_period_us
             for i, pub in enumerate(self.state_pubs):
                 (n, e), (vn, ve) = f.reported_ne_m[i], f.velocity_ne_mps[i]

@@ -96,7 +96,7 @@ class BoatsSide:
         if self.faults is not None:
             self.faults.apply(now_us)
         self.publisher.step(now_us)
-        if self.world.truth_changed:
+        if self.publisher.truth_changed:
             self._turned |= self.world.targets.turned
         if self.monitor is not None:
             self.monitor.sample(now_us)

@@ -108,3 +108,48 @@ def test_inprocess_runs_are_bit_identical_for_a_seed_and_differ_across_seeds():
     a, b, c = _inprocess_run(4), _inprocess_run(4), _inprocess_run(5)
     assert len(a) > 100 and a == b
     assert a != c
+
+
+def test_the_world_is_looked_at_only_when_due_and_publishes_what_stepping_every_tick_gives():
+    """`WorldPublisher` skips the ticks before `World.next_event_us`: it releases the same
+    detection batches and truth at the same ticks as the same world stepped at every tick
+    (targets moving every 0.3 s, scans at 3 Hz released 0.13 s late), and it reads the boats'
+    positions only on the ticks where something of the world is due."""
+    cfg = from_dict(WorldConfig, {**WORLD, "step_s": 0.3,
+                                  "target_defaults": {"motion": "random_heading", "speed_mps": 2.0},
+                                  "sensing": {"sensor": {"radius_m": 400, "clutter_per_scan": 1.0,
+                                                         "scan_rate_hz": 3.0, "latency_s": 0.13}}}, "t")
+    host = SitlHost(FleetConfig(count=3), 2, LockstepClock(), base_port=None)
+    factory = DataPlaneFactory(DataPlaneConfig())
+    listener = factory.open()
+    dets, truth = listener.subscribe("detections"), listener.subscribe("truth")
+    looked = []
+
+    def snapshot():
+        looked.append(host.now_us)
+        return host.fleet.snapshot()
+    pub = WorldPublisher(3, snapshot, World(cfg, [1, 2, 3], RngStreams(2)), factory.open(), None)
+    reference = World(cfg, [1, 2, 3], RngStreams(2))
+    due_ticks, released, first = [], 0, True
+
+    def step(now_us):
+        nonlocal released, first
+        due = now_us >= reference.next_event_us or first  # the first step publishes the truth
+        f = host.fleet.snapshot()
+        expected = reference.step(now_us, f.true_ne_m, f.reported_ne_m)
+        moved = reference.truth_changed
+        pub.step(now_us)
+        got = dets.poll()
+        assert [(b.sysid, b.time_us, b.z.tolist()) for b in got] == [(b.sysid, b.time_us, b.z.tolist()) for b in expected]
+        assert pub.truth_changed == moved
+        assert [t.pos_ne_m.tolist() for t in truth.poll()] == ([reference.truth(now_us).pos_ne_m.tolist()]
+                                                               if moved or first else [])
+        released += len(got)
+        first = False
+        if due:
+            due_ticks.append(now_us)
+    host.tick_hooks.append(step)
+    host.run_for(6.0)
+    assert looked == due_ticks and 0 < len(looked) < 300 / 3
+    assert released > 30
+    factory.close()
