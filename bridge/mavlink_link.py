@@ -303,21 +303,21 @@ def read_links(links: list, min_chunks: int = TABLE_MIN_CHUNKS) -> LinkReads:
             continue
         c0, c1 = c1, c1 + len(chunks)
         parsers = link._parsers
-        mine: list[FrameParser | None] | None = []  # each chunk's peer's parser (None: a new peer)
+        ok = True
         for c in range(c0, c1):  # plain loops: cheaper here than all()/any() over generators
             parser = parsers.get(peers[c])
             if not whole[c] or (parser is not None and parser.buffered_bytes):
-                mine = None
+                ok = False
                 break
-            mine.append(parser)
-        if mine is None:
+        if not ok:
             parsed[k] = link._read(chunks)  # not all whole, or a parser holds the start of a frame
             continue
         rows[k] = slice(bounds[c0], bounds[c1])
         counters = link.counters
-        for c, parser in zip(range(c0, c1), mine):
+        for c in range(c0, c1):
+            parser = parsers.get(peers[c])
             if parser is None:
-                parser = parsers.setdefault(peers[c], FrameParser())  # a new peer (its first chunks)
+                parser = parsers[peers[c]] = FrameParser()
             size, count = len(data[c]), bounds[c + 1] - bounds[c]
             parser.counters.bytes += size
             parser.counters.frames += count
