@@ -259,23 +259,11 @@ class GcsLink:
         #: something of it is due. Any other transport is read at every step.
         transport = link.transport
         self._told = getattr(transport, "on_input", False) is None
-        self._by_owner = False  # told by `expect_input` (`told_by_owner`)
         self._input = True  # input may be waiting (what a link that is not told always is)
         if self._told:
             transport.on_input = self._heard
 
     def _heard(self) -> None:
-        self._input = True
-
-    def told_by_owner(self) -> None:
-        """From now on `step_links` reads this link only after `expect_input`, or when
-        something of it is due: for an owner that knows when the link can hand out frames
-        (a lock-step reader whose links hold back what its peer sent after the tick it
-        steps, told each tick which peers' counts moved)."""
-        self._told = self._by_owner = True
-
-    def expect_input(self) -> None:
-        """The link may hand out frames at the next step (its owner's word)."""
         self._input = True
 
     def send(self, msg) -> None:
@@ -382,8 +370,8 @@ def step_links(links: list[GcsLink], now_us: int, table_min_chunks: int = TABLE_
     if not links:
         return
     reads = read_links([link.link for link in links], table_min_chunks)  # many links: one frame table
-    for link in links:  # what came is read (a link holding frames back past its cap stays to be read,
-        if link._told and (link._by_owner or link.link.admit_frames is None):  # unless its owner tells)
+    for link in links:  # what came is read (a link holding frames back past its cap stays to be read)
+        if link._told and link.link.admit_frames is None:
             link._input = False
     received = [[f for _peer, f in reads.frames(k) if f.msgid in HANDLED] for k in range(len(links))]
     positions = [(k, f) for k, frames in enumerate(received) for f in frames if f.msgid == GLOBAL_POSITION_INT]

@@ -366,9 +366,6 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
                 tcp.add(t)
         rows = list(zip(links, transports, grouped, names))
         emulated = {k for k, g in enumerate(grouped) if not g}  # read at every wait
-        for lk, g in zip(links, grouped):
-            if g:  # a bare link hands out frames only when its count moves: stepped only then (or when due)
-                lk.told_by_owner()
         while True:
             _wait(clock.poll, "the coordinator's next tick", SILENT_COORDINATOR_S, clock.sub.wait)
             if clock.stopped:
@@ -387,9 +384,6 @@ def _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, no
             # was held its frames at the last wait already (counts only grow)
             changed = [rows[k] for k in sorted(emulated.union(position[n] for n in go["frames"] if n in position))]
             due = [(lk, t, g, frames[name]) for lk, t, g, name in changed]
-            for lk, _, g, _ in changed:
-                if g:
-                    lk.expect_input()
             expected = list(zip(subs, _expected(subs, published)))
             _admit(changed, subs, frames, published)
 
