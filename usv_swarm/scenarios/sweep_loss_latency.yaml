@@ -3,7 +3,7 @@
 # planner-boat MAVLink links both ways and the detections sent to the station; per boat,
 # the neighbour state and shared tracks between boats.
 #   usv-swarm sweep sweep_loss_latency --out runs/sweep_loss_latency
-# 6 loss x 4 latency x 2 modes x 3 seeds = 144 runs of 300 s (about 45 minutes on 2 cores);
+# 6 loss x 4 latency x 2 modes x 3 seeds = 144 runs of 300 s (about 15 minutes on 2 cores, 2026-12-18);
 # a re-started sweep skips the runs that finished.
 description: "Sweep: radio loss x latency x central/per-boat planning, 144 runs of paper_10_targets"
 name: sweep_loss_latency
