@@ -129,8 +129,9 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABIL
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_FTP)
 
 
-def _heartbeat_fields(b: RoverAutopilot) -> tuple[int, int, int, int]:
-    """HEARTBEAT's (type, base_mode, custom_mode, system_status) of one boat."""
+def _heartbeat_fields(b: RoverAutopilot, now_us: int) -> tuple:
+    """HEARTBEAT of one boat: its frame's type, Rover's base mode flags, the mode, and the system
+    status its failsafes and mode give."""
     mode = b.mode
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if mode in MANUAL_INPUT_MODES:
@@ -146,7 +147,7 @@ def _heartbeat_fields(b: RoverAutopilot) -> tuple[int, int, int, int]:
     else:
         status = M.MAV_STATE_ACTIVE
     mav_type = M.MAV_TYPE_SURFACE_BOAT if b.params.get("FRAME_CLASS") == 2 else M.MAV_TYPE_GROUND_ROVER
-    return mav_type, base, int(mode), status
+    return mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(mode), status, 3
 
 
 def _heading_cdeg(yaw_rad: float) -> int:
@@ -413,12 +414,6 @@ def vfr_hud_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
             "throttle": np.rint(np.abs(f.dyn.throttle[i]) * 100), "alt": b0.plane.origin_alt_m, "climb": 0.0}
 
 
-def heartbeat_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
-    kind, base, mode, status = (np.array(c, dtype=np.int64) for c in zip(*[_heartbeat_fields(b) for b in boats]))
-    return {"type": kind, "autopilot": M.MAV_AUTOPILOT_ARDUPILOTMEGA, "base_mode": base, "custom_mode": mode,
-            "system_status": status, "mavlink_version": 3}
-
-
 def mission_current_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
     """`send_mission_current`: current item, total items excluding home, mission state, and
     mission_mode 1 while the mode flies the mission (AUTO)."""
@@ -461,7 +456,7 @@ ROW_BUILDERS = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned_rows,
     M.MAVLINK_MSG_ID_ATTITUDE: attitude_rows,
     M.MAVLINK_MSG_ID_VFR_HUD: vfr_hud_rows,
-    M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat_rows,
+    M.MAVLINK_MSG_ID_HEARTBEAT: _per_boat(M.MAVLINK_MSG_ID_HEARTBEAT, _heartbeat_fields),
     M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current_rows,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time_rows,
     M.MAVLINK_MSG_ID_RC_CHANNELS: rc_channels_rows,

@@ -410,10 +410,10 @@ def test_a_batch_gives_each_boat_the_frame_of_its_own_message():
             assert frame == enc.encode(own), (msgid, boat.sysid)
             got = parser.parse_buffer(frame)[0]
             assert got.get_msgId() == msgid and got.to_dict() == own.to_dict()
-    hb = [telemetry.message_of_row(M.MAVLINK_MSG_ID_HEARTBEAT, telemetry.heartbeat_rows([x], now)) for x in host.boats]
+    hb = [telemetry.BUILDERS[M.MAVLINK_MSG_ID_HEARTBEAT](x, now) for x in host.boats]
     assert [h.type for h in hb] == [M.MAV_TYPE_SURFACE_BOAT, M.MAV_TYPE_GROUND_ROVER, M.MAV_TYPE_SURFACE_BOAT]
     assert [h.custom_mode for h in hb] == [int(a.mode), int(rover.mode), int(RoverMode.GUIDED)]
     assert [bool(h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) for h in hb] == [False, False, True]
-    st_ = telemetry.message_of_row(M.MAVLINK_MSG_ID_SYSTEM_TIME, telemetry.system_time_rows([b], now))
+    st_ = telemetry.BUILDERS[M.MAVLINK_MSG_ID_SYSTEM_TIME](b, now)
     assert (st_.time_unix_usec, st_.time_boot_ms) == (int(b.epoch_unix_s * 1e6) + now, now // 1000)
     host.close()
