@@ -11,9 +11,9 @@ port's frames go through its encoder. Each port then sends its tick's frames as 
 the order the messages are scheduled, so every link carries exactly the stream a per-boat
 loop would have sent. When every message of the tick was encoded in one block for all its
 ports and no link can back up (in-process links), the chunks are laid end to end in one
-buffer by array operations and each port sends a slice of it; with fewer ports, or a frame
-encoded on its own, each port's frames are joined into its chunk; a link that can back up
-gets them frame by frame (streamed frames are dropped for a backed-up peer).
+buffer by array operations and each port sends a slice of it; a tick of one message on such
+links sends each port's frame as it is; otherwise frame by frame (streamed frames are dropped
+for a backed-up peer).
 """
 
 from __future__ import annotations
@@ -133,8 +133,8 @@ class StreamEngine:
         if laid and not stopped_at and all(isinstance(f, FrameBlock) for _, _, f in built):
             _send_laid_end_to_end(links, built)
             return
-        if not stopped_at and all(link.never_backed_up for link in links):
-            _send_joined(links, built)
+        if len(built) == 1 and not stopped_at and all(link.never_backed_up for link in links):
+            _send_each(links, built[0])
             return
         chunks: list[tuple[list[bytes], list[bool]] | None] = [None] * len(slots)
         order: list[int] = []  # positions in the order their first frame came (the send order)
@@ -218,31 +218,14 @@ def _listed(frames: FrameBlock | list[bytes | None]) -> list[bytes | None]:
     return frames.frames() if isinstance(frames, FrameBlock) else frames
 
 
-def _send_joined(links: list, built: list[tuple[int, np.ndarray, FrameBlock | list[bytes | None]]]) -> None:
-    """Each due port's frames of the tick, message after message, as one chunk on its link,
-    for links that never back up (where no frame is dropped, so none needs to be marked
-    droppable). Ports send in the order their first frame came, as the frame-by-frame
-    assembly does; a tick of one message sends each frame as it is."""
-    if len(built) == 1:
-        _, pos, frames = built[0]
-        for k, frame in zip(pos.tolist(), _listed(frames)):
-            if frame is not None:
-                links[k].send_joined(frame, 1)
-        return
-    chunks: list[list[bytes] | None] = [None] * len(links)
-    order: list[int] = []
-    for _, pos, frames in built:
-        for k, frame in zip(pos.tolist(), _listed(frames)):
-            if frame is None:
-                continue
-            chunk = chunks[k]
-            if chunk is None:
-                chunk = chunks[k] = []
-                order.append(k)
-            chunk.append(frame)
-    for k in order:
-        chunk = chunks[k]
-        links[k].send_joined(b"".join(chunk), len(chunk))
+def _send_each(links: list, built: tuple[int, np.ndarray, FrameBlock | list[bytes | None]]) -> None:
+    """A tick of one message (the position streams' ticks) on links that never back up: each
+    due port's frame is its chunk, sent as it is, in port order as the frame-by-frame
+    assembly sends them; nothing is marked droppable, as such a link drops nothing."""
+    _, pos, frames = built
+    for k, frame in zip(pos.tolist(), _listed(frames)):
+        if frame is not None:
+            links[k].send_joined(frame, 1)
 
 
 def _send_laid_end_to_end(links: list, built: list[tuple[int, np.ndarray, FrameBlock]]) -> None:

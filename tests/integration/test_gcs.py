@@ -276,6 +276,15 @@ def test_links_stepped_together_see_what_each_sees_stepped_alone(table):
     assert abs(far.north_m) > 1000.0  # placed in its own plane, not the fleet's
 
 
+def _command_now_and_then(gcs: list[GcsLink], k: int, now_us: int) -> None:
+    """At tick `k`, every 173 ticks, a velocity command to every vehicle (a different one each
+    link and time): commands at odd times, off any link's own schedule."""
+    if k % 173 == 50:
+        for i, g in enumerate(gcs):
+            for v in g.vehicles.values():
+                v.command_velocity(0.5 + 0.1 * i, 0.01 * k, now_us)
+
+
 class EveryTick(GcsLink):
     """A link that heartbeats and steps every vehicle at every tick, due or not: what the
     due-driven `GcsLink.tick` must be indistinguishable from."""
@@ -328,10 +337,7 @@ def test_links_tick_only_what_is_due_and_send_what_stepping_everything_sends(mon
                 host.boats[0].silent = False
             if k == 1100:
                 gcs[1].restart()
-            if k % 173 == 50:
-                for i, g in enumerate(gcs):
-                    for v in g.vehicles.values():
-                        v.command_velocity(0.5 + 0.1 * i, 0.01 * k, now)
+            _command_now_and_then(gcs, k, now)
     due_driven, every = rigs[0], rigs[1]
     for tap_a, tap_b in zip(due_driven[2], every[2]):
         assert [(m.get_seq(), m.to_dict()) for m in tap_a.sent] == [(m.get_seq(), m.to_dict()) for m in tap_b.sent]
@@ -377,10 +383,7 @@ def test_a_link_told_of_its_input_is_read_only_when_input_came_or_it_is_due():
             now = host.now_us
             if k == 900:
                 gcs[1].restart()
-            if k % 173 == 50:
-                for i, g in enumerate(gcs):
-                    for v in g.vehicles.values():
-                        v.command_velocity(0.5 + 0.1 * i, 0.01 * k, now)
+            _command_now_and_then(gcs, k, now)
             step_links(gcs, now)
             assert all(end.idle() for end in ends)  # what came this tick was read this tick
         d = host.fleet.dyn
