@@ -94,6 +94,11 @@ class FleetConfig:
     def __post_init__(self) -> None:
         check_initial_params(self.params)
 
+    @property
+    def tick_us(self) -> int:
+        """The length of one loop tick in sim microseconds (whole: ticks add up exactly)."""
+        return 1_000_000 // self.loop_rate_hz
+
     def resolved_boats(self) -> tuple[BoatConfig, ...]:
         if self.boats:
             return self.boats

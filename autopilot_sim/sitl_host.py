@@ -73,7 +73,7 @@ class SitlHost(TickLoop):
         if param_store is not None:  # saved parameters (usv-swarm sitl); before ids are printed
             for i, boat in enumerate(self.boats):
                 param_store.attach(i, boat)
-        self.dt_us = 1_000_000 // cfg.loop_rate_hz
+        self.dt_us = cfg.tick_us
         self.now_us = 0
         #: Boats stopped by a failure of their own, by index: what failed (see `_contain`).
         self.failures: dict[int, str] = {}

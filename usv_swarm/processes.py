@@ -261,12 +261,19 @@ def _await_commands(supervisor: Supervisor, host, sysids, sent: dict[int, int]) 
 
 class _Clock:
     """The coordinator's clock messages as a planner receives them: `go`s in order, and
-    whether a stop came (the run is over, normally or not: the planner reports at once)."""
+    whether a stop came (the run is over, normally or not: the planner reports at once).
 
-    def __init__(self, sub) -> None:
+    The coordinator leaves out the `go` of a tick that tells nothing new and needs no
+    acknowledgement (`_told_nothing`): three ticks in four of a settled mission, whose
+    boats' telemetry falls on the same ticks. The next `go` stands for them, and they are
+    pending before it, each `tick_us` after the one before, as the `go`s they would have been."""
+
+    def __init__(self, sub, tick_us: int) -> None:
         self.sub = sub
+        self.tick_us = tick_us
         self.pending: list[dict] = []
         self.stopped = False
+        self._next_k = 0  # the tick after the last one pending
 
     def poll(self) -> bool:
         """Take what arrived; True if a `go` is pending or a stop came."""
@@ -274,9 +281,19 @@ class _Clock:
             msg = json.loads(sample.payload)
             if msg.get("stop"):
                 self.stopped = True
-            else:
-                self.pending.append(msg)
+                continue
+            k, now_us = msg["k"], msg["now_us"]
+            self.pending.extend({"k": j, "now_us": now_us - (k - j) * self.tick_us, "published": {},
+                                 "sync": False, "frames": {}} for j in range(self._next_k, k))
+            self.pending.append(msg)
+            self._next_k = k + 1
         return self.stopped or bool(self.pending)
+
+
+def _told_nothing(go: dict) -> bool:
+    """Whether a `go` carries no news for a planner: no count moved, no positions, and no
+    sync point (a planner steps such a tick as one it had been told of)."""
+    return not (go["frames"] or go["published"] or go["sync"] or "positions" in go)
 
 
 def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, record_dir: str,
@@ -325,7 +342,7 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
                        link_columns=meter.columns)
     clock_session = factory.open().pubsub
     go_key, ack_key = _keys(cfg.dataplane.fleet)
-    clock = _Clock(clock_session.subscribe(go_key, woken=True))  # a go wakes its waiting planner at once
+    clock = _Clock(clock_session.subscribe(go_key, woken=True), cfg.fleet.tick_us)  # a go wakes its waiting planner at once
     ack = clock_session.publisher(f"{ack_key}/{index}", CLOCK_QOS)
     subs = side.subscriptions()
     pubs = {f"state/{p.sysid}": p.state_pub for p in side.boat_planners}
@@ -572,7 +589,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         return all(_covers(latest.get(n, {}), k, now_us, sync) for n in range(len(groups)))
 
     end = RunEnd()
-    k = waits = syncs = 0  # ticks stepped, those that waited for the planners' acknowledgements, sync points
+    k = waits = syncs = gos = 0  # ticks stepped, those that waited for the planners' acknowledgements, sync points, gos sent
     try:
         supervisor.wait(lambda: collect() or len(latest) == len(groups), "the planner processes to start",
                         START_TIMEOUT_S * 2)
@@ -612,8 +629,10 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                   "frames": told_frames.changes(frames)}
             if ranged:  # range models in the planner processes need where the boats are
                 go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
-            go_pub.put(json.dumps(go).encode())
             collect()
+            if not (_told_nothing(go) and covered(k, host.now_us, sync)):  # else the next go stands for it
+                go_pub.put(json.dumps(go).encode())
+                gos += 1
             if not covered(k, host.now_us, sync):
                 waits += 1
                 supervisor.wait(lambda k=k, now_us=host.now_us, sync=sync: collect() or covered(k, now_us, sync),
@@ -648,7 +667,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
                                 {"never_ready": [], "links": class_totals(link_recs)},
                                 {"ticks": k, "ticks_waited": waits, "ticks_synced": syncs,
-                                 "acknowledgements": acks}, uplink.rows if uplink else None)
+                                 "acknowledgements": acks, "gos": gos}, uplink.rows if uplink else None)
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
         host.close()

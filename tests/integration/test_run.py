@@ -217,6 +217,10 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     # a boat between lost heartbeats can be heard again as soon as the radio brings one)
     waited = b["wall"]["ticks_waited"] / b["wall"]["ticks"]
     assert waited < (0.6 if radio is not None and mode == "central" else 1 / 3), b["wall"]
+    # a settled tick that told the planners nothing new went without its `go`; the radio's
+    # range model needs the boats' positions of every tick
+    gos = b["wall"]["gos"] / b["wall"]["ticks"]
+    assert gos == 1.0 if radio is not None else gos < 0.5, b["wall"]
     if groups == 1:  # its boats' announcements bind no lookahead: about 0.15 a tick, 0.23 if they did
         assert b["wall"]["acknowledgements"] < 0.19 * b["wall"]["ticks"], b["wall"]
     assert bool(a["links"]) == (radio is not None)
@@ -251,7 +255,7 @@ def test_a_processes_run_over_reordering_boat_to_planner_mavlink_is_lock_step_an
     a = run_mission(cfg, tmp_path / "a", figures=False)
     b = run_processes(cfg, tmp_path / "b", figures=False)
     assert _without_wall(a) == _without_wall(b) and a["links"]["mavlink_down"]["reordered"] > 0
-    assert b["wall"]["ticks_synced"] == b["wall"]["ticks"], b["wall"]  # (how many then waited is the wall's)
+    assert b["wall"]["ticks_synced"] == b["wall"]["ticks"] == b["wall"]["gos"], b["wall"]  # (how many then waited is the wall's)
     assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (tmp_path / "b" / "timeseries.csv").read_bytes()
 
 
