@@ -1,7 +1,8 @@
 """Wall time and real-time factor of `configs/paper_20_targets.yaml` (20 boats, 20 moving
 targets, 600 s), in process and as separate processes, central or per boat. Targets (issue
 13): in process >= 200x real time central, >= 50x per boat; processes within 1.5x of in
-process. The processes run's `ticks_waited` says how often the boats waited for the planners.
+process. The processes run's `ticks_waited` says how often the boats waited for the planners,
+and `cpu_s` the CPU seconds of all its processes (`coordinator_cpu_s` the boats' side's).
 Per boat, `--planner-processes N` runs the boats' planners in N processes instead of one a boat.
 
     python benchmarks/bench_run.py [--duration-s S] [--mode central|per_boat] [--planner-processes N]
@@ -42,7 +43,8 @@ def main() -> None:
             s = run(cfg, Path(tmp) / name, figures=False)
             rows.append({"deploy": name, "mode": args.mode, "sim_s": s["sim_time_s"], **s["wall"]})
             print(json.dumps(rows[-1]), flush=True)
-    print(json.dumps({"processes_over_inprocess": round(rows[1]["seconds"] / rows[0]["seconds"], 2)}))
+    print(json.dumps({"processes_over_inprocess": round(rows[1]["seconds"] / rows[0]["seconds"], 2),
+                      "cpu_over_inprocess": round(rows[1]["cpu_s"] / rows[0]["cpu_s"], 2)}))
 
 
 if __name__ == "__main__":

@@ -78,15 +78,23 @@ class WallClock:
 
 
 class Stopwatch:
-    """Wall time elapsed since creation, for reporting how fast a run went (never to drive
-    sim time)."""
+    """Wall time and this process's CPU time elapsed since creation, for reporting how fast a
+    run went and what it cost (never to drive sim time)."""
 
     def __init__(self) -> None:
         self._start = time.monotonic()
+        self._cpu_start = time.process_time()
 
     @property
     def elapsed_s(self) -> float:
         return time.monotonic() - self._start
+
+    @property
+    def cpu_s(self) -> float:
+        """CPU seconds (user and system) of every thread of this process since creation: on a
+        VM whose speed drifts, a steadier yardstick of work than wall time, and where
+        processes share cores, what their wall time cannot show."""
+        return time.process_time() - self._cpu_start
 
 
 #: A wait not met at once polls again after sleeps of this long. On a 2-core machine shared by

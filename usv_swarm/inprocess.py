@@ -222,7 +222,7 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     finally:
         summary = write_results(out, cfg, m.boats, [m.planner.report()], m.now_us / 1e6, end,
                                 watch.elapsed_s, {"never_ready": never_ready,
-                                                  "links": m.link_counters()})
+                                                  "links": m.link_counters()}, {"cpu_s": round(watch.cpu_s, 3)})
         if m.link_entries():
             write_csv(out / "links.csv", LINK_CSV, link_rows(m.link_entries()))
         m.close()

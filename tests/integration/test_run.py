@@ -221,6 +221,8 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     # range model needs the boats' positions of every tick
     gos = b["wall"]["gos"] / b["wall"]["ticks"]
     assert gos == 1.0 if radio is not None else gos < 0.5, b["wall"]
+    # the CPU of every process: the planners' added to the coordinator's
+    assert b["wall"]["cpu_s"] > b["wall"]["coordinator_cpu_s"] > 0 and a["wall"]["cpu_s"] > 0, (a["wall"], b["wall"])
     if groups == 1:  # its boats' announcements bind no lookahead: about 0.15 a tick, 0.23 if they did
         assert b["wall"]["acknowledgements"] < 0.19 * b["wall"]["ticks"], b["wall"]
     assert bool(a["links"]) == (radio is not None)
