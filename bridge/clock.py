@@ -91,9 +91,9 @@ class Stopwatch:
 
     @property
     def cpu_s(self) -> float:
-        """CPU seconds (user and system) of every thread of this process since creation: on a
-        VM whose speed drifts, a steadier yardstick of work than wall time, and where
-        processes share cores, what their wall time cannot show."""
+        """CPU seconds (user and system) of every thread of this process since creation:
+        where processes share cores, what their wall time cannot show (how much work the
+        run took in all). It drifts with this VM's speed as wall time does."""
         return time.process_time() - self._cpu_start
 
 
