@@ -78,23 +78,30 @@ class WallClock:
 
 
 class Stopwatch:
-    """Wall time and this process's CPU time elapsed since creation, for reporting how fast a
-    run went and what it cost (never to drive sim time)."""
+    """Wall time elapsed since creation, for reporting how fast a run went (never to drive
+    sim time)."""
 
     def __init__(self) -> None:
         self._start = time.monotonic()
-        self._cpu_start = time.process_time()
 
     @property
     def elapsed_s(self) -> float:
         return time.monotonic() - self._start
 
+
+class CpuStopwatch:
+    """CPU seconds (user and system) of every thread of this process since creation, for
+    reporting what a run cost: where processes share cores, what their wall time cannot
+    show (how much work the run took in all). It drifts with this VM's speed as wall time
+    does. Apart from `Stopwatch`, which waits start by the thousand: reading the process's
+    CPU clock is a system call."""
+
+    def __init__(self) -> None:
+        self._start = time.process_time()
+
     @property
-    def cpu_s(self) -> float:
-        """CPU seconds (user and system) of every thread of this process since creation:
-        where processes share cores, what their wall time cannot show (how much work the
-        run took in all). It drifts with this VM's speed as wall time does."""
-        return time.process_time() - self._cpu_start
+    def elapsed_s(self) -> float:
+        return time.process_time() - self._start
 
 
 #: A wait not met at once polls again after sleeps of this long. On a 2-core machine shared by

@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 
 from autopilot_sim.sitl_host import SERIAL0
-from bridge.clock import Stopwatch, WallClock
+from bridge.clock import CpuStopwatch, Stopwatch, WallClock
 from bridge.config import to_dict
 from bridge.dataplane import DataPlaneFactory
 from bridge.endpoint import parse_endpoint
@@ -192,7 +192,7 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    watch = Stopwatch()
+    watch, cpu = Stopwatch(), CpuStopwatch()
     m = Mission(cfg, source=source, record_dir=out)
     if speedup is not None and not cfg.external:
         m.host.tick_hooks.insert(0, WallClock(speedup).sleep_until)
@@ -222,7 +222,7 @@ def run_mission(cfg: MissionConfig, out: Path, should_stop=lambda: False, progre
     finally:
         summary = write_results(out, cfg, m.boats, [m.planner.report()], m.now_us / 1e6, end,
                                 watch.elapsed_s, {"never_ready": never_ready,
-                                                  "links": m.link_counters()}, {"cpu_s": round(watch.cpu_s, 3)})
+                                                  "links": m.link_counters()}, {"cpu_s": round(cpu.elapsed_s, 3)})
         if m.link_entries():
             write_csv(out / "links.csv", LINK_CSV, link_rows(m.link_entries()))
         m.close()

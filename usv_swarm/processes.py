@@ -65,7 +65,7 @@ import yaml
 
 from autopilot_sim.sitl_host import sysid_of
 from autopilot_sim.warm import warm as warm_fleet
-from bridge.clock import Stopwatch, WallClock, poll_until
+from bridge.clock import CpuStopwatch, Stopwatch, WallClock, poll_until
 from bridge.config import from_dict, to_dict
 from bridge.dataplane import DataPlaneFactory
 from bridge.endpoint import parse_endpoint
@@ -314,7 +314,7 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
     """A planner process's work: its links, pictures and planners, stepped on the
     coordinator's go until its stop; `send`s the report as soon as its logs are closed
     (closing the Zenoh sessions takes a while: the coordinator need not wait for it)."""
-    watch = Stopwatch()  # what this process costs, in the summary's wall.cpu_s
+    cpu = CpuStopwatch()  # what this process costs, in the summary's wall.cpu_s
     cfg = from_dict(MissionConfig, cfg_data, source="processes")
     z = dataclasses.replace(cfg.dataplane.zenoh, connect=(router,))
     factory = DataPlaneFactory(dataclasses.replace(cfg.dataplane, transport="zenoh", zenoh=z))
@@ -353,7 +353,7 @@ def _plan(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, 
     try:
         _step_on_the_clock(side, clock, ack, links, transports, mine, subs, pubs, now, positions,
                            heard_elsewhere=set(own) != set(sysids))
-        report = {**side.report(), "links": records(link_entries()), "cpu_s": watch.cpu_s}
+        report = {**side.report(), "links": records(link_entries()), "cpu_s": cpu.elapsed_s}
     finally:
         side.close()
     try:
@@ -539,7 +539,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
                          "can hold a boat's parser until more bytes come, which lock-step counts cannot foresee")
     out = Path(out)
     (out / "mavlink").mkdir(parents=True, exist_ok=True)
-    watch = Stopwatch()
+    watch, cpu = Stopwatch(), CpuStopwatch()
     ctx = _planner_context()
     zcfg = dataclasses.replace(cfg, dataplane=dataclasses.replace(cfg.dataplane, transport="zenoh"))
     factory = DataPlaneFactory(zcfg.dataplane)
@@ -667,8 +667,8 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         link_recs = [e for r in reports for e in r["links"]] + records(uplink.entries if uplink else [])
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
                                 {"never_ready": [], "links": class_totals(link_recs)},
-                                {"cpu_s": round(watch.cpu_s + sum(r["cpu_s"] for r in reports), 3),
-                                 "coordinator_cpu_s": round(watch.cpu_s, 3), "ticks": k, "ticks_waited": waits,
+                                {"cpu_s": round(cpu.elapsed_s + sum(r["cpu_s"] for r in reports), 3),
+                                 "coordinator_cpu_s": round(cpu.elapsed_s, 3), "ticks": k, "ticks_waited": waits,
                                  "ticks_synced": syncs, "acknowledgements": acks, "gos": gos}, uplink.rows if uplink else None)
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))

@@ -1,7 +1,9 @@
+import threading
+
 import numpy as np
 import pytest
 
-from bridge.clock import LockstepClock, WallClock
+from bridge.clock import CpuStopwatch, LockstepClock, Stopwatch, WallClock
 from bridge.rng import RngStreams
 
 
@@ -63,3 +65,17 @@ def test_poll_until_with_a_wake_blocks_on_it_instead_of_sleeping(monkeypatch):
     assert naps == [clock.IDLE_SLEEP_S]
     assert not clock.poll_until(lambda: False, -1.0, wake=woken.append)
     assert len(woken) == 3
+
+
+def test_a_cpu_stopwatch_counts_work_and_not_waits():
+    """What a run reports as its CPU (summary.json wall.cpu_s): the process's work, where a
+    blocked wait costs wall time only."""
+    cpu = CpuStopwatch()
+    n = 0
+    while cpu.elapsed_s < 0.05:  # work
+        n += 1
+    assert n > 0
+    worked, wall = cpu.elapsed_s, Stopwatch()
+    threading.Event().wait(0.2)  # blocked: the wall clock moves, the CPU clock barely
+    waited_s = wall.elapsed_s
+    assert waited_s >= 0.2 and cpu.elapsed_s - worked < 0.5 * waited_s
