@@ -90,6 +90,9 @@ CLOCK_QOS = QoS(congestion="block", priority="real_time")  # batched: an express
 START_TIMEOUT_S = 30.0
 SILENT_PLANNER_S = 60.0  # a live planner process that says nothing for this long fails the run
 SILENT_COORDINATOR_S = 120.0  # a planner whose coordinator says nothing for this long gives up
+#: A `go` goes at least this often (wall time) however little the ticks tell, so a planner
+#: never takes a slow run (a small --speedup) for a silent coordinator.
+GO_AT_LEAST_EVERY_S = 1.0
 MATCH_STEP_S = 0.05  # matching-status waits in short slices, so stop requests are seen
 REPORT_TIMEOUT_S = 10.0  # the planners' reports after a complete run
 STOPPING_REPORT_TIMEOUT_S = 1.0  # ... after a stop or a failure (SIGINT/SIGTERM: stopped within 2 s)
@@ -264,7 +267,7 @@ class _Clock:
     whether a stop came (the run is over, normally or not: the planner reports at once).
 
     The coordinator leaves out the `go` of a tick that tells nothing new and needs no
-    acknowledgement (`_told_nothing`): three ticks in four of a settled mission, whose
+    acknowledgement (`_goes_out`): three ticks in four of a settled mission, whose
     boats' telemetry falls on the same ticks. The next `go` stands for them, and they are
     pending before it, each `tick_us` after the one before, as the `go`s they would have been."""
 
@@ -294,6 +297,13 @@ def _told_nothing(go: dict) -> bool:
     """Whether a `go` carries no news for a planner: no count moved, no positions, and no
     sync point (a planner steps such a tick as one it had been told of)."""
     return not (go["frames"] or go["published"] or go["sync"] or "positions" in go)
+
+
+def _goes_out(go: dict, covered: bool, since_last_go_s: float) -> bool:
+    """Whether the coordinator sends a tick's `go`: unless it tells nothing, the planners'
+    lookahead covers the tick (no acknowledgement is awaited) and one went out less than
+    `GO_AT_LEAST_EVERY_S` ago."""
+    return not (_told_nothing(go) and covered and since_last_go_s < GO_AT_LEAST_EVERY_S)
 
 
 def _planner_main(cfg_data: dict, router: str, urls: dict, own: list[int], specs: dict, record_dir: str,
@@ -608,6 +618,7 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         detection_keys = [(f"detections/{s}", p) for s, p in boats.publisher.detection_pubs.items()]
         boat_keys = [str(s) for s in boats.sysids]
         told_frames, told_published = _Told(), _Told()
+        since_go = Stopwatch()
         while host.now_us < end_us:
             supervisor.check()
             if awaited != acks:  # links only gain frames: with no new report, they still hold them
@@ -631,9 +642,10 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             if ranged:  # range models in the planner processes need where the boats are
                 go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
             collect()
-            if not (_told_nothing(go) and covered(k, host.now_us, sync)):  # else the next go stands for it
+            if _goes_out(go, covered(k, host.now_us, sync), since_go.elapsed_s):  # else the next go stands for it
                 go_pub.put(json.dumps(go).encode())
                 gos += 1
+                since_go = Stopwatch()
             if not covered(k, host.now_us, sync):
                 waits += 1
                 supervisor.wait(lambda k=k, now_us=host.now_us, sync=sync: collect() or covered(k, now_us, sync),

@@ -232,6 +232,33 @@ def test_a_processes_run_equals_the_inprocess_run(tmp_path, mode, radio, groups)
     assert sorted(p.name for p in (tmp_path / "b" / "mavlink").glob("*.tlog")) == [f"boat{i}.tlog" for i in (1, 2, 3, 4)]
 
 
+def test_a_planner_steps_the_ticks_whose_go_was_left_out_before_the_next_one():
+    """The coordinator leaves out the `go` of a tick that tells nothing and awaits no
+    acknowledgement, unless none went out for a second of wall time; a planner puts the
+    ticks left out before the next `go`, a tick length apart, as the `go`s they would have been."""
+    import json
+
+    from bridge.pubsub import InProcessBus
+    from usv_swarm.processes import GO_AT_LEAST_EVERY_S, _Clock, _goes_out
+
+    quiet = {"k": 3, "now_us": 80_000, "published": {}, "sync": False, "frames": {}}
+    assert not _goes_out(quiet, True, 0.0)
+    assert _goes_out(quiet, False, 0.0)  # an acknowledgement is awaited
+    assert _goes_out(quiet, True, GO_AT_LEAST_EVERY_S)  # the planners must hear the coordinator
+    assert _goes_out({**quiet, "frames": {"2": 7}}, True, 0.0) and _goes_out({**quiet, "sync": True}, True, 0.0)
+    assert _goes_out({**quiet, "positions": []}, True, 0.0)
+
+    session = InProcessBus().session()
+    clock, pub = _Clock(session.subscribe("go"), 20_000), session.publisher("go")
+    pub.put(json.dumps({"k": 0, "now_us": 20_000, "published": {"truth/0": 1}, "sync": True, "frames": {}}).encode())
+    pub.put(json.dumps({"k": 3, "now_us": 80_000, "published": {}, "sync": False, "frames": {"1": 5}}).encode())
+    assert clock.poll() and not clock.stopped
+    assert [(g["k"], g["now_us"], g["frames"], g["sync"]) for g in clock.pending] == [
+        (0, 20_000, {}, True), (1, 40_000, {}, False), (2, 60_000, {}, False), (3, 80_000, {"1": 5}, False)]
+    pub.put(json.dumps({"stop": True}).encode())
+    assert clock.poll() and clock.stopped and len(clock.pending) == 4
+
+
 def test_per_boat_planners_in_two_processes_over_emulated_mavlink_both_ways_equal_the_inprocess_run(tmp_path):
     """The uplink emulated at the boats' end (its figures joined to the rows of two planner
     processes), the downlink and the data plane's radio at the planners': the same run."""
