@@ -142,6 +142,15 @@ class SitlHost(TickLoop):
         self._shared_links.append((link, ports))
         return link
 
+    def _polled_with_work(self) -> list[tuple[int, tuple[MavlinkLink, Port, RoverAutopilot]]]:
+        """The polled links whose read this tick may bring something: those the readiness
+        group's look (one system call for all) finds work for, those holding frames read
+        ahead, and every link whose transport is not in the group. A read of any other
+        would bring nothing and do nothing: leaving it out spares its poll."""
+        due, grouped = self._tcp.look(), self._tcp.members
+        return [e for e in self._polled
+                if (t := e[1][0].transport) in due or t not in grouped or e[1][0].staged]
+
     def own_link(self, index: int) -> MavlinkLink:
         """Boat `index`'s own link (its TCP port or in-process pair)."""
         try:
@@ -173,9 +182,9 @@ class SitlHost(TickLoop):
         """
         now = self.now_us
         failures = self.failures
-        ready = self._polled
+        ready = self._polled if self._tcp is None else self._polled_with_work()
         if self._woken:  # in attach order, each link once, as a loop over every link would go
-            ready = sorted(dict(self._polled + self._woken).items())
+            ready = sorted(dict(ready + self._woken).items())
             self._woken = []
         # All links read at once; a stopped (or unpowered, or deaf) boat's input is drained and dropped.
         reads = read_links([link for _order, (link, _port, _boat) in ready], self.table_min_chunks)

@@ -120,6 +120,11 @@ class MavlinkLink:
         self.counters.frames_out += len(frames)
         self.counters.bytes_out += len(chunk)
 
+    @property
+    def staged(self) -> bool:
+        """Whether frames read ahead (`prefetch`) wait for the next `poll`."""
+        return bool(self._staged)
+
     def prefetch(self) -> None:
         """Read and parse what has arrived, keeping the frames for the next `poll` (so a
         lock-step participant can wait for an announced number of frames without

@@ -328,6 +328,13 @@ class TcpReadiness:
                 out.add(t)
         return out
 
+    def look(self) -> set[_TcpBase]:
+        """Take a look that starts a new round of `idle_for` asks, and return the members it
+        found work for (`due`): an owner that then polls only those (a tick's reads of a
+        port per boat) spares the others their asks, and those polls read what it saw."""
+        self._seen, self._asked = self.due(), set()
+        return self._seen
+
     def take_ready(self, transport: _TcpBase) -> set[int] | None:
         """The keys of `transport`'s sockets that the latest look found ready, for the first
         poll after it (None: the look found none, or a poll took them)."""

@@ -291,6 +291,28 @@ def test_a_grouped_tcp_transport_is_idle_by_its_groups_latest_look_one_round_of_
     group.close()
 
 
+def test_an_owners_look_names_the_members_with_work_and_its_round_answers_their_asks():
+    """The boats' host looks once a tick (`TcpReadiness.look`) and reads only the ports it
+    names: the asks of that tick's polls are answered from the same look."""
+    group = TcpReadiness()
+    a, b = (TcpServerTransport(parse_endpoint("tcpin:127.0.0.1:0")) for _ in range(2))
+    for t in (a, b):
+        group.add(t)
+    client = socket.create_connection(("127.0.0.1", a.local_address[1]))
+    _accepted(a)
+    assert group.look() == set()
+    client.sendall(b"x")
+    _input_on(a)
+    assert group.look() == {a}
+    assert not a.idle() and b.idle()  # both answered from that look, no new one
+    assert _collect(a, 1) == b"x"
+    assert group.look() == set()
+    client.close()
+    for t in (a, b):
+        t.close()
+    group.close()
+
+
 def test_the_first_poll_after_a_look_reads_the_sockets_it_found_ready_and_later_polls_ask_the_kernel():
     """A link read right after its group's look (a tick's reads, a lock-step wait) need
     not ask the kernel again: it reads the connections the look found ready; input that
