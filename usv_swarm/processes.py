@@ -642,11 +642,12 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
             if ranged:  # range models in the planner processes need where the boats are
                 go["positions"] = [[s, float(n), float(e)] for s, (n, e) in zip(boats.sysids, boats.snapshot().true_ne_m)]
             collect()
-            if _goes_out(go, covered(k, host.now_us, sync), since_go.elapsed_s):  # else the next go stands for it
+            now_covered = covered(k, host.now_us, sync)
+            if _goes_out(go, now_covered, since_go.elapsed_s):  # else the next go stands for it
                 go_pub.put(json.dumps(go).encode())
                 gos += 1
                 since_go = Stopwatch()
-            if not covered(k, host.now_us, sync):
+            if not now_covered:
                 waits += 1
                 supervisor.wait(lambda k=k, now_us=host.now_us, sync=sync: collect() or covered(k, now_us, sync),
                                 f"tick {k} acknowledgements", SILENT_PLANNER_S, ack_sub.wait)
