@@ -346,11 +346,9 @@ class TcpReadiness:
         new look. So a link polled once a tick costs its owner one system call a tick for
         all its links, and a link polled in a loop gets a new look each time; input that
         arrives after a look is read at that link's next poll."""
-        if self._seen is None or transport in self._asked:
-            self._seen = self.due()
-            self._asked = set()
+        seen = self.look() if self._seen is None or transport in self._asked else self._seen
         self._asked.add(transport)
-        return transport not in self._seen
+        return transport not in seen
 
     def close(self) -> None:
         """Stop watching: the members, still open, go back to asking the kernel themselves."""

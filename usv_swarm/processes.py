@@ -678,10 +678,11 @@ def run_processes(cfg: MissionConfig, out: Path, should_stop=lambda: False, prog
         reports = [got[name] for name, _, _ in supervisor.children if name in got]
         write_atomic(out / "scenario.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
         link_recs = [e for r in reports for e in r["links"]] + records(uplink.entries if uplink else [])
+        coordinator_cpu_s = cpu.elapsed_s
         summary = write_results(out, cfg, boats, reports, host.now_us / 1e6, end, watch.elapsed_s,
                                 {"never_ready": [], "links": class_totals(link_recs)},
-                                {"cpu_s": round(cpu.elapsed_s + sum(r["cpu_s"] for r in reports), 3),
-                                 "coordinator_cpu_s": round(cpu.elapsed_s, 3), "ticks": k, "ticks_waited": waits,
+                                {"cpu_s": round(coordinator_cpu_s + sum(r["cpu_s"] for r in reports), 3),
+                                 "coordinator_cpu_s": round(coordinator_cpu_s, 3), "ticks": k, "ticks_waited": waits,
                                  "ticks_synced": syncs, "acknowledgements": acks, "gos": gos}, uplink.rows if uplink else None)
         if link_recs:
             write_csv(out / "links.csv", LINK_CSV, link_rows(link_recs))
