@@ -25,6 +25,7 @@ import numpy as np
 
 from autopilot_sim import telemetry
 from autopilot_sim.port import NEVER_US
+from bridge.jit import kernel
 from bridge.mavlink_batch import FrameBlock, batch_layout, encode_rows
 
 if TYPE_CHECKING:
@@ -91,15 +92,7 @@ class StreamEngine:
                 slots.append(slot)
         if not slots:
             return
-        sel = np.array(slots)
-        t = self.due_us[sel]
-        interval = self.interval_us[sel]
-        on = interval > 0
-        hit = on & (t <= now_us)
-        t = np.where(hit, t + interval, t)
-        t = np.where(hit & (t <= now_us), now_us + interval, t)  # fell behind: one interval from now
-        self.due_us[sel] = t
-        self.next_any_us[sel] = np.where(on, t, NEVER_US).min(axis=1)
+        hit = _advance(self.due_us, self.interval_us, self.next_any_us, np.array(slots), now_us)
         rows_all = [entries[s] for s in slots]
         links = [port.link for _, port in rows_all]
         laid = len(slots) >= self.laid_end_to_end_min_ports and all(link.never_backed_up for link in links)
@@ -211,6 +204,33 @@ class StreamEngine:
                 frames[k] = enc.encode(msg)
         tick.sent[pos] += 1
         return frames  # type: ignore[return-value]
+
+
+@kernel
+def _advance(due_us, interval_us, next_any_us, slots, now_us):
+    """The schedules of rows `slots` at `now_us`, in place: each message due (streamed, its
+    time come) moves one interval on, or to one interval from now if that still leaves it
+    behind, and each row's soonest due time follows. Returns which messages were due
+    (len(slots) x messages)."""
+    width = due_us.shape[1]
+    hit = np.zeros((len(slots), width), np.bool_)
+    for k in range(len(slots)):
+        s = slots[k]
+        soonest = NEVER_US
+        for j in range(width):
+            interval = interval_us[s, j]
+            if interval <= 0:
+                continue
+            t = due_us[s, j]
+            if t <= now_us:
+                hit[k, j] = True
+                t += interval
+                if t <= now_us:  # fell behind: one interval from now
+                    t = now_us + interval
+                due_us[s, j] = t
+            soonest = min(soonest, t)
+        next_any_us[s] = soonest
+    return hit
 
 
 def _listed(frames: FrameBlock | list[bytes | None]) -> list[bytes | None]:

@@ -94,6 +94,9 @@ class BoatModel(ABC):
         self.yaw_tau_s = f("yaw_tau_s")
         self.min_radius_m = f("min_turn_radius_m")
         self.wind_ratio = f("wind_drift_ratio")
+        #: The last `drift_ne_mps`: (current, wind) it was for, and its arrays (a set of
+        #: SIM_WIND_DRIFT drops it).
+        self._drift: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
         #: Actuator outputs of the last step, by servo function (-1..1).
         self.outputs: dict[int, np.ndarray] = {fn: np.zeros(len(hulls)) for fn in self.servo_functions}
 
@@ -109,6 +112,7 @@ class BoatModel(ABC):
                 "yaw_tau_s": "yaw_tau_s", "min_turn_radius_m": "min_radius_m",
                 "wind_drift_ratio": "wind_ratio"}[field]
         getattr(self, attr)[k] = v
+        self._drift = None
 
     @abstractmethod
     def step(self, dt_s: float, s: HullState, demand: Demand, current_ne_mps: tuple[float, float],
@@ -118,9 +122,14 @@ class BoatModel(ABC):
 
     def drift_ne_mps(self, current_ne_mps: tuple[float, float],
                      wind_ne_mps: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-        """Per boat, the water current plus `wind_ratio` of the wind (m/s, north and east)."""
-        return (current_ne_mps[0] + self.wind_ratio * wind_ne_mps[0],
-                current_ne_mps[1] + self.wind_ratio * wind_ne_mps[1])
+        """Per boat, the water current plus `wind_ratio` of the wind (m/s, north and east):
+        the same arrays tick after tick while current, wind and ratios stay (four array
+        operations a tick saved)."""
+        key = (current_ne_mps, wind_ne_mps)
+        if self._drift is None or self._drift[0] != key:
+            self._drift = (key, (current_ne_mps[0] + self.wind_ratio * wind_ne_mps[0],
+                                 current_ne_mps[1] + self.wind_ratio * wind_ne_mps[1]))
+        return self._drift[1]
 
 
 # ---- shared pieces of hull physics, one boat at a time inside a model's compiled step

@@ -176,3 +176,21 @@ def test_servo_output_raw_shows_a_skid_boats_two_throttles_over_mavlink():
         for c in clients:
             c.close()
         host.close()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_boat_at_rest_drifts_with_the_current_and_its_share_of_the_wind_as_set_now(model):
+    dyn = _fleet(model, 2)
+    current, wind = (0.3, -0.2), (2.0, 1.0)
+
+    def drift() -> np.ndarray:
+        dyn.demand.throttle, dyn.demand.yaw_rate_rps = np.zeros(2), np.zeros(2)
+        dyn.step(DT_S, current, wind)
+        return np.column_stack([dyn.vn_mps, dyn.ve_mps])
+
+    ratio = HULL_PRESETS[model].wind_drift_ratio
+    assert drift() == pytest.approx(np.array([[0.3 + ratio * 2.0, -0.2 + ratio * 1.0]] * 2))
+    dyn.set_param(1, "SIM_WIND_DRIFT", 0.5)  # one boat's share of the wind, changed mid-run
+    assert drift() == pytest.approx(np.array([[0.3 + ratio * 2.0, -0.2 + ratio * 1.0], [1.3, 0.3]]))
+    current = (0.0, 0.0)  # the water stops: only the wind is left
+    assert drift() == pytest.approx(np.array([[ratio * 2.0, ratio * 1.0], [1.0, 0.5]]))
