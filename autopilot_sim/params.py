@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -24,6 +25,7 @@ from autopilot_sim.boat_models.base import SIM_PARAMS
 
 Spelling = Literal["4.6", "4.7"]
 _FLOAT32 = struct.Struct("<f")
+_UNBUILT = object()  # a derived value not built yet (None is a value)
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
@@ -275,6 +277,8 @@ class ParamTable:
         self._position = _positions_of(specs)
         self._values = [float(s.default) for s in specs]
         self._defaults = list(self._values)
+        #: What callers derived from the values (`derived`), until the next `set`.
+        self._derived: dict | None = None
 
     def __len__(self) -> int:
         return len(self._specs)
@@ -304,7 +308,18 @@ class ParamTable:
             return None
         spec = self._specs[i]
         self._values[i] = spec.bounds.stored(value)
+        self._derived = None
         return spec
+
+    def derived(self, key: str, build: Callable[[ParamTable], object]) -> object:
+        """`build(self)`, kept under `key` until a parameter is set: for a reader of many
+        parameters at every message (the servo outputs' table at each SERVO_OUTPUT_RAW)."""
+        if self._derived is None:
+            self._derived = {}
+        got = self._derived.get(key, _UNBUILT)
+        if got is _UNBUILT:
+            got = self._derived[key] = build(self)
+        return got
 
     def default(self, name: str) -> float:
         """Default by canonical name or alias; KeyError if unknown."""

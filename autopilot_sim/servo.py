@@ -39,21 +39,26 @@ _OUTPUT_PARAMS = tuple((n, *(f"SERVO{n}_{p}" for p in ("FUNCTION", "REVERSED", "
 
 def pwm_outputs(params, actuators: dict[int, float], set_pwm: dict[int, int] | None = None) -> list[int]:
     """PWM (us) of outputs 1..16 from `actuators` (function -> value in [-1, 1]), and from
-    `set_pwm` (output -> PWM, DO_SET_SERVO's) for outputs whose function leaves them free."""
+    `set_pwm` (output -> PWM, DO_SET_SERVO's) for outputs whose function leaves them free.
+    The outputs' parameters are read once per change of any parameter (`output_table`)."""
     out = []
-    get = params.get
-    for n, function_p, reversed_p, min_p, trim_p, max_p in _OUTPUT_PARAMS:
-        function = int(get(function_p))
+    for n, function, reversed_, lo, trim, hi in params.derived("servo_outputs", output_table):
         value = actuators.get(function)
         if value is None:
             out.append(set_pwm.get(n, 0) if set_pwm and function in SETTABLE_FUNCTIONS else 0)
             continue
         v = max(-1.0, min(1.0, float(value)))
-        if get(reversed_p):
+        if reversed_:
             v = -v
-        lo, trim, hi = get(min_p), get(trim_p), get(max_p)
         out.append(int(round(trim + v * ((hi - trim) if v >= 0 else (trim - lo)))))
     return out
+
+
+def output_table(params) -> tuple[tuple[int, int, float, float, float, float], ...]:
+    """(output, function, reversed, min, trim, max) of outputs 1..16, from `SERVOn_*`."""
+    get = params.get
+    return tuple((n, int(get(function_p)), get(reversed_p), get(min_p), get(trim_p), get(max_p))
+                 for n, function_p, reversed_p, min_p, trim_p, max_p in _OUTPUT_PARAMS)
 
 
 @dataclass
