@@ -19,9 +19,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot_sim.battery import BatteryFailsafe
 from autopilot_sim.control import TargetKind
-from autopilot_sim.hull import clamp, wrap_pi
+from autopilot_sim.hull import wrap_pi
 from autopilot_sim.modes import AUTOPILOT_MODES, MANUAL_INPUT_MODES, RoverMode
 from autopilot_sim.servo import pwm_outputs
+from bridge.geodesy import latlon_e7
+from bridge.jit import clamp, kernel
 from bridge.mavlink_batch import batch_layout
 from bridge.mavlink_codec import MESSAGE_CLASSES
 
@@ -369,25 +371,34 @@ def _boat_index(boats: list[RoverAutopilot]) -> np.ndarray:
     return np.fromiter((b.index for b in boats), dtype=np.intp, count=len(boats))
 
 
-def _cms_rows(v: np.ndarray) -> np.ndarray:
-    """m/s as cm/s, rounded half to even and held to int16 (GLOBAL_POSITION_INT vx, vy)."""
-    return clamp(np.rint(v * 100.0), -32768, 32767)
-
-
-def _cdeg_rows(yaw_rad: np.ndarray) -> np.ndarray:
-    """Heading in centidegrees 0..35999."""
-    return np.mod(np.rint(np.degrees(yaw_rad) * 100.0), 36000)
-
-
 def global_position_int_rows(boats: list[RoverAutopilot], now_us: int) -> dict:
     b0 = boats[0]
-    f, i = b0.fleet, _boat_index(boats)
-    lat, lon = b0.plane.ned_to_latlon_e7(f.est_n_m[i], f.est_e_m[i])
+    f = b0.fleet
+    lat, lon, vx, vy, hdg = _position_rows(f.est_n_m, f.est_e_m, f.est_vn_mps, f.est_ve_mps, f.dyn.yaw_rad,
+                                           _boat_index(boats), *b0.plane.e7_terms())
     alt_mm = int(round(b0.plane.origin_alt_m * 1000))
     home_alt = np.fromiter((b.home_alt_mm for b in boats), dtype=np.int64, count=len(boats))
-    return {"time_boot_ms": now_us // 1000, "lat": np.rint(lat), "lon": np.rint(lon), "alt": alt_mm,
-            "relative_alt": alt_mm - home_alt, "vx": _cms_rows(f.est_vn_mps[i]), "vy": _cms_rows(f.est_ve_mps[i]),
-            "vz": 0, "hdg": _cdeg_rows(f.dyn.yaw_rad[i])}
+    return {"time_boot_ms": now_us // 1000, "lat": lat, "lon": lon, "alt": alt_mm, "relative_alt": alt_mm - home_alt,
+            "vx": vx, "vy": vy, "vz": 0, "hdg": hdg}
+
+
+@kernel
+def _position_rows(est_n_m, est_e_m, est_vn_mps, est_ve_mps, yaw_rad, idx, lat_e7_0, lon_e7_0, lon_m):
+    """GLOBAL_POSITION_INT's values of the boats `idx`, before the wire's casts, in one pass
+    (the position stream's every tick): latitude and longitude (1e-7 deg, `latlon_e7`) and
+    the velocity (cm/s, held to int16) rounded half to even, and the heading in centidegrees
+    0..35999. The operations of numpy's array expressions for them, in the same order (a
+    test holds them to the bit)."""
+    n = len(idx)
+    lat, lon, vx, vy, hdg = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        i = idx[k]
+        la, lo = latlon_e7(est_n_m[i], est_e_m[i], lat_e7_0, lon_e7_0, lon_m)
+        lat[k], lon[k] = np.rint(la), np.rint(lo)
+        vx[k] = clamp(np.rint(est_vn_mps[i] * 100.0), -32768.0, 32767.0)
+        vy[k] = clamp(np.rint(est_ve_mps[i] * 100.0), -32768.0, 32767.0)
+        hdg[k] = np.rint(np.degrees(yaw_rad[i]) * 100.0) % 36000.0
+    return lat, lon, vx, vy, hdg
 
 
 def local_position_ned_rows(boats: list[RoverAutopilot], now_us: int) -> dict:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bridge.jit import kernel
+
 #: Metres per 1e-7 degree of latitude, as in ArduPilot's AP_Math/location.
 LATLON_TO_M = 0.011131884502145034
 #: The poles and the antimeridian, in 1e-7 degrees.
@@ -39,9 +41,14 @@ class LocalTangentPlane:
 
     def ned_to_latlon_e7(self, north_m, east_m):
         """Latitude and longitude in 1e-7 degrees (floats; round for the wire)."""
-        lat_e7 = self.origin_lat_deg * 1e7 + np.asarray(north_m) / LATLON_TO_M
-        lon_e7 = self.origin_lon_deg * 1e7 + np.asarray(east_m) / (LATLON_TO_M * self.lon_scale)
-        return lat_e7, lon_e7
+        lat_e7_0, lon_e7_0, lon_m = self.e7_terms()
+        return lat_e7_0 + np.asarray(north_m) / LATLON_TO_M, lon_e7_0 + np.asarray(east_m) / lon_m
+
+    def e7_terms(self) -> tuple[float, float, float]:
+        """(origin latitude, origin longitude, both in 1e-7 degrees; metres per 1e-7 degree
+        of longitude): what `ned_to_latlon_e7` adds and divides by, for a compiled loop that
+        converts as it does (`latlon_e7`)."""
+        return self.origin_lat_deg * 1e7, self.origin_lon_deg * 1e7, LATLON_TO_M * self.lon_scale
 
     def on_globe(self, north_m: float, east_m: float) -> tuple[float, float]:
         """The point as ArduPilot's `Location` would hold it after `Location::offset`: a
@@ -64,3 +71,10 @@ class LocalTangentPlane:
         north = (np.asarray(lat_e7, dtype=float) - self.origin_lat_deg * 1e7) * LATLON_TO_M
         east = (np.asarray(lon_e7, dtype=float) - self.origin_lon_deg * 1e7) * LATLON_TO_M * self.lon_scale
         return north, east
+
+
+@kernel(inline="always")
+def latlon_e7(north_m, east_m, lat_e7_0, lon_e7_0, lon_m):
+    """`LocalTangentPlane.ned_to_latlon_e7` of one point in a compiled loop, from the plane's
+    `e7_terms`: the same operations, so the same bits."""
+    return lat_e7_0 + north_m / LATLON_TO_M, lon_e7_0 + east_m / lon_m

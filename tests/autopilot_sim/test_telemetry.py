@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -417,3 +417,27 @@ def test_a_batch_gives_each_boat_the_frame_of_its_own_message():
     st_ = telemetry.BUILDERS[M.MAVLINK_MSG_ID_SYSTEM_TIME](b, now)
     assert (st_.time_unix_usec, st_.time_boot_ms) == (int(b.epoch_unix_s * 1e6) + now, now // 1000)
     host.close()
+
+
+_any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)  # its first call may load the compiled kernel
+@given(st.lists(st.tuples(*[_any_float] * 5), min_size=1, max_size=12),
+       st.floats(-89.9, 89.9), st.floats(-180, 180))
+def test_the_position_rows_kernel_gives_numpy_s_array_expressions_to_the_bit(rows, origin_lat, origin_lon):
+    """GLOBAL_POSITION_INT's compiled pass against the array expressions it replaced
+    (`LocalTangentPlane.ned_to_latlon_e7`, rint, clip, degrees, mod): every value, NaN and
+    infinities included, bit for bit, in an order the boats' indices pick."""
+    from bridge.geodesy import LocalTangentPlane
+
+    north, east, yaw, vn, ve = (np.array(c) for c in zip(*rows))
+    plane = LocalTangentPlane(origin_lat, origin_lon)
+    idx = np.arange(len(rows))[::-1].copy()
+    got = telemetry._position_rows(north, east, vn, ve, yaw, idx, *plane.e7_terms())
+    with np.errstate(invalid="ignore", over="ignore"):  # huge and non-finite inputs are part of the test
+        lat, lon = plane.ned_to_latlon_e7(north[idx], east[idx])
+        want = (np.rint(lat), np.rint(lon), np.clip(np.rint(vn[idx] * 100.0), -32768, 32767),
+                np.clip(np.rint(ve[idx] * 100.0), -32768, 32767), np.mod(np.rint(np.degrees(yaw[idx]) * 100.0), 36000))
+    for g, w in zip(got, want):
+        assert g.view(np.int64).tolist() == w.view(np.int64).tolist()
