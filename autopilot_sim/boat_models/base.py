@@ -94,8 +94,8 @@ class BoatModel(ABC):
         self.yaw_tau_s = f("yaw_tau_s")
         self.min_radius_m = f("min_turn_radius_m")
         self.wind_ratio = f("wind_drift_ratio")
-        #: The last `drift_ne_mps`: (current, wind) it was for, and its arrays (a set of
-        #: SIM_WIND_DRIFT drops it).
+        #: The last `drift_ne_mps`: the current and wind it was for (as floats, whatever
+        #: sequence brought them), and its arrays (a set of SIM_WIND_DRIFT drops it).
         self._drift: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
         #: Actuator outputs of the last step, by servo function (-1..1).
         self.outputs: dict[int, np.ndarray] = {fn: np.zeros(len(hulls)) for fn in self.servo_functions}
@@ -125,7 +125,7 @@ class BoatModel(ABC):
         """Per boat, the water current plus `wind_ratio` of the wind (m/s, north and east):
         the same arrays tick after tick while current, wind and ratios stay (four array
         operations a tick saved)."""
-        key = (current_ne_mps, wind_ne_mps)
+        key = (float(current_ne_mps[0]), float(current_ne_mps[1]), float(wind_ne_mps[0]), float(wind_ne_mps[1]))
         if self._drift is None or self._drift[0] != key:
             self._drift = (key, (current_ne_mps[0] + self.wind_ratio * wind_ne_mps[0],
                                  current_ne_mps[1] + self.wind_ratio * wind_ne_mps[1]))

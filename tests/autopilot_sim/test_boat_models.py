@@ -194,3 +194,5 @@ def test_a_boat_at_rest_drifts_with_the_current_and_its_share_of_the_wind_as_set
     assert drift() == pytest.approx(np.array([[0.3 + ratio * 2.0, -0.2 + ratio * 1.0], [1.3, 0.3]]))
     current = (0.0, 0.0)  # the water stops: only the wind is left
     assert drift() == pytest.approx(np.array([[ratio * 2.0, ratio * 1.0], [1.0, 0.5]]))
+    current, wind = np.array([0.1, 0.0]), np.array(wind)  # as arrays, as any sequence of two
+    assert drift() == pytest.approx(np.array([[0.1 + ratio * 2.0, ratio * 1.0], [1.1, 0.5]]))
