@@ -16,6 +16,7 @@ from autopilot_sim.modes import RoverMode
 from autopilot_sim.params import ParamTable, build_specs
 from autopilot_sim.scenario import BoatConfig, EnvironmentConfig
 from autopilot_sim.servo import ServoFunction, pwm_outputs
+from bridge.geodesy import LocalTangentPlane
 from bridge.mavlink_batch import FrameBlock
 from bridge.mavlink_codec import MavlinkEncoder
 from tests.autopilot_sim.conftest import Rig, make_host
@@ -429,8 +430,6 @@ def test_the_position_rows_kernel_gives_numpy_s_array_expressions_to_the_bit(row
     """GLOBAL_POSITION_INT's compiled pass against the array expressions it replaced
     (`LocalTangentPlane.ned_to_latlon_e7`, rint, clip, degrees, mod): every value, NaN and
     infinities included, bit for bit, in an order the boats' indices pick."""
-    from bridge.geodesy import LocalTangentPlane
-
     north, east, yaw, vn, ve = (np.array(c) for c in zip(*rows))
     plane = LocalTangentPlane(origin_lat, origin_lon)
     idx = np.arange(len(rows))[::-1].copy()
