@@ -42,19 +42,31 @@ def packages(prefix: str = "") -> SimpleNamespace:
     return SimpleNamespace(params=mod("autopilot_sim.params"), scenario=mod("autopilot_sim.scenario"),
                            sitl_host=mod("autopilot_sim.sitl_host"), clock=mod("bridge.clock"),
                            batch=mod("bridge.mavlink_batch"), codec=mod("bridge.mavlink_codec"),
-                           link=mod("bridge.mavlink_link"), transport=mod("bridge.transport"))
+                           link=mod("bridge.mavlink_link"), transport=mod("bridge.transport"),
+                           vehicle=mod("bridge.mavlink_vehicle"))
 
 
 class BenchClient:
     """One planner-side link: encodes setpoints, and its link parses everything the boat sends."""
 
     def __init__(self, pkg: SimpleNamespace, transport, sysid: int) -> None:
+        self.pkg = pkg
         self.link = pkg.link.MavlinkLink(transport)
         self.target = sysid
         self.enc = pkg.codec.MavlinkEncoder(255, 190)
 
     def send(self, msg) -> None:
         self.link.send(self.enc.encode(msg))
+
+    def send_velocity(self, time_boot_ms: int, vn_mps: float, ve_mps: float) -> None:
+        """A velocity setpoint, encoded as the planner's GCS links encode theirs
+        (`mavlink_vehicle.velocity_setpoint_frame`, where the revision has it)."""
+        frame_of = getattr(self.pkg.vehicle, "velocity_setpoint_frame", None)
+        if frame_of is None:
+            self.send(M.MAVLink_set_position_target_local_ned_message(
+                time_boot_ms, self.target, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, vn_mps, ve_mps, 0, 0, 0, 0, 0, 0))
+        else:
+            self.link.send(frame_of(self.enc, time_boot_ms, self.target, 1, vn_mps, ve_mps))
 
 
 class FleetBench:
@@ -130,9 +142,7 @@ class FleetBench:
         if self._k % self._ticks_per_setpoint == 0:
             for i, c in enumerate(self.clients):
                 a = 0.3 * i
-                c.send(M.MAVLink_set_position_target_local_ned_message(
-                    host.now_us // 1000, c.target, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0,
-                    2.0 * math.cos(a), 2.0 * math.sin(a), 0, 0, 0, 0, 0, 0))
+                c.send_velocity(host.now_us // 1000, 2.0 * math.cos(a), 2.0 * math.sin(a))
         self._k += 1
         host.step()
         self.receive(self._woken)

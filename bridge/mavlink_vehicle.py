@@ -233,11 +233,25 @@ class MavlinkVehicle:
         if self._velocity is None or not self.ready or now_us < self._next_setpoint_us:
             return
         vn, ve = self._velocity
-        self.gcs.send(M.MAVLink_set_position_target_local_ned_message(
-            (now_us // 1000) & 0xFFFFFFFF, self.sysid, self.compid, M.MAV_FRAME_LOCAL_NED,
-            VELOCITY_ONLY_MASK, 0, 0, 0, vn, ve, 0, 0, 0, 0, 0, 0))
+        gcs = self.gcs
+        gcs.link.send(velocity_setpoint_frame(gcs.encoder, (now_us // 1000) & 0xFFFFFFFF, self.sysid, self.compid,
+                                              vn, ve))
         self.counters.setpoints_sent += 1
         self._next_setpoint_us = now_us + int(self.gcs.cfg.setpoint_refresh_s * 1e6)
+
+
+_SETPOINT = M.MAVLink_set_position_target_local_ned_message
+
+
+def velocity_setpoint_frame(encoder: MavlinkEncoder, time_boot_ms: int, target_system: int, target_component: int,
+                            vn_mps: float, ve_mps: float) -> bytes:
+    """The frame of a velocity-only SET_POSITION_TARGET_LOCAL_NED (`MAV_FRAME_LOCAL_NED`,
+    type_mask 3527, m/s) from `encoder`, byte for byte what `encoder.encode` of its pymavlink
+    message makes (the message's own struct, in wire order), without building the message:
+    the planners stream one a boat every refresh."""
+    return encoder.encode_payload(_SETPOINT.id, _SETPOINT.crc_extra, _SETPOINT.unpacker.pack(
+        time_boot_ms, 0, 0, 0, vn_mps, ve_mps, 0, 0, 0, 0, 0, 0, VELOCITY_ONLY_MASK, target_system, target_component,
+        M.MAV_FRAME_LOCAL_NED))
 
 
 class GcsLink:

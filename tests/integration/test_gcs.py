@@ -6,6 +6,8 @@ import logging
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot_sim.scenario import BoatConfig, FleetConfig
@@ -22,6 +24,7 @@ from bridge.mavlink_vehicle import (
     GcsLink,
     MavlinkVehicle,
     step_links,
+    velocity_setpoint_frame,
 )
 from bridge.recording import RecordingLink, TlogWriter
 from bridge.transport import InProcessTransport
@@ -395,3 +398,30 @@ def test_a_link_told_of_its_input_is_read_only_when_input_came_or_it_is_due():
     assert all(v.ready for g in told_gcs for v in g.vehicles.values()) and all(len(g.vehicles) == 1 for g in told_gcs)
     assert every_polls == [ticks] * 3
     assert all(0 < n < ticks / 3 for n in told_polls)  # telemetry at 10 Hz, setpoints refreshed: not every tick
+
+
+_byte = st.integers(0, 255)
+
+
+@given(_byte, _byte, _byte, _byte, _byte, st.integers(0, 2**32 - 1),
+       st.floats(width=64), st.floats(width=64))
+def test_a_velocity_setpoint_frame_is_the_bytes_of_its_pymavlink_message(sysid, compid, seq, target, target_comp,
+                                                                         time_boot_ms, vn, ve):
+    """The planner's setpoint frame against `MavlinkEncoder.encode` of the pymavlink message
+    it stands for: the same bytes, sequence numbers going on alike, and the same refusal of
+    a value no float32 holds."""
+    ours, theirs = MavlinkEncoder(sysid, compid), MavlinkEncoder(sysid, compid)
+    ours.seq = theirs.seq = seq
+    msg = M.MAVLink_set_position_target_local_ned_message(time_boot_ms, target, target_comp, M.MAV_FRAME_LOCAL_NED,
+                                                          VELOCITY_ONLY_MASK, 0, 0, 0, vn, ve, 0, 0, 0, 0, 0, 0)
+    try:
+        want = theirs.encode(msg)
+    except OverflowError:
+        with pytest.raises(OverflowError):
+            velocity_setpoint_frame(ours, time_boot_ms, target, target_comp, vn, ve)
+        return
+    assert velocity_setpoint_frame(ours, time_boot_ms, target, target_comp, vn, ve) == want
+    assert ours.seq == theirs.seq
+    mav = M.MAVLink(None)
+    got = mav.parse_char(bytearray(want))
+    assert got is not None and got.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and got.type_mask == VELOCITY_ONLY_MASK
