@@ -25,7 +25,6 @@ from autopilot_sim.boat_models.base import SIM_PARAMS
 
 Spelling = Literal["4.6", "4.7"]
 _FLOAT32 = struct.Struct("<f")
-_UNBUILT = object()  # a derived value not built yet (None is a value)
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
@@ -316,10 +315,9 @@ class ParamTable:
         parameters at every message (the servo outputs' table at each SERVO_OUTPUT_RAW)."""
         if self._derived is None:
             self._derived = {}
-        got = self._derived.get(key, _UNBUILT)
-        if got is _UNBUILT:
-            got = self._derived[key] = build(self)
-        return got
+        if key not in self._derived:
+            self._derived[key] = build(self)
+        return self._derived[key]
 
     def default(self, name: str) -> float:
         """Default by canonical name or alias; KeyError if unknown."""
